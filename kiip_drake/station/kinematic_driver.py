@@ -1,0 +1,70 @@
+"""KinematicJointDriver: the arm of the kinematic-fidelity simulation."""
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from kiip_drake.systems.joint_state import NUM_BODY, NUM_MEASURED, STATE_SIZE
+
+
+class KinematicJointDriver(LeafSystem):
+    """Moves the 8 measured joints towards their commanded positions at no more than their
+    velocity limits, as a position-controlled arm with perfect tracking would.
+
+    .. pydrake_system::
+
+        name: KinematicJointDriver
+        input_ports:
+        - body_position_commanded
+        - hand_position_commanded
+        output_ports:
+        - state_measured
+        - plant_positions
+
+    Every ``period_s`` each joint steps towards its command by at most ``velocity_limits * period_s``
+    and its velocity is that step over the period; commands are clipped to the position limits.
+    ``state_measured`` is [q, v, stamp] with the stamp of the last update. ``plant_positions``
+    expands q into the simulation plant's full position vector with the HSR's joint couplings
+    (``robot.HsrCoupling``), for MultibodyPositionToGeometryPose. A NaN command raises
+    ValueError naming the joint.
+    """
+
+    def __init__(self, coupling, *, lower, upper, velocity_limits, initial_q, period_s=0.01,
+                 joint_names=None):
+        super().__init__()
+        self._coupling = coupling
+        self._lower, self._upper = np.asarray(lower, float), np.asarray(upper, float)
+        self._vmax = np.asarray(velocity_limits, float)
+        self._period = float(period_s)
+        self._names = joint_names or [f"joint {i}" for i in range(NUM_MEASURED)]
+        q0 = np.asarray(initial_q, float)
+        if q0.shape != (NUM_MEASURED,):
+            raise ValueError(f"initial_q has shape {q0.shape}, expected ({NUM_MEASURED},)")
+        self.body_command_input = self.DeclareVectorInputPort("body_position_commanded", NUM_BODY)
+        self.hand_command_input = self.DeclareVectorInputPort("hand_position_commanded", 1)
+        x0 = np.concatenate([np.clip(q0, self._lower, self._upper), np.zeros(NUM_MEASURED), [0.0]])
+        self._xd = self.DeclareDiscreteState(BasicVector(x0))
+        self.state_output = self.DeclareStateOutputPort("state_measured", self._xd)
+        self.plant_positions_output = self.DeclareVectorOutputPort(
+            "plant_positions", coupling.plant.num_positions(), self._calc_positions,
+            prerequisites_of_calc={self.discrete_state_ticket(self._xd)})
+        self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
+        assert STATE_SIZE == len(x0)
+
+    def _update(self, context, discrete_state):
+        x = context.get_discrete_state(self._xd).get_value()
+        q = x[:NUM_MEASURED]
+        cmd = np.concatenate([self.body_command_input.Eval(context),
+                              self.hand_command_input.Eval(context)])
+        bad = ~np.isfinite(cmd)
+        if bad.any():
+            raise ValueError(f"commanded position of {self._names[int(np.argmax(bad))]} is "
+                             f"{cmd[bad][0]}")
+        cmd = np.clip(cmd, self._lower, self._upper)
+        step = np.clip(cmd - q, -self._vmax * self._period, self._vmax * self._period)
+        new_q = q + step
+        discrete_state.get_mutable_vector(self._xd).SetFromVector(
+            np.concatenate([new_q, step / self._period, [context.get_time()]]))
+
+    def _calc_positions(self, context, output):
+        q = context.get_discrete_state(self._xd).get_value()[:NUM_MEASURED]
+        output.SetFromVector(self._coupling.full_positions(q))

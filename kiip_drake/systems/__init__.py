@@ -1,0 +1,1 @@
+"""The KIIP perception and sequencing LeafSystems."""

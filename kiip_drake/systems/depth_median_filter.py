@@ -1,0 +1,183 @@
+"""DepthMedianFilter: one clean depth image per wrist pose from the median of N frames."""
+
+import dataclasses as dc
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.sensors import ImageDepth32F
+
+from kiip_drake.systems.joint_state import NUM_MEASURED, STATE_SIZE, split_state
+
+
+def median_of_valid(frames: np.ndarray, min_valid: int) -> np.ndarray:
+    """Per-pixel median over axis 0 of the valid samples of ``frames`` (n, h, w).
+
+    Valid means finite and > 0 (Drake reports too-close as 0 and no return as +inf). Pixels with
+    fewer than ``min_valid`` valid samples are NaN. With an even count k of valid samples the
+    median is the mean of the two middle ones.
+    """
+    frames = np.asarray(frames, np.float32)
+    valid = np.isfinite(frames) & (frames > 0)
+    # np.sort puts NaN last, so after marking invalid samples NaN the k valid ones come first.
+    s = np.sort(np.where(valid, frames, np.float32(np.nan)), axis=0)
+    k = valid.sum(axis=0)
+    lo = np.clip((k - 1) // 2, 0, None)[None]
+    hi = np.clip(k // 2, 0, None)[None]
+    med = 0.5 * (np.take_along_axis(s, lo, 0)[0] + np.take_along_axis(s, hi, 0)[0])
+    med[k < min_valid] = np.nan
+    return med.astype(np.float32)
+
+
+@dc.dataclass
+class _FilterState:
+    frames: list = dc.field(default_factory=list)   # ROI crops of accepted frames
+    qs: list = dc.field(default_factory=list)
+    stamps: list = dc.field(default_factory=list)
+    roi: tuple | None = None                        # (u0, v0, u1, v1) of the current buffer
+    last_stamp_s: float = -np.inf
+    awaiting_release: bool = False                  # one view per capture window
+    views_completed: int = 0
+    median: np.ndarray | None = None                # full-size (h, w) float32, NaN = no depth
+    view_q: np.ndarray = dc.field(default_factory=lambda: np.zeros(NUM_MEASURED))
+    view_stamp_s: float = 0.0
+    rejected_motion: int = 0
+    rejected_stale: int = 0
+    rejected_duplicate: int = 0
+
+
+class DepthMedianFilter(LeafSystem):
+    """Collects ``frames_per_pose`` depth frames while ``capture_enabled`` is 1 and publishes
+    their per-pixel median of valid samples as one view, with the joint positions it was seen at.
+
+    .. pydrake_system::
+
+        name: DepthMedianFilter
+        input_ports:
+        - depth_image_32f
+        - depth_stamp
+        - state_measured
+        - capture_enabled
+        - roi_px (optional)
+        output_ports:
+        - depth_image_32f
+        - joint_positions
+        - view_stamp
+        - views_completed
+        - frames_rejected
+
+    Every ``period_s`` (the camera period) while capture is enabled, one frame is considered:
+    it is rejected — and counted in ``frames_rejected`` = [motion, stale, duplicate] — when any
+    measured joint moves faster than ``max_capture_speed_rad_s`` (taken during motion), when
+    its stamp differs from the joint state's stamp by more than ``max_stamp_skew_s`` (no joint
+    state for it), or when its stamp equals the previous frame's (the camera sent nothing new).
+    Accepted frames are reduced to the ``roi_px`` window [u0, v0, u1, v1) (pixels outside it
+    cannot reach the crop; see CropWindow) — the whole image when the port is unconnected.
+
+    When the N-th frame is accepted the view is published: ``depth_image_32f`` is the median
+    image (NaN where a pixel had fewer than ``min_valid_samples`` valid samples or lies outside
+    the window), ``joint_positions`` the mean measured q over the frames, ``view_stamp`` their
+    mean stamp, and ``views_completed`` grows by one. A new view starts only after the capture
+    window has closed and reopened. Frames of the wrong size raise ValueError naming both sizes.
+    """
+
+    def __init__(self, camera_info, *, frames_per_pose=10, min_valid_samples=5,
+                 max_capture_speed_rad_s=0.02, max_stamp_skew_s=0.02, period_s=1.0 / 30.0):
+        super().__init__()
+        if not 1 <= min_valid_samples <= frames_per_pose:
+            raise ValueError(f"min_valid_samples={min_valid_samples} must be in "
+                             f"[1, frames_per_pose={frames_per_pose}]")
+        self._w, self._h = camera_info.width(), camera_info.height()
+        self._n = frames_per_pose
+        self._min_valid = min_valid_samples
+        self._max_speed = max_capture_speed_rad_s
+        self._max_skew = max_stamp_skew_s
+
+        self.depth_input = self.DeclareAbstractInputPort(
+            "depth_image_32f", AbstractValue.Make(ImageDepth32F()))
+        self.stamp_input = self.DeclareVectorInputPort("depth_stamp", 1)
+        self.state_input = self.DeclareVectorInputPort("state_measured", STATE_SIZE)
+        self.capture_input = self.DeclareVectorInputPort("capture_enabled", 1)
+        self.roi_input = self.DeclareVectorInputPort("roi_px", 4)
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(_FilterState()))
+        ticket = {self.abstract_state_ticket(self._state_index)}
+        self.depth_output = self.DeclareAbstractOutputPort(
+            "depth_image_32f", lambda: AbstractValue.Make(ImageDepth32F()),
+            self._calc_depth, prerequisites_of_calc=ticket)
+        self.joint_positions_output = self.DeclareVectorOutputPort(
+            "joint_positions", NUM_MEASURED,
+            lambda c, o: o.SetFromVector(self._get(c).view_q), prerequisites_of_calc=ticket)
+        self.view_stamp_output = self.DeclareVectorOutputPort(
+            "view_stamp", 1, lambda c, o: o.SetAtIndex(0, self._get(c).view_stamp_s),
+            prerequisites_of_calc=ticket)
+        self.views_completed_output = self.DeclareVectorOutputPort(
+            "views_completed", 1, lambda c, o: o.SetAtIndex(0, self._get(c).views_completed),
+            prerequisites_of_calc=ticket)
+        self.frames_rejected_output = self.DeclareVectorOutputPort(
+            "frames_rejected", 3, self._calc_rejected, prerequisites_of_calc=ticket)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period_s, 0.0, self._update)
+
+    def _get(self, context) -> _FilterState:
+        return context.get_abstract_state(self._state_index).get_value()
+
+    def _roi(self, context) -> tuple[int, int, int, int]:
+        if not self.roi_input.HasValue(context):
+            return (0, 0, self._w, self._h)
+        u0, v0, u1, v1 = self.roi_input.Eval(context)
+        u0, u1 = (int(np.clip(x, 0, self._w)) for x in (np.floor(u0), np.ceil(u1)))
+        v0, v1 = (int(np.clip(x, 0, self._h)) for x in (np.floor(v0), np.ceil(v1)))
+        return (u0, v0, max(u0, u1), max(v0, v1))
+
+    def _update(self, context, state):
+        old = self._get(context)
+        capture = self.capture_input.Eval(context)[0] > 0.5
+        if not capture:
+            if old.frames or old.awaiting_release:
+                s = dc.replace(old, frames=[], qs=[], stamps=[], roi=None,
+                               awaiting_release=False)
+                state.get_mutable_abstract_state(self._state_index).set_value(s)
+            return
+        if old.awaiting_release:
+            return
+        s = dc.replace(old, frames=list(old.frames), qs=list(old.qs), stamps=list(old.stamps))
+        q, v, joint_stamp = split_state(self.state_input.Eval(context))
+        stamp = float(self.stamp_input.Eval(context)[0])
+        if np.max(np.abs(v)) > self._max_speed:
+            s.rejected_motion += 1
+        elif not abs(stamp - joint_stamp) <= self._max_skew:
+            s.rejected_stale += 1
+        elif stamp <= s.last_stamp_s:
+            s.rejected_duplicate += 1
+        else:
+            image = self.depth_input.Eval(context)
+            if (image.width(), image.height()) != (self._w, self._h):
+                raise ValueError(f"depth_image_32f is {image.width()}x{image.height()}, "
+                                 f"expected {self._w}x{self._h} (the camera's CameraInfo)")
+            if s.roi is None:
+                s.roi = self._roi(context)
+            u0, v0, u1, v1 = s.roi
+            s.frames.append(np.array(image.data[v0:v1, u0:u1, 0], np.float32))
+            s.qs.append(q.copy())
+            s.stamps.append(stamp)
+            s.last_stamp_s = stamp
+            if len(s.frames) == self._n:
+                median = np.full((self._h, self._w), np.nan, np.float32)
+                if u1 > u0 and v1 > v0:
+                    median[v0:v1, u0:u1] = median_of_valid(np.stack(s.frames), self._min_valid)
+                s.median = median
+                s.view_q = np.mean(s.qs, axis=0)
+                s.view_stamp_s = float(np.mean(s.stamps))
+                s.views_completed += 1
+                s.frames, s.qs, s.stamps, s.roi = [], [], [], None
+                s.awaiting_release = True
+        state.get_mutable_abstract_state(self._state_index).set_value(s)
+
+    def _calc_depth(self, context, output):
+        s = self._get(context)
+        image = ImageDepth32F(self._w, self._h)
+        image.mutable_data[:, :, 0] = np.nan if s.median is None else s.median
+        output.set_value(image)
+
+    def _calc_rejected(self, context, output):
+        s = self._get(context)
+        output.SetFromVector([s.rejected_motion, s.rejected_stale, s.rejected_duplicate])

@@ -1,0 +1,76 @@
+"""GripperFrameCropper: camera-frame cloud -> gripper-frame cloud of the held object only."""
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.perception import BaseField, Fields, PointCloud
+from pydrake.systems.framework import LeafSystem
+
+from kiip_drake.robot import CAMERA_FRAME, GRIPPER_FRAME
+from kiip_drake.systems.joint_state import NUM_MEASURED
+
+
+class GripperFrameCropper(LeafSystem):
+    """Moves each point of ``point_cloud_C`` into the gripper frame G by forward kinematics at
+    the measured ``joint_positions``, keeps the points inside the crop box, and removes the
+    points that lie on the gripper itself.
+
+    .. pydrake_system::
+
+        name: GripperFrameCropper
+        input_ports:
+        - point_cloud_C
+        - joint_positions
+        output_ports:
+        - point_cloud_G
+
+    ``kinematics`` is a ``robot.HsrKinematics`` (its own MultibodyPlant from models/hsr.urdf,
+    never the simulation's plant), so the same code runs on the simulated and the real robot.
+    The crop is the axis-aligned box [crop_min_G, crop_max_G] (m, in G; the paper's 10 cm cube
+    extending from the palm). A point is on the gripper when it lies inside one of the gripper's
+    collision boxes (palm and fingers, posed at the measured hand_motor_joint angle) grown by
+    ``gripper_margin_m``. Non-finite input points (pixels without depth) are ignored. An empty
+    result is a valid output (an empty PointCloud); the accumulator reports it.
+    """
+
+    def __init__(self, kinematics, *, crop_min_G, crop_max_G, gripper_margin_m=0.004):
+        super().__init__()
+        self._kin = kinematics
+        self._lo = np.asarray(crop_min_G, float)
+        self._hi = np.asarray(crop_max_G, float)
+        if self._lo.shape != (3,) or self._hi.shape != (3,) or np.any(self._hi <= self._lo):
+            raise ValueError(f"crop box [{self._lo}, {self._hi}] must be two 3-vectors with "
+                             "min < max")
+        self._margin = float(gripper_margin_m)
+        self.cloud_input = self.DeclareAbstractInputPort(
+            "point_cloud_C", AbstractValue.Make(PointCloud()))
+        self.joint_positions_input = self.DeclareVectorInputPort("joint_positions", NUM_MEASURED)
+        self.cloud_output = self.DeclareAbstractOutputPort(
+            "point_cloud_G", lambda: AbstractValue.Make(PointCloud()), self._calc_cloud)
+
+    def crop_points(self, xyz_C: np.ndarray, q_measured: np.ndarray) -> np.ndarray:
+        """(3, N) camera-frame points -> (M, 3) gripper-frame points in the crop, off the
+        gripper. Public so that benchmarks and tools can run the same maths outside a Diagram."""
+        xyz_C = np.asarray(xyz_C)
+        finite = np.isfinite(xyz_C[2])
+        p_C = xyz_C[:, finite].T.astype(np.float64)
+        self._kin.set_measured(q_measured)
+        X_GC = self._kin.X_AB(GRIPPER_FRAME, CAMERA_FRAME)
+        p_G = p_C @ X_GC.rotation().matrix().T + X_GC.translation()
+        keep = np.all((p_G >= self._lo) & (p_G < self._hi), axis=1)
+        p_G = p_G[keep]
+        if len(p_G):
+            on_gripper = np.zeros(len(p_G), bool)
+            for X_GB, half in self._kin.gripper_boxes_G():
+                p_B = (p_G - X_GB.translation()) @ X_GB.rotation().matrix()
+                on_gripper |= np.all(np.abs(p_B) <= half + self._margin, axis=1)
+            p_G = p_G[~on_gripper]
+        return p_G
+
+    def _calc_cloud(self, context, output):
+        cloud_C = self.cloud_input.Eval(context)
+        q = self.joint_positions_input.Eval(context)
+        p_G = self.crop_points(cloud_C.xyzs(), q)
+        cloud = PointCloud(len(p_G), Fields(BaseField.kXYZs))
+        if len(p_G):
+            cloud.mutable_xyzs()[:] = p_G.T
+        output.set_value(cloud)

@@ -1,0 +1,154 @@
+"""WristSequencer: steps the arm through the KIIP wrist poses and opens a capture window at each."""
+
+import dataclasses as dc
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from kiip_drake.systems.joint_state import NUM_BODY, STATE_SIZE, split_state
+
+MOVING, CAPTURING, DONE, FAULT = range(4)
+_PHASE_NAMES = {MOVING: "moving", CAPTURING: "capturing", DONE: "done", FAULT: "fault"}
+
+
+@dc.dataclass(frozen=True)
+class _SequencerState:
+    pose_index: int = 0
+    phase: int = MOVING
+    phase_start_s: float = 0.0
+    settled_since_s: float | None = None
+    views_at_capture_start: int = 0
+    fault: str = ""
+
+
+class WristSequencer(LeafSystem):
+    """Commands each wrist pose in turn, waits until the arm has settled there, opens a capture
+    window until the depth filter reports a completed view, and then moves on.
+
+    .. pydrake_system::
+
+        name: WristSequencer
+        input_ports:
+        - state_measured
+        - views_completed
+        output_ports:
+        - body_position_commanded
+        - capture_enabled
+        - pose_index
+        - done
+        - fault
+
+    ``body_targets`` is a (num_poses, 7) array of BODY_JOINTS positions (m / rad), one row per
+    pose (see ``KiipProtocol.body_targets``). The arm counts as settled once every body joint is
+    within ``settle_position_tol_rad`` of its target and slower than
+    ``settle_velocity_tol_rad_s``, continuously for ``settle_time_s``. ``capture_enabled`` (0/1)
+    is 1 from then until ``views_completed`` (from DepthMedianFilter) has grown by one.
+
+    A pose that is not settled, or whose view is not completed, within ``pose_timeout_s`` ends
+    the sequence in the fault phase: ``fault`` then names the pose, the joint with the largest
+    error and that error, and ``done`` stays 0. ``done`` is 1 once every pose has its view.
+    All state lives in one abstract state updated by a periodic unrestricted update every
+    ``update_period_s``; the outputs depend on state only (no direct feedthrough).
+    """
+
+    def __init__(self, body_targets, *, settle_position_tol_rad=0.005,
+                 settle_velocity_tol_rad_s=0.01, settle_time_s=0.1, pose_timeout_s=10.0,
+                 update_period_s=0.01, joint_names=None):
+        super().__init__()
+        targets = np.asarray(body_targets, float)
+        if targets.ndim != 2 or targets.shape[1] != NUM_BODY or len(targets) == 0:
+            raise ValueError(f"body_targets has shape {targets.shape}, expected "
+                             f"(num_poses >= 1, {NUM_BODY})")
+        if not np.all(np.isfinite(targets)):
+            raise ValueError("body_targets contains non-finite values")
+        self._targets = targets
+        self._pos_tol = settle_position_tol_rad
+        self._vel_tol = settle_velocity_tol_rad_s
+        self._settle_time = settle_time_s
+        self._timeout = pose_timeout_s
+        self._joint_names = joint_names or [f"joint {i}" for i in range(NUM_BODY)]
+
+        self.state_input = self.DeclareVectorInputPort("state_measured", STATE_SIZE)
+        self.views_input = self.DeclareVectorInputPort("views_completed", 1)
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(_SequencerState()))
+        ticket = {self.abstract_state_ticket(self._state_index)}
+        self.command_output = self.DeclareVectorOutputPort(
+            "body_position_commanded", NUM_BODY, self._calc_command, prerequisites_of_calc=ticket)
+        self.capture_output = self.DeclareVectorOutputPort(
+            "capture_enabled", 1, self._calc_capture, prerequisites_of_calc=ticket)
+        self.pose_index_output = self.DeclareVectorOutputPort(
+            "pose_index", 1, self._calc_pose_index, prerequisites_of_calc=ticket)
+        self.done_output = self.DeclareVectorOutputPort(
+            "done", 1, self._calc_done, prerequisites_of_calc=ticket)
+        self.fault_output = self.DeclareAbstractOutputPort(
+            "fault", lambda: AbstractValue.Make(""), self._calc_fault,
+            prerequisites_of_calc=ticket)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(update_period_s, 0.0, self._update)
+
+    @property
+    def num_poses(self) -> int:
+        return len(self._targets)
+
+    def _get(self, context) -> _SequencerState:
+        return context.get_abstract_state(self._state_index).get_value()
+
+    def phase_name(self, context) -> str:
+        return _PHASE_NAMES[self._get(context).phase]
+
+    def _update(self, context, state):
+        s = self._get(context)
+        t = context.get_time()
+        if s.phase in (DONE, FAULT):
+            return
+        views = int(self.views_input.Eval(context)[0])
+        q, v, _ = split_state(self.state_input.Eval(context))
+        target = self._targets[s.pose_index]
+        new = s
+        if s.phase == MOVING:
+            err = np.abs(q[:NUM_BODY] - target)
+            settled = bool(np.all(err < self._pos_tol)
+                           and np.all(np.abs(v[:NUM_BODY]) < self._vel_tol))
+            if not settled:
+                new = dc.replace(s, settled_since_s=None)
+                if t - s.phase_start_s > self._timeout:
+                    j = int(np.argmax(err))
+                    new = dc.replace(s, phase=FAULT, fault=(
+                        f"arm did not settle at wrist pose {s.pose_index} within "
+                        f"{self._timeout} s: {self._joint_names[j]} is {err[j]:.4f} from its "
+                        f"target {target[j]:.4f} (tolerance {self._pos_tol}), speed "
+                        f"{np.max(np.abs(v[:NUM_BODY])):.4f}"))
+            elif s.settled_since_s is None:
+                new = dc.replace(s, settled_since_s=t)
+            elif t - s.settled_since_s >= self._settle_time - 1e-9:
+                new = dc.replace(s, phase=CAPTURING, phase_start_s=t,
+                                 views_at_capture_start=views)
+        elif s.phase == CAPTURING:
+            if views > s.views_at_capture_start:
+                nxt = s.pose_index + 1
+                if nxt == self.num_poses:
+                    new = dc.replace(s, phase=DONE, phase_start_s=t)
+                else:
+                    new = _SequencerState(pose_index=nxt, phase=MOVING, phase_start_s=t)
+            elif t - s.phase_start_s > self._timeout:
+                new = dc.replace(s, phase=FAULT, fault=(
+                    f"no depth view was completed at wrist pose {s.pose_index} within "
+                    f"{self._timeout} s of opening the capture window (dropped or "
+                    f"rejected frames?)"))
+        if new is not s:
+            state.get_mutable_abstract_state(self._state_index).set_value(new)
+
+    def _calc_command(self, context, output):
+        output.SetFromVector(self._targets[self._get(context).pose_index])
+
+    def _calc_capture(self, context, output):
+        output.SetAtIndex(0, 1.0 if self._get(context).phase == CAPTURING else 0.0)
+
+    def _calc_pose_index(self, context, output):
+        output.SetAtIndex(0, self._get(context).pose_index)
+
+    def _calc_done(self, context, output):
+        output.SetAtIndex(0, 1.0 if self._get(context).phase == DONE else 0.0)
+
+    def _calc_fault(self, context, output):
+        output.set_value(self._get(context).fault)

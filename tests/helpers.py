@@ -1,0 +1,50 @@
+"""Shared test helpers: tiny source systems and a way to step a system's periodic events."""
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.sensors import CameraInfo, ImageDepth32F
+
+from kiip_drake.systems.joint_state import STATE_SIZE, make_state
+
+SMALL_CAMERA = CameraInfo(8, 6, 10.0, 10.0, 3.5, 2.5)
+
+
+def depth_image(array) -> ImageDepth32F:
+    array = np.asarray(array, np.float32)
+    image = ImageDepth32F(array.shape[1], array.shape[0])
+    image.mutable_data[:, :, 0] = array
+    return image
+
+
+class TimedState(LeafSystem):
+    """arm.state_measured with fixed q, v and stamp = t + stamp_offset_s (settable)."""
+
+    def __init__(self, q, v, stamp_offset_s=0.0):
+        super().__init__()
+        self.q, self.v, self.offset = np.asarray(q, float), np.asarray(v, float), stamp_offset_s
+        self.DeclareVectorOutputPort("state", STATE_SIZE, self._calc,
+                                     prerequisites_of_calc={self.time_ticket()})
+
+    def _calc(self, context, output):
+        output.SetFromVector(make_state(self.q, self.v, context.get_time() + self.offset))
+
+
+class Clock(LeafSystem):
+    def __init__(self, offset_s=0.0):
+        super().__init__()
+        self.DeclareVectorOutputPort(
+            "t", 1, lambda c, o: o.SetAtIndex(0, c.get_time() + offset_s),
+            prerequisites_of_calc={self.time_ticket()})
+
+
+def simulate(builder: DiagramBuilder, until_s: float, fix=None):
+    """Builds, fixes exported inputs {name: value}, advances to ``until_s``; returns
+    (diagram, simulator)."""
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    ctx = sim.get_mutable_context()
+    for name, value in (fix or {}).items():
+        diagram.GetInputPort(name).FixValue(ctx, value)
+    sim.AdvanceTo(until_s)
+    return diagram, sim
