@@ -137,9 +137,11 @@ class SimScan:
 
 
 def build_sim_scan(*, object_model, grasp_seed=0, protocol=None, station_config=None,
-                   grasp=None, classifier=None) -> SimScan:
+                   grasp=None, classifier=None, kinematics_factory=HsrKinematics) -> SimScan:
     """Builds the simulated station holding ``object_model`` at a grasp sampled with
-    ``grasp_seed`` (or the given ``grasp``) and the KIIP systems in one Diagram."""
+    ``grasp_seed`` (or the given ``grasp``) and the KIIP systems in one Diagram.
+    ``kinematics_factory`` makes the perception systems' kinematics (tests swap in a
+    miscalibrated one to show that misregistration is caught)."""
     protocol = protocol or KiipProtocol()
     protocol.validate()
     station_config = station_config or SimStationConfig()
@@ -156,7 +158,7 @@ def build_sim_scan(*, object_model, grasp_seed=0, protocol=None, station_config=
     systems = AddKiipSystems(builder=builder, station=station.diagram,
                              camera_info=station.camera_info, protocol=protocol,
                              body_targets=targets, hand_command_rad=grasp.hand_motor_rad,
-                             classifier=classifier)
+                             classifier=classifier, kinematics_factory=kinematics_factory)
     systems.diagram = builder.Build()
     systems.diagram.set_name("kiip_scan")
     return SimScan(systems, station, grasp, object_model, protocol, q0, targets, gripper_boxes)

@@ -130,7 +130,9 @@ def MakeSimStation(*, object_model, grasp, config: SimStationConfig, initial_q,
     sensor.set_name("head_rgbd")
     builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
     info = depth_camera.core().intrinsics()
-    noise = builder.AddSystem(DepthNoise(config.noise, info))
+    # The noise model re-applies the sensor's range limits after perturbing depths.
+    noise_config = dc.replace(config.noise, min_depth_m=cam.z_near, max_depth_m=cam.z_far)
+    noise = builder.AddSystem(DepthNoise(noise_config, info))
     noise.set_name("depth_noise")
     builder.Connect(sensor.depth_image_32F_output_port(), noise.get_input_port(0))
     clock = builder.AddSystem(_ClockStamp())

@@ -1,0 +1,91 @@
+"""End-to-end: simulated HSR scans of held objects give grids that match the objects."""
+
+import numpy as np
+import pytest
+
+from kiip_drake.cli import main
+from kiip_drake.metrics import precision_recall, truth_surface_voxels
+from kiip_drake.objects import parse_object_spec
+from kiip_drake.protocol import KiipProtocol
+from kiip_drake.robot import HsrKinematics
+from kiip_drake.scan import build_sim_scan, run_scan
+from kiip_drake.scanfile import load_scan
+
+# The issue's acceptance figures: >= 90% of occupied voxels within one voxel of the true
+# surface; >= 60% of the true surface voxels found (we hold the strict form: occupied itself).
+MIN_PRECISION, MIN_RECALL = 0.90, 0.60
+
+
+def scan_and_score(spec, grasp_seed, **kwargs):
+    obj = parse_object_spec(spec)
+    scan = build_sim_scan(object_model=obj, grasp_seed=grasp_seed, **kwargs)
+    result = run_scan(scan)
+    truth = truth_surface_voxels(
+        obj, result.X_GO, grid_origin_G=result.grid_origin_G,
+        voxel_size_m=result.voxel_size_m, grid_size=scan.protocol.grid_size,
+        exclude_boxes_G=scan.gripper_boxes_G, exclude_margin_m=scan.protocol.gripper_margin_m)
+    return scan, result, precision_recall(result.occupancy, truth)
+
+
+@pytest.mark.parametrize("spec, seed", [
+    ("box:0.05,0.03,0.07", 0),     # grasped across its 7 cm length
+    ("box:0.04,0.04,0.04", 1),
+    ("box:0.06,0.02,0.08", 2),
+    ("cylinder:0.03,0.08", 0),
+    ("cylinder:0.02,0.1", 2),
+])
+def test_scan_matches_the_object_with_noise(spec, seed):
+    scan, r, (precision, _, strict_recall) = scan_and_score(spec, seed)
+    assert r.complete, r.faults
+    assert precision >= MIN_PRECISION and strict_recall >= MIN_RECALL, (precision, strict_recall)
+    n = scan.protocol.num_poses
+    assert r.wrist_poses.shape == (n, 2) and r.stamps.shape == (n,)
+    # The measured wrist poses are the protocol's (the arm settles within 5 mrad).
+    np.testing.assert_allclose(r.wrist_poses, scan.protocol.wrist_poses(), atol=0.005)
+    assert np.all(np.diff(r.stamps) > 0)
+    np.testing.assert_array_equal(r.frames_rejected, [0, 0, 0])
+    # The whole scan is a real-time-like sequence: 20 poses take > 10 s of robot time.
+    assert r.sim_time_s > 10.0
+
+
+def test_misregistered_kinematics_is_caught_by_the_measure():
+    """Negative control: the same scan with perception kinematics whose wrist_roll encoder reads
+    5% short (up to 0.18 rad at the ends of the sweep). The views no longer line up, and the
+    measure must say so."""
+
+    class Miscalibrated(HsrKinematics):
+        def set_measured(self, q_measured):
+            q = np.array(q_measured, float)
+            q[4] *= 0.95
+            super().set_measured(q)
+
+    _, r, (precision, _, strict_recall) = scan_and_score("box:0.05,0.03,0.07", 1,
+                                                         kinematics_factory=Miscalibrated)
+    assert precision < MIN_PRECISION or strict_recall < MIN_RECALL
+
+
+def test_same_seeds_give_the_same_grid():
+    quick = KiipProtocol(roll_count=3, pitch_poses_deg=[[0.0, 40.0]])
+    grids = [scan_and_score("cylinder:0.03,0.08", 4, protocol=quick)[1].counts for _ in range(2)]
+    np.testing.assert_array_equal(grids[0], grids[1])
+
+
+def test_kiip_scan_command_writes_a_self_contained_scan_file(tmp_path, capsys):
+    out = tmp_path / "scan.npz"
+    assert main(["scan", "--object", "box:0.05,0.03,0.07", "--grasp-seed", "3",
+                 "--out", str(out)]) == 0
+    assert "precision" in capsys.readouterr().out
+    d = load_scan(out)
+    assert d["occupancy"].shape == (30, 30, 30) and d["occupancy"].dtype == np.uint8
+    assert d["counts"].dtype == np.int32 and d["complete"]
+    assert d["voxel_size"] == pytest.approx(0.1 / 30)
+    np.testing.assert_allclose(d["grid_origin_G"], [-0.05, -0.05, 0.0])
+    assert d["object"] == "box:0.05,0.03,0.07" and d["label"] == "box:0.05,0.03,0.07"
+    assert d["wrist_poses"].shape == (20, 2) and d["stamps"].shape == (20,)
+    np.testing.assert_array_equal(d["occupancy"], (d["counts"] >= 4).astype(np.uint8))
+    # Score from the file alone: X_GO and the grid geometry are all in it.
+    truth = truth_surface_voxels(parse_object_spec(d["object"]), d["X_GO"],
+                                 grid_origin_G=d["grid_origin_G"], voxel_size_m=d["voxel_size"],
+                                 grid_size=30)
+    precision, _, strict = precision_recall(d["occupancy"], truth)
+    assert precision >= MIN_PRECISION and strict >= MIN_RECALL
