@@ -24,6 +24,9 @@ MIN_PAD_CONTACT_M = 0.008
 MIN_GRASP_WIDTH_M = 0.006
 # Spread of the random insertion depth, m.
 MAX_INSERTION_SPREAD_M = 0.03
+# The finger pads: contacts must lie between PAD_LENGTH_M and PAD_END_MARGIN_M below the tips.
+PAD_LENGTH_M = 0.030
+PAD_END_MARGIN_M = 0.004
 
 
 class GraspError(ObjectSpecError):
@@ -40,26 +43,53 @@ class Grasp:
     hand_motor_rad: float
 
 
-def antipodal_axes(obj: ObjectModel, rng: np.random.Generator) -> list[tuple[np.ndarray, float]]:
-    """Candidate closing axes (unit vectors in O) with their widths, m.
+@dc.dataclass(frozen=True)
+class AntipodalPair:
+    """Two opposite contacts of an object, in O: ``axis`` (unit, from the ``q`` contact to the
+    ``p`` contact), the object's ``width_m`` along it (its support planes, so nothing of the
+    object sticks out past the pads), and the contact points."""
 
-    Primitives have exact antipodal pairs: box face pairs, a cylinder's diameters (a random one
-    of them) and its two caps, a sphere's diameters. Single-part objects only for now.
+    axis: np.ndarray
+    width_m: float
+    p_contact: np.ndarray
+    q_contact: np.ndarray
+    support_plus_m: float   # max over the object of x . axis
+
+
+def antipodal_pairs(obj: ObjectModel, rng: np.random.Generator, *, num_directions=300,
+                    spacing_m=0.002, cone_half_angle_deg=12.0, contact_tol_m=0.0015,
+                    max_lateral_offset_m=0.008) -> list[AntipodalPair]:
+    """Antipodal contact pairs on the outer surface of ``obj`` (any compound of primitives).
+
+    Candidate closing axes are the normals of random surface points. A candidate is kept when
+    its point is extreme along its own normal (it touches the pad's plane), and the opposite
+    support plane holds a surface point whose normal is within ``cone_half_angle_deg`` of the
+    reverse axis (a friction-cone test) no further than ``max_lateral_offset_m`` from the first
+    contact's line (both contacts under the pads).
     """
-    if len(obj.parts) != 1:
-        raise GraspError(f"object {obj.spec!r}: antipodal grasps are implemented for single "
-                         f"primitives only, this one has {len(obj.parts)} parts")
-    part = obj.parts[0]
-    R = part.X_OP.rotation().matrix()
-    if part.shape == "box":
-        return [(R[:, i], part.dims[i]) for i in range(3)]
-    if part.shape == "cylinder":
-        r, h = part.dims
-        phi = rng.uniform(0, 2 * math.pi)
-        radial = R @ np.array([math.cos(phi), math.sin(phi), 0.0])
-        return [(radial, 2 * r), (R[:, 2], h)]
-    v = rng.normal(size=3)
-    return [(v / np.linalg.norm(v), 2 * part.dims[0])]
+    P, N = obj.sample_surface_normals_O(spacing_m)
+    picks = rng.choice(len(P), size=min(num_directions, len(P)), replace=False)
+    D = N[picks]                              # (M, 3) candidate axes
+    proj = P @ D.T                            # (N, M)
+    s_plus, s_minus = proj.max(axis=0), (-proj).max(axis=0)
+    cos_cone = math.cos(math.radians(cone_half_angle_deg))
+    pairs = []
+    for m, i in enumerate(picks):
+        if proj[i, m] < s_plus[m] - contact_tol_m:
+            continue
+        d = D[m]
+        opposite = (proj[:, m] <= -s_minus[m] + contact_tol_m) & (N @ d <= -cos_cone)
+        if not opposite.any():
+            continue
+        Q = P[opposite]
+        lateral = (Q - P[i]) - np.outer((Q - P[i]) @ d, d)
+        dist = np.linalg.norm(lateral, axis=1)
+        j = int(np.argmin(dist))
+        if dist[j] > max_lateral_offset_m:
+            continue
+        pairs.append(AntipodalPair(d.copy(), float(s_plus[m] + s_minus[m]), P[i].copy(),
+                                   Q[j].copy(), float(s_plus[m])))
+    return pairs
 
 
 def _rotation_taking(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -99,36 +129,48 @@ def max_grasp_width_m(kinematics, upper_m: float = 0.2) -> float:
 
 
 def sample_grasp(obj: ObjectModel, kinematics, rng: np.random.Generator,
-                 max_width_m: float | None = None) -> Grasp:
+                 max_width_m: float | None = None, max_tries: int = 50) -> Grasp:
     """Samples a grasp of ``obj`` for the HSR gripper (``kinematics``: robot.HsrKinematics).
 
-    Raises GraspError naming the object and the widths when no antipodal axis fits between the
-    fingers.
+    An antipodal pair whose width fits between the pads is put on y_G, the object is rolled
+    about y_G at random, and inserted so that its near side is 3..33 mm from the palm with the
+    contacts under the finger pads (pairs and rolls that cannot satisfy that are resampled).
+    Raises GraspError naming the object and its widths when nothing fits the fingers.
     """
     if max_width_m is None:
         max_width_m = max_grasp_width_m(kinematics)
-    axes = antipodal_axes(obj, rng)
-    feasible = [(a, w) for a, w in axes if MIN_GRASP_WIDTH_M <= w <= max_width_m]
+    pairs = antipodal_pairs(obj, rng)
+    feasible = [c for c in pairs if MIN_GRASP_WIDTH_M <= c.width_m <= max_width_m]
     if not feasible:
-        widths = ", ".join(f"{w:.3f}" for _, w in axes)
+        widths = sorted({round(c.width_m, 3) for c in pairs})
+        shown = ", ".join(f"{w:.3f}" for w in widths[:6]) or "none found"
         raise GraspError(f"object {obj.spec!r} does not fit the HSR gripper: its antipodal "
-                         f"widths are {widths} m, the fingers hold widths in "
+                         f"widths are {shown} m, the fingers hold widths in "
                          f"[{MIN_GRASP_WIDTH_M}, {max_width_m:.3f}] m")
-    axis_O, width = feasible[rng.integers(len(feasible))]
-    hand_motor = kinematics.hand_motor_for_width(width)
-    # Orientation: closing axis onto y_G, then a random roll about y_G.
-    R_align = _rotation_taking(axis_O / np.linalg.norm(axis_O), np.array([0.0, 1.0, 0.0]))
-    roll = rng.uniform(0, 2 * math.pi)
-    R_GO = RotationMatrix.MakeYRotation(roll).matrix() @ R_align
-    # Extents of the object along -z_G (towards the palm) and +z_G (past the fingertips).
-    R_OG = R_GO.T
-    below = obj.support_extent(R_OG @ np.array([0, 0, -1.0]))
-    # Insertion depth: the object's near face between the palm clearance and either 3 cm
-    # deeper or the last MIN_PAD_CONTACT_M of the pads, whichever is shallower.
-    z_tip = fingertip_z_G(kinematics, hand_motor)
-    near_lo = PALM_CLEARANCE_M
-    near_hi = max(near_lo, min(z_tip - MIN_PAD_CONTACT_M, PALM_CLEARANCE_M + MAX_INSERTION_SPREAD_M))
-    z_c = rng.uniform(near_lo, near_hi) + below
-    x_c = rng.uniform(-0.004, 0.004)
-    return Grasp(RigidTransform(RotationMatrix(R_GO), [x_c, 0.0, z_c]), float(width),
-                 float(hand_motor))
+    for _ in range(max_tries):
+        c = feasible[rng.integers(len(feasible))]
+        # Exact support planes (the pair was found on surface samples).
+        s_plus = obj.support_extent(c.axis)
+        width = s_plus + obj.support_extent(-c.axis)
+        if width > max_width_m:
+            continue
+        hand_motor = kinematics.hand_motor_for_width(width)
+        z_tip = fingertip_z_G(kinematics, hand_motor)
+        # Orientation: the closing axis onto +y_G, then a random roll about y_G.
+        R_align = _rotation_taking(c.axis, np.array([0.0, 1.0, 0.0]))
+        R_GO = RotationMatrix.MakeYRotation(rng.uniform(0, 2 * math.pi)).matrix() @ R_align
+        # Translation: support planes at y = +-width/2; contacts' midpoint at x ~ 0.
+        mid_G = R_GO @ (0.5 * (c.p_contact + c.q_contact))
+        t = np.array([-mid_G[0] + rng.uniform(-0.004, 0.004), 0.5 * width - s_plus, 0.0])
+        below = obj.support_extent(R_GO.T @ np.array([0, 0, -1.0]))
+        # Near side of the object: PALM..PALM+spread from the palm; contact under the pads.
+        lo = max(PALM_CLEARANCE_M + below, z_tip - PAD_LENGTH_M - mid_G[2])
+        hi = min(PALM_CLEARANCE_M + MAX_INSERTION_SPREAD_M + below,
+                 z_tip - PAD_END_MARGIN_M - mid_G[2])
+        if hi < lo:
+            continue
+        t[2] = rng.uniform(lo, hi)
+        return Grasp(RigidTransform(RotationMatrix(R_GO), t), float(width), float(hand_motor))
+    raise GraspError(f"object {obj.spec!r}: no antipodal pair of width <= {max_width_m:.3f} m "
+                     f"puts its contacts under the finger pads without the object touching "
+                     f"the palm ({max_tries} tries)")

@@ -70,46 +70,55 @@ class Part:
 
     def sample_surface_P(self, spacing_m: float) -> np.ndarray:
         """Points on the part's surface on a grid of about ``spacing_m``, (N, 3) in P."""
+        return self.sample_surface_normals_P(spacing_m)[0]
+
+    def sample_surface_normals_P(self, spacing_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """(points, outward unit normals), each (N, 3) in P, about ``spacing_m`` apart."""
         s = spacing_m
         if self.shape == "box":
-            a, b, c = self.dims
-            pts = []
-            for axis, (u_len, v_len) in enumerate([(b, c), (a, c), (a, b)]):
+            pts, nrm = [], []
+            for axis in range(3):
+                others = [i for i in range(3) if i != axis]
+                u_len, v_len = self.dims[others[0]], self.dims[others[1]]
                 u = np.linspace(-u_len / 2, u_len / 2, max(2, int(math.ceil(u_len / s)) + 1))
                 v = np.linspace(-v_len / 2, v_len / 2, max(2, int(math.ceil(v_len / s)) + 1))
                 uu, vv = np.meshgrid(u, v, indexing="ij")
                 for sign in (-1.0, 1.0):
                     p = np.zeros((uu.size, 3))
-                    others = [i for i in range(3) if i != axis]
                     p[:, axis] = sign * self.dims[axis] / 2
                     p[:, others[0]] = uu.ravel()
                     p[:, others[1]] = vv.ravel()
+                    n = np.zeros_like(p)
+                    n[:, axis] = sign
                     pts.append(p)
-            return np.concatenate(pts)
+                    nrm.append(n)
+            return np.concatenate(pts), np.concatenate(nrm)
         if self.shape == "cylinder":
             r, h = self.dims
             n_theta = max(8, int(math.ceil(2 * math.pi * r / s)))
             theta = np.linspace(0, 2 * math.pi, n_theta, endpoint=False)
             z = np.linspace(-h / 2, h / 2, max(2, int(math.ceil(h / s)) + 1))
             tt, zz = np.meshgrid(theta, z, indexing="ij")
-            side = np.stack([r * np.cos(tt).ravel(), r * np.sin(tt).ravel(), zz.ravel()], 1)
-            rr = np.arange(0.0, r + 1e-12, s)
-            caps = []
-            for ri in rr:
+            radial = np.stack([np.cos(tt).ravel(), np.sin(tt).ravel(), np.zeros(tt.size)], 1)
+            side = r * radial
+            side[:, 2] = zz.ravel()
+            pts, nrm = [side], [radial]
+            for ri in np.arange(0.0, r + 1e-12, s):
                 n = max(1, int(math.ceil(2 * math.pi * ri / s)))
                 th = np.linspace(0, 2 * math.pi, n, endpoint=False)
                 for zc in (-h / 2, h / 2):
-                    caps.append(np.stack([ri * np.cos(th), ri * np.sin(th),
-                                          np.full(n, zc)], 1))
-            return np.concatenate([side] + caps)
+                    pts.append(np.stack([ri * np.cos(th), ri * np.sin(th), np.full(n, zc)], 1))
+                    nrm.append(np.tile([0.0, 0.0, math.copysign(1.0, zc)], (n, 1)))
+            return np.concatenate(pts), np.concatenate(nrm)
         r = self.dims[0]
         n = max(20, int(4 * math.pi * r * r / (s * s)))
         # Fibonacci sphere: near-uniform surface points.
         i = np.arange(n) + 0.5
         phi = np.arccos(1 - 2 * i / n)
         theta = math.pi * (1 + 5 ** 0.5) * i
-        return r * np.stack([np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi),
-                             np.cos(phi)], 1)
+        unit = np.stack([np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi),
+                         np.cos(phi)], 1)
+        return r * unit, unit
 
 
 @dc.dataclass
@@ -137,15 +146,22 @@ class ObjectModel:
 
     def sample_surface_O(self, spacing_m: float = 0.001) -> np.ndarray:
         """Points on the object's outer surface (parts' surfaces not buried in another part)."""
-        pts = []
+        return self.sample_surface_normals_O(spacing_m)[0]
+
+    def sample_surface_normals_O(self, spacing_m: float = 0.001):
+        """(points, outward normals) on the outer surface, each (N, 3) in O."""
+        pts, nrms = [], []
         for k, part in enumerate(self.parts):
-            p_O = _apply(part.X_OP, part.sample_surface_P(spacing_m))
+            p_P, n_P = part.sample_surface_normals_P(spacing_m)
+            p_O = _apply(part.X_OP, p_P)
+            n_O = n_P @ part.X_OP.rotation().matrix().T
             others = [q for j, q in enumerate(self.parts) if j != k]
             if others:
-                buried = ObjectModel(self.spec, others).contains_O(p_O, tol=1e-6)
-                p_O = p_O[~buried]
+                keep = ~ObjectModel(self.spec, others).contains_O(p_O, tol=1e-6)
+                p_O, n_O = p_O[keep], n_O[keep]
             pts.append(p_O)
-        return np.concatenate(pts)
+            nrms.append(n_O)
+        return np.concatenate(pts), np.concatenate(nrms)
 
     def add_to_plant(self, plant, name: str = "object", color=(0.8, 0.3, 0.2, 1.0)):
         """Adds the object as one rigid body with a collision and a visual geometry per part.
