@@ -8,7 +8,8 @@ from kiip_drake.commands import progress_printer
 
 def register(subparsers):
     p = subparsers.add_parser("scan", help="scan one held object on the simulated HSR")
-    p.add_argument("--object", required=True, help="box:a,b,c | cylinder:r,h | sphere:r (metres)")
+    p.add_argument("--object", required=True, help="a catalogue name (kiip objects), box:a,b,c | cylinder:r,h | sphere:r "
+                   "(metres), or a YAML object file")
     p.add_argument("--grasp-seed", type=int, default=0)
     p.add_argument("--noise-seed", type=int, default=0)
     p.add_argument("--no-noise", action="store_true", help="ideal depth (no sensor noise)")
@@ -20,14 +21,15 @@ def register(subparsers):
 def run(args) -> int:
     from kiip_drake.config import ConfigError
     from kiip_drake.metrics import precision_recall, truth_surface_voxels
-    from kiip_drake.objects import ObjectSpecError, parse_object_spec
+    from kiip_drake.objects import ObjectSpecError
+    from kiip_drake.objects.catalogue import get_object
     from kiip_drake.protocol import KiipProtocol, load_protocol
     from kiip_drake.scan import build_sim_scan, run_scan
     from kiip_drake.scanfile import save_scan
     from kiip_drake.station.sim import SimStationConfig
 
     try:
-        obj = parse_object_spec(args.object)
+        obj = get_object(args.object)
         protocol = load_protocol(args.protocol) if args.protocol else KiipProtocol()
         config = SimStationConfig()
         config.noise.enabled = not args.no_noise

@@ -18,7 +18,7 @@ from pydrake.multibody.tree import SpatialInertia, UnitInertia
 _SHAPES = {"box": 3, "cylinder": 2, "sphere": 1}
 SPEC_FORMS = "box:a,b,c | cylinder:r,h | sphere:r (metres)"
 # Sizes outside this range are almost certainly in the wrong unit for a hand-held object.
-_MIN_DIM_M, _MAX_DIM_M = 0.002, 0.5
+_MIN_DIM_M, _MAX_DIM_M = 0.001, 0.5
 
 
 class ObjectSpecError(ValueError):
@@ -33,8 +33,17 @@ class Part:
     shape: str
     dims: tuple[float, ...]
     X_OP: RigidTransform = dc.field(default_factory=RigidTransform)
+    # shape == "mesh": a watertight OBJ file (see objects/mesh.py); dims = (scale,).
+    mesh_path: str | None = None
+
+    def _mesh(self):
+        from kiip_drake.objects.mesh import load_mesh
+        return load_mesh(self.mesh_path)
 
     def drake_shape(self):
+        if self.shape == "mesh":
+            from pydrake.geometry import Mesh
+            return Mesh(self.mesh_path, self.dims[0])
         if self.shape == "box":
             return Box(*self.dims)
         if self.shape == "cylinder":
@@ -42,6 +51,8 @@ class Part:
         return Sphere(self.dims[0])
 
     def volume_m3(self) -> float:
+        if self.shape == "mesh":
+            return self._mesh().volume_m3 * self.dims[0] ** 3
         if self.shape == "box":
             return float(np.prod(self.dims))
         if self.shape == "cylinder":
@@ -50,7 +61,9 @@ class Part:
         return 4.0 / 3.0 * math.pi * self.dims[0] ** 3
 
     def half_extents_P(self) -> np.ndarray:
-        """Half extents of the part's bounding box in its own frame P."""
+        """Half extents of the part's bounding box in its own frame P (about P's origin)."""
+        if self.shape == "mesh":
+            return np.max(np.abs(self._mesh().vertices), axis=0) * self.dims[0]
         if self.shape == "box":
             return 0.5 * np.asarray(self.dims)
         if self.shape == "cylinder":
@@ -60,6 +73,8 @@ class Part:
 
     def contains_P(self, p_PQ: np.ndarray, tol: float = 0.0) -> np.ndarray:
         """Boolean mask of points (N, 3) in P that lie inside the part (shrunk by ``tol``)."""
+        if self.shape == "mesh":
+            return self._mesh().contains(p_PQ / self.dims[0], tol / self.dims[0])
         if self.shape == "box":
             return np.all(np.abs(p_PQ) < 0.5 * np.asarray(self.dims) - tol, axis=1)
         if self.shape == "cylinder":
@@ -75,6 +90,9 @@ class Part:
     def sample_surface_normals_P(self, spacing_m: float) -> tuple[np.ndarray, np.ndarray]:
         """(points, outward unit normals), each (N, 3) in P, about ``spacing_m`` apart."""
         s = spacing_m
+        if self.shape == "mesh":
+            p, n = self._mesh().sample_surface(spacing_m / self.dims[0])
+            return p * self.dims[0], n
         if self.shape == "box":
             pts, nrm = [], []
             for axis in range(3):
@@ -128,6 +146,7 @@ class ObjectModel:
     spec: str
     parts: list[Part]
     mass_kg: float = 0.1
+    color: tuple = (0.8, 0.3, 0.2, 1.0)   # RGBA for display
 
     @property
     def name(self) -> str:
@@ -163,7 +182,7 @@ class ObjectModel:
             nrms.append(n_O)
         return np.concatenate(pts), np.concatenate(nrms)
 
-    def add_to_plant(self, plant, name: str = "object", color=(0.8, 0.3, 0.2, 1.0)):
+    def add_to_plant(self, plant, name: str = "object", color=None):
         """Adds the object as one rigid body with a collision and a visual geometry per part.
         Returns the body. Inertia: the parts' solid inertias at uniform density."""
         instance = plant.AddModelInstance(name)
@@ -172,7 +191,10 @@ class ObjectModel:
         inertia = None
         for part in self.parts:
             m = density * part.volume_m3()
-            if part.shape == "box":
+            if part.shape == "mesh":
+                # Bounding-box inertia: the scan never depends on it (kinematic fidelity).
+                unit = UnitInertia.SolidBox(*(2 * part.half_extents_P()))
+            elif part.shape == "box":
                 unit = UnitInertia.SolidBox(*part.dims)
             elif part.shape == "cylinder":
                 unit = UnitInertia.SolidCylinder(part.dims[0], part.dims[1], [0, 0, 1])
@@ -180,14 +202,17 @@ class ObjectModel:
                 unit = UnitInertia.SolidSphere(part.dims[0])
             M_PPo = SpatialInertia(m, np.zeros(3), unit)
             M_OOo = M_PPo.ReExpress(part.X_OP.rotation()).Shift(-part.X_OP.translation())
-            inertia = M_OOo if inertia is None else inertia + M_OOo
+            if inertia is None:
+                inertia = M_OOo
+            else:
+                inertia += M_OOo
         body = plant.AddRigidBody(name, instance, inertia)
         for k, part in enumerate(self.parts):
             shape = part.drake_shape()
             plant.RegisterCollisionGeometry(body, part.X_OP, shape, f"{name}_c{k}",
                                             _friction())
             plant.RegisterVisualGeometry(body, part.X_OP, shape, f"{name}_v{k}",
-                                         np.asarray(color))
+                                         np.asarray(color or self.color))
         return body
 
     def support_extent(self, direction_O: np.ndarray) -> float:
@@ -198,7 +223,9 @@ class ObjectModel:
             R = part.X_OP.rotation().matrix()
             d_P = R.T @ d
             c = part.X_OP.translation() @ d
-            if part.shape == "box":
+            if part.shape == "mesh":
+                ext = float(np.max(part._mesh().vertices @ d_P)) * part.dims[0]
+            elif part.shape == "box":
                 ext = float(np.abs(d_P) @ (0.5 * np.asarray(part.dims)))
             elif part.shape == "cylinder":
                 r, h = part.dims
