@@ -10,6 +10,7 @@ COMMAND_MODULES = (
     "kiip_drake.commands.scan",
     "kiip_drake.commands.demo",
     "kiip_drake.commands.objects",
+    "kiip_drake.commands.collect",
 )
 
 

@@ -20,9 +20,51 @@ class ConfigError(ValueError):
     """A configuration file or string that does not match its schema."""
 
 
+class _Tagged:
+    """A YAML node with a ``!Tag`` (a variant choice), kept so a key can be re-dumped as is."""
+
+    def __init__(self, tag, value):
+        self.tag, self.value = tag, value
+
+    def __repr__(self):
+        return f"{self.tag} {self.value!r}"
+
+
+class _Loader(yaml.SafeLoader):
+    pass
+
+
+class _Dumper(yaml.SafeDumper):
+    pass
+
+
+def _construct_tagged(loader, suffix, node):
+    if isinstance(node, yaml.MappingNode):
+        value = loader.construct_mapping(node, deep=True)
+    elif isinstance(node, yaml.SequenceNode):
+        value = loader.construct_sequence(node, deep=True)
+    else:
+        value = loader.construct_scalar(node)
+    return _Tagged("!" + suffix, value)
+
+
+def _represent_tagged(dumper, data):
+    if isinstance(data.value, dict):
+        return dumper.represent_mapping(data.tag, data.value)
+    if isinstance(data.value, list):
+        return dumper.represent_sequence(data.tag, data.value)
+    return dumper.represent_scalar(data.tag, str(data.value))
+
+
+_Loader.add_multi_constructor("!", _construct_tagged)
+_Dumper.add_representer(_Tagged, _represent_tagged)
+
+
 def _expected_type(schema, key) -> str:
     hints = typing.get_type_hints(schema)
     hint = hints.get(key)
+    if typing.get_origin(hint) is not None:  # list[X], Union[...]: show the whole type
+        return str(hint).replace("typing.", "").replace("kiip_drake.", "")
     return getattr(hint, "__name__", str(hint))
 
 
@@ -44,7 +86,7 @@ def load_typed(schema, *, path: str | Path | None = None, data: str | None = Non
         except OSError as e:
             raise ConfigError(f"{source}: cannot read the file: {e.strerror}") from e
     try:
-        raw = yaml.safe_load(data)
+        raw = yaml.load(data, Loader=_Loader)  # noqa: S506 -- a SafeLoader subclass
     except yaml.YAMLError as e:
         raise ConfigError(f"{source}: malformed YAML: {e}") from e
     if raw is None:
@@ -63,7 +105,8 @@ def load_typed(schema, *, path: str | Path | None = None, data: str | None = Non
     except Exception as e:  # noqa: BLE001 -- locate the key, then re-raise with context.
         for key, value in raw.items():
             try:
-                yaml_load_typed(schema=schema, data=yaml.safe_dump({key: value}), defaults=base)
+                yaml_load_typed(schema=schema, data=yaml.dump({key: value}, Dumper=_Dumper),
+                                defaults=base)
             except Exception as e_key:  # noqa: BLE001
                 raise ConfigError(
                     f"{source}: key '{key}' has value {value!r}, expected "

@@ -8,11 +8,17 @@ Arrays (see README "Scan files"):
   [wrist_roll, wrist pitch offset] per view, rad; stamps (P,) float64, s;
   complete () bool, False for a scan that ended in a fault; faults (F,) str;
   protocol_digest () str.
-Writes are atomic (temporary file + rename), so a crash never leaves a half-written scan.
+Writes are atomic (temporary file + rename), so a crash never leaves a half-written scan, and
+byte-for-byte reproducible (the same scan gives the same file and checksum), which
+``np.savez_compressed`` is not: it stamps each member with the current time. So the archive is
+written here with zipfile and ``np.lib.format.write_array`` and a fixed member timestamp; numpy
+reads it as any npz.
 """
 
+import io
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +53,7 @@ def save_scan(path, result) -> Path:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, **arrays)
+            write_npz(f, arrays)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -55,6 +61,26 @@ def save_scan(path, result) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def write_npz(f, arrays: dict) -> None:
+    """A compressed npz of ``arrays`` (no pickles) with reproducible bytes."""
+    with zipfile.ZipFile(f, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name, array in arrays.items():
+            buf = io.BytesIO()
+            np.lib.format.write_array(buf, np.asanyarray(array), allow_pickle=False)
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            zf.writestr(info, buf.getvalue())
+
+
+def file_sha256(path) -> str:
+    import hashlib
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
 
 
 def load_scan(path) -> dict:

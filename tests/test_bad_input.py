@@ -145,7 +145,7 @@ def test_a_crash_while_writing_keeps_the_old_scan(tmp_path, monkeypatch):
     def boom(*args, **kwargs):
         raise KeyboardInterrupt("killed mid-write")
 
-    monkeypatch.setattr(np, "savez_compressed", boom)
+    monkeypatch.setattr("kiip_drake.scanfile.write_npz", boom)
     with pytest.raises(KeyboardInterrupt):
         save_scan(path, _result(label="new"))
     monkeypatch.undo()

@@ -19,7 +19,7 @@ look-ups go through a NaN-padded copy of the image), with the temporaries kept
 in a reusable workspace: a 640x480 frame with 30 % finite pixels costs ~4 ms.
 """
 
-from __future__ import annotations
+# No `from __future__ import annotations`: Drake's yaml_load_typed needs real field types.
 
 import dataclasses
 import math

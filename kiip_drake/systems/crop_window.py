@@ -23,9 +23,9 @@ class CropWindow(LeafSystem):
         - roi_px
 
     Only pixels inside this window can produce points inside the crop, so DepthMedianFilter
-    takes the median there alone: for a 10 cm cube at 0.6 m that is ~2% of a 640x480 frame,
-    which is what makes a pose's processing fit in a few milliseconds (a full-frame median of
-    10 frames costs ~25 ms in numpy). If any corner is behind the camera (or closer than 1 cm),
+    takes the median there alone: for the 10 cm cube at ~0.6 m that is 5-7% of a 640x480
+    frame, which is what makes a pose's processing fit in a few milliseconds (a full-frame
+    median of 10 frames costs ~33 ms in numpy; see benchmarks/results/pipeline.txt). If any corner is behind the camera (or closer than 1 cm),
     the whole image is returned. The margin absorbs the joint motion allowed during capture.
     """
 

@@ -1,0 +1,206 @@
+"""Scan datasets: ``collect`` runs a scenario's scans (in parallel, locally or on Ray) into a
+folder of scan files plus a manifest.
+
+- Deterministic: each scan's grasp and noise seeds are a pure function of the scenario seed,
+  the object and the grasp index (``scenario.scan_seeds``), and scan files are written with
+  reproducible bytes, so the same scenario gives the same files and checksums whichever backend
+  or worker count runs it.
+- Resumable: a scan file is written atomically; on a re-run every item whose file exists,
+  reads back whole, is complete and has the scenario's protocol digest is kept, and only the
+  rest are scanned. The manifest is written (atomically) at the end from the files themselves.
+"""
+
+import dataclasses as dc
+import functools
+import json
+import os
+import re
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from kiip_drake.scanfile import ScanFileError, file_sha256, load_scan, save_scan
+
+MANIFEST = "manifest.json"
+
+
+@dc.dataclass(frozen=True)
+class ScanItem:
+    """One scan of a scenario: ``name`` (object), ``label``, ``grasp_index``, seeds, file."""
+
+    name: str
+    label: str
+    grasp_index: int
+    grasp_seed: int
+    noise_seed: int
+    relpath: str
+
+
+def _safe(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_")
+
+
+def plan(scenario) -> list[ScanItem]:
+    """Every scan of the scenario, in a fixed order."""
+    from kiip_drake.scenario import scan_seeds
+    items = []
+    for entry in scenario.objects:
+        label = scenario.label_of(entry)
+        for k in range(scenario.grasps_of(entry)):
+            grasp_seed, noise_seed = scan_seeds(scenario.seed, entry.name, k)
+            items.append(ScanItem(entry.name, label, k, grasp_seed, noise_seed,
+                                  f"{_safe(label)}/{_safe(Path(entry.name).name)}__g{k:03d}.npz"))
+    return items
+
+
+@functools.lru_cache(maxsize=4)
+def _scenario_from_yaml(text: str):
+    from pydrake.common.yaml import yaml_load_typed
+    from kiip_drake.scenario import Scenario
+    return yaml_load_typed(schema=Scenario, data=text)
+
+
+def scan_item(item: ScanItem, scenario_yaml: str, out_dir: str) -> str:
+    """Runs one scan and writes its file; returns the file's relative path. Runs in workers,
+    which get the scenario as YAML text (Drake's config structs do not pickle)."""
+    from kiip_drake.objects.catalogue import get_object
+    from kiip_drake.scan import build_sim_scan, run_scan
+
+    scenario = _scenario_from_yaml(scenario_yaml)
+    station = dc.replace(scenario.station, noise=dc.replace(scenario.station.noise,
+                                                            seed=item.noise_seed))
+    scan = build_sim_scan(object_model=get_object(item.name), grasp_seed=item.grasp_seed,
+                          protocol=scenario.protocol, station_config=station)
+    result = run_scan(scan)
+    result.label = item.label
+    save_scan(Path(out_dir) / item.relpath, result)
+    return item.relpath
+
+
+def _is_done(path: Path, digest: str) -> bool:
+    if not path.exists():
+        return False
+    try:
+        d = load_scan(path)
+    except ScanFileError:
+        return False
+    return d["complete"] and d.get("protocol_digest") == digest
+
+
+class Progress:
+    """A one-line progress bar with rate and ETA on stderr."""
+
+    def __init__(self, total: int, done: int = 0, stream=None, label="scans"):
+        self.total, self.done, self.label = total, done, label
+        self.start_done, self.t0 = done, time.perf_counter()
+        self.stream = stream
+        self.show()
+
+    def step(self, n=1):
+        self.done += n
+        self.show()
+
+    def show(self):
+        out = self.stream or sys.stderr
+        elapsed = time.perf_counter() - self.t0
+        rate = (self.done - self.start_done) / elapsed if elapsed > 0 else 0.0
+        left = self.total - self.done
+        eta = f"{int(left / rate) // 60}:{int(left / rate) % 60:02d}" if rate > 0 else "--:--"
+        width = 30
+        filled = int(width * self.done / max(1, self.total))
+        print(f"\r[{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} "
+              f"{self.label}  {rate:.2f}/s  ETA {eta}", end="\n" if left == 0 else "",
+              file=out, flush=True)
+
+
+def _run_local(todo, scenario, out_dir, workers, on_done):
+    if workers <= 1:
+        for item in todo:
+            on_done(scan_item(item, scenario, out_dir))
+        return
+    import concurrent.futures as cf
+    import multiprocessing as mp
+    # spawn, not fork: each worker gets fresh Drake/VTK state.
+    with cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+        futures = [pool.submit(scan_item, item, scenario, out_dir) for item in todo]
+        for f in cf.as_completed(futures):
+            on_done(f.result())
+
+
+def _run_ray(todo, scenario, out_dir, workers, on_done, address):
+    import ray
+    started = False
+    if not ray.is_initialized():
+        kwargs = dict(address=address) if address else dict(num_cpus=workers,
+                                                            include_dashboard=False)
+        ray.init(log_to_driver=False, **kwargs)
+        started = True
+    try:
+        remote = ray.remote(num_cpus=1)(scan_item)
+        pending = [remote.remote(item, scenario, out_dir) for item in todo]
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            on_done(ray.get(ready[0]))
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def collect(scenario, out_dir, *, workers: int = 1, backend: str = "local",
+            ray_address: str | None = None, progress: bool = True) -> dict:
+    """Runs every scan of ``scenario`` not already in ``out_dir``; writes the manifest.
+    Returns the manifest dict."""
+    if backend not in ("local", "ray"):
+        raise ValueError(f"backend {backend!r}: expected 'local' or 'ray'")
+    if workers < 1:
+        raise ValueError(f"workers = {workers}: expected >= 1")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in out.rglob(".*.tmp"):   # temporaries of a killed run
+        stale.unlink()
+    items = plan(scenario)
+    digest = scenario.protocol.digest()
+    todo = [it for it in items if not _is_done(out / it.relpath, digest)]
+    bar = Progress(len(items), len(items) - len(todo), stream=None if progress else open(
+        os.devnull, "w"))
+    on_done = lambda _relpath: bar.step()  # noqa: E731
+    if todo:
+        from pydrake.common.yaml import yaml_dump_typed
+        text = yaml_dump_typed(scenario)
+        if backend == "local":
+            _run_local(todo, text, str(out), workers, on_done)
+        else:
+            _run_ray(todo, text, str(out), workers, on_done, ray_address)
+    return write_manifest(scenario, out, items)
+
+
+def write_manifest(scenario, out: Path, items) -> dict:
+    rows = []
+    for it in items:
+        path = out / it.relpath
+        d = load_scan(path)
+        rows.append(dict(file=it.relpath, object=it.name, label=it.label,
+                         grasp_index=it.grasp_index, grasp_seed=it.grasp_seed,
+                         noise_seed=it.noise_seed, protocol_digest=d["protocol_digest"],
+                         complete=d["complete"], sha256=file_sha256(path)))
+    manifest = dict(description=scenario.description, seed=scenario.seed,
+                    protocol_digest=scenario.protocol.digest(), scans=rows)
+    fd, tmp = tempfile.mkstemp(prefix=".manifest.", suffix=".tmp", dir=out)
+    with os.fdopen(fd, "w") as f:
+        json.dump(manifest, f, indent=1)
+    os.replace(tmp, out / MANIFEST)
+    return manifest
+
+
+def load_dataset(path) -> list[dict]:
+    """The scans of a collected dataset folder (via its manifest), each a load_scan dict with
+    the manifest row under ``"manifest"``."""
+    path = Path(path)
+    manifest = json.loads((path / MANIFEST).read_text())
+    scans = []
+    for row in manifest["scans"]:
+        d = load_scan(path / row["file"])
+        d["manifest"] = row
+        scans.append(d)
+    return scans

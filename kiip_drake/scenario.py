@@ -1,0 +1,102 @@
+# No `from __future__ import annotations`: Drake's yaml_load_typed needs real types.
+"""Typed scenario files: an experiment's objects, grasps, seeds, protocol and station.
+
+```yaml
+description: five LEGO structures, 16 grasps each
+seed: 0                     # every grasp and noise seed derives from this
+grasps_per_object: 16       # default for objects that do not say
+objects:
+  - name: lego/tower        # catalogue name, primitive spec, or YAML object file
+  - name: lego/ell
+    grasps: 4
+    label: ell              # default: the catalogue category (lego/ell@rebuilt -> lego/ell)
+protocol: {frames_per_pose: 10}   # KiipProtocol fields; merge into the paper's defaults
+station:                    # the station backend (sim only for now)
+  fidelity: kinematic
+  noise: {seed: 0}          # (the per-scan noise seed is derived, see scan_seeds)
+```
+"""
+
+import dataclasses as dc
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+from kiip_drake.config import ConfigError, load_typed
+from kiip_drake.objects.catalogue import category_of, get_object
+from kiip_drake.objects.spec import ObjectSpecError
+from kiip_drake.protocol import KiipProtocol
+from kiip_drake.station.sim import SimStationConfig
+
+
+@dc.dataclass
+class Sim(SimStationConfig):
+    """``!Sim``: the simulated station (SimStationConfig)."""
+
+
+@dc.dataclass
+class ScenarioObject:
+    name: str = ""
+    label: str = ""
+    grasps: int = 0   # 0: the scenario's grasps_per_object
+
+
+@dc.dataclass
+class Scenario:
+    description: str = ""
+    seed: int = 0
+    grasps_per_object: int = 8
+    objects: list[ScenarioObject] = dc.field(default_factory=list)
+    protocol: KiipProtocol = dc.field(default_factory=KiipProtocol)
+    # The station backend. (Becomes a tagged variant !Sim | !Lcm | !Ros when the hardware
+    # backends land; Drake collapses a one-type Union, so it is plain Sim until then.)
+    station: Sim = dc.field(default_factory=Sim)
+
+    def validate(self):
+        if not self.objects:
+            raise ValueError("scenario field 'objects' is empty: list at least one object")
+        if self.grasps_per_object < 1:
+            raise ValueError(f"scenario field 'grasps_per_object' = {self.grasps_per_object}: "
+                             "expected an integer >= 1")
+        for i, entry in enumerate(self.objects):
+            if not entry.name:
+                raise ValueError(f"scenario objects[{i}] has no 'name'")
+            if entry.grasps < 0:
+                raise ValueError(f"scenario objects[{i}] ({entry.name}): grasps = "
+                                 f"{entry.grasps}, expected >= 0")
+            try:
+                get_object(entry.name)
+            except ObjectSpecError as e:
+                raise ValueError(f"scenario objects[{i}]: {e}") from None
+        self.protocol.validate()
+        self.station.validate()
+
+    def label_of(self, entry: ScenarioObject) -> str:
+        return entry.label or category_of(entry.name)
+
+    def grasps_of(self, entry: ScenarioObject) -> int:
+        return entry.grasps or self.grasps_per_object
+
+
+def load_scenario(path) -> Scenario:
+    """Loads and validates a scenario file; errors name the file and the bad key or value.
+    Relative YAML object paths are resolved against the scenario's folder."""
+    scenario = load_typed(Scenario, path=path)
+    base = Path(path).parent
+    for entry in scenario.objects:
+        if entry.name.endswith((".yaml", ".yml")) and not Path(entry.name).is_absolute():
+            entry.name = str(base / entry.name)
+    try:
+        scenario.validate()
+    except ValueError as e:
+        raise ConfigError(f"{path}: {e}") from None
+    return scenario
+
+
+def scan_seeds(scenario_seed: int, object_name: str, grasp_index: int) -> tuple[int, int]:
+    """(grasp_seed, noise_seed) of one scan: a pure function of the scenario seed, the object
+    and the grasp index, so any worker computes the same scan in any order."""
+    key = [scenario_seed, zlib.crc32(object_name.encode()), grasp_index]
+    grasp_seed, noise_seed = np.random.SeedSequence(key).generate_state(2)
+    return int(grasp_seed), int(noise_seed)
