@@ -74,7 +74,10 @@ def load_object_yaml(path) -> ObjectModel:
                                   f"or 'lego'")
         from kiip_drake.objects.mesh import load_mesh
         mesh_file = (path.parent / str(raw["mesh"])).resolve()
-        data = load_mesh(str(mesh_file))
+        try:
+            data = load_mesh(str(mesh_file))
+        except ObjectSpecError as e:
+            raise ObjectSpecError(f"object file {path}: {e}") from None
         scale = _floats(f"object file {path}", "mesh_scale", raw.get("mesh_scale", 1.0), 1)[0]
         parts.append(Part("mesh", (scale,), RigidTransform(), data.path))
     for i, entry in enumerate(raw.get("parts") or []):
@@ -120,7 +123,10 @@ def load_object_yaml(path) -> ObjectModel:
     if bricks:
         tol = _floats(f"object file {path}", "lego_tolerance_m",
                       raw.get("lego_tolerance_m", 0.0), 1)[0]
-        parts += build_structure(name, bricks, tolerance_m=tol).parts
+        try:
+            parts += build_structure(name, bricks, tolerance_m=tol).parts
+        except ObjectSpecError as e:
+            raise ObjectSpecError(f"object file {path}: lego: {e}") from None
     if not parts:
         raise ObjectSpecError(f"object file {path}: no 'parts', 'lego' or 'mesh' given")
     mass = _floats(f"object file {path}", "mass_kg", raw.get("mass_kg", 0.1), 1)[0]
