@@ -45,6 +45,13 @@ class _FilterState:
     rejected_stale: int = 0
     rejected_duplicate: int = 0
 
+    def __deepcopy__(self, memo):
+        # Drake copies abstract state on every event. The arrays here are never modified in
+        # place (updates build new lists and arrays), so copying the containers is enough and
+        # saves copying a 1.2 MB median image ~1000 times a scan.
+        return dc.replace(self, frames=list(self.frames), qs=list(self.qs),
+                          stamps=list(self.stamps))
+
 
 class DepthMedianFilter(LeafSystem):
     """Collects ``frames_per_pose`` depth frames while ``capture_enabled`` is 1 and publishes

@@ -34,6 +34,11 @@ class _GridState:
     last_trigger: int = 0
     views: list = dc.field(default_factory=list)
 
+    def __deepcopy__(self, memo):
+        # ``counts`` is never modified in place (updates add into a copy), so Drake's copy of
+        # the state on every event need not copy it.
+        return _GridState(self.counts, self.last_trigger, list(self.views))
+
 
 class VoxelAccumulator(LeafSystem):
     """Adds each completed view's gripper-frame points to a count grid; ``occupancy`` is 1 where
