@@ -24,6 +24,7 @@ from kiip_drake.protocol import KiipProtocol
 from kiip_drake.robot import BODY_JOINTS, HsrKinematics
 from kiip_drake.scan_pose import scan_start_q
 from kiip_drake.station.sim import MakeSimStation, SimStationConfig
+from kiip_drake.station.stamp_matching import STATION_FAULT, STATION_STATS
 from kiip_drake.systems.crop_window import CropWindow
 from kiip_drake.systems.depth_median_filter import DepthMedianFilter
 from kiip_drake.systems.gripper_frame_cropper import GripperFrameCropper
@@ -119,6 +120,8 @@ class ScanResult:
     frames_rejected: np.ndarray   # [motion, stale, duplicate]
     empty_views: int
     protocol_digest: str
+    # A hardware station's receiver counters (stamp_matching.MatchingStats); None in simulation.
+    station_stats: dict | None = None
 
 
 @dc.dataclass
@@ -137,11 +140,14 @@ class SimScan:
 
 
 def build_sim_scan(*, object_model, grasp_seed=0, protocol=None, station_config=None,
-                   grasp=None, classifier=None, kinematics_factory=HsrKinematics) -> SimScan:
+                   grasp=None, classifier=None, kinematics_factory=HsrKinematics,
+                   add_systems=None) -> SimScan:
     """Builds the simulated station holding ``object_model`` at a grasp sampled with
     ``grasp_seed`` (or the given ``grasp``) and the KIIP systems in one Diagram.
     ``kinematics_factory`` makes the perception systems' kinematics (tests swap in a
-    miscalibrated one to show that misregistration is caught)."""
+    miscalibrated one to show that misregistration is caught). ``add_systems``, when given, is
+    called as ``add_systems(builder, systems, protocol=, camera_info=)`` before Build to add
+    more systems (e.g. ``visualization.KiipMeshcat.add_to_builder``)."""
     protocol = protocol or KiipProtocol()
     protocol.validate()
     station_config = station_config or SimStationConfig()
@@ -159,16 +165,52 @@ def build_sim_scan(*, object_model, grasp_seed=0, protocol=None, station_config=
                              camera_info=station.camera_info, protocol=protocol,
                              body_targets=targets, hand_command_rad=grasp.hand_motor_rad,
                              classifier=classifier, kinematics_factory=kinematics_factory)
+    if add_systems is not None:
+        add_systems(builder, systems, protocol=protocol, camera_info=station.camera_info)
     systems.diagram = builder.Build()
     systems.diagram.set_name("kiip_scan")
     return SimScan(systems, station, grasp, object_model, protocol, q0, targets, gripper_boxes)
 
 
-def run_scan(scan: SimScan, *, max_sim_time_s: float | None = None, progress=None) -> ScanResult:
+def build_station_scan(*, station, protocol=None, hand_motor_rad=0.0, object_model=None,
+                       grasp=None, classifier=None, kinematics_factory=HsrKinematics,
+                       builder=None) -> SimScan:
+    """The KIIP systems wired to a hardware ``station`` (an LCM or ROS HardwareStation, whose
+    ``diagram`` exports ``station.STATION_PORTS``) in one Diagram. ``hand_motor_rad`` is the
+    hand command (published only when the station's config says command_gripper) and sizes the
+    gripper boxes; ``object_model`` (optional) names what is held; ``builder`` may already hold
+    other systems (e.g. an in-process simulated robot)."""
+    protocol = protocol or KiipProtocol()
+    protocol.validate()
+    kin = HsrKinematics()
+    q0, targets = scan_start_q(protocol, kin, hand_motor_rad)
+    kin.set_measured(q0)
+    builder = builder or DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    systems = AddKiipSystems(builder=builder, station=station.diagram,
+                             camera_info=station.camera_info, protocol=protocol,
+                             body_targets=targets, hand_command_rad=hand_motor_rad,
+                             classifier=classifier, kinematics_factory=kinematics_factory)
+    systems.diagram = builder.Build()
+    systems.diagram.set_name("kiip_scan")
+    return SimScan(systems, station, grasp, object_model, protocol, q0, targets,
+                   kin.gripper_boxes_G())
+
+
+def _station_fault(station, root_context) -> str:
+    """A hardware station's ``station.fault`` ("" for the simulated station, which has none)."""
+    if not station.HasOutputPort(STATION_FAULT):
+        return ""
+    return station.GetOutputPort(STATION_FAULT).Eval(station.GetMyContextFromRoot(root_context))
+
+
+def run_scan(scan: SimScan, *, max_sim_time_s: float | None = None, progress=None,
+             realtime_rate: float = 0.0) -> ScanResult:
     """Simulates ``scan`` until every pose's view is in the grid or a fault is reported.
 
     ``max_sim_time_s`` defaults to (poses + 1) * pose_timeout_s. ``progress(views, poses)`` is
-    called as views complete. Never raises for a faulted scan: the result says
+    called as views complete. ``realtime_rate`` > 0 paces the simulation (1.0 = robot time,
+    for watching it in Meshcat); 0 runs as fast as possible. Never raises for a faulted scan: the result says
     ``complete=False`` and lists the faults.
     """
     s = scan.systems
@@ -186,16 +228,30 @@ def run_scan(scan: SimScan, *, max_sim_time_s: float | None = None, progress=Non
         if progress is not None and views != seen[0]:
             seen[0] = views
             progress(views, n)
-        if views >= n or s.sequencer.phase_name(seq_ctx) == "fault":
+        if (views >= n or s.sequencer.phase_name(seq_ctx) == "fault"
+                or _station_fault(s.station, root_context)):
             return EventStatus.ReachedTermination(s.accumulator, "scan finished")
         return EventStatus.DidNothing()
 
     simulator.set_monitor(monitor)
+    simulator.set_target_realtime_rate(realtime_rate)
     limit = max_sim_time_s if max_sim_time_s is not None else (n + 1) * protocol.pose_timeout_s
     wall0 = time.perf_counter()
     simulator.AdvanceTo(limit)
     wall = time.perf_counter() - wall0
     return collect_result(scan, context, wall)
+
+
+def score_scan(scan: SimScan, result: ScanResult) -> tuple[float, float, float]:
+    """(precision, recall, strict_recall) of a simulated scan against its true object surface
+    (``metrics.precision_recall``), leaving out the surface under the gripper, which the
+    cropper removes by design."""
+    from kiip_drake.metrics import precision_recall, truth_surface_voxels
+    truth = truth_surface_voxels(
+        scan.object_model, result.X_GO, grid_origin_G=result.grid_origin_G,
+        voxel_size_m=result.voxel_size_m, grid_size=scan.protocol.grid_size,
+        exclude_boxes_G=scan.gripper_boxes_G, exclude_margin_m=scan.protocol.gripper_margin_m)
+    return precision_recall(result.occupancy, truth)
 
 
 def collect_result(scan: SimScan, context, wall_time_s: float) -> ScanResult:
@@ -206,7 +262,7 @@ def collect_result(scan: SimScan, context, wall_time_s: float) -> ScanResult:
     med_ctx = s.median_filter.GetMyContextFromRoot(context)
     log = s.accumulator.view_log_output.Eval(acc_ctx)
     faults = []
-    fault = s.sequencer.fault_output.Eval(seq_ctx)
+    fault = _station_fault(s.station, context) or s.sequencer.fault_output.Eval(seq_ctx)
     if fault:
         faults.append(fault)
     n = protocol.num_poses
@@ -220,14 +276,19 @@ def collect_result(scan: SimScan, context, wall_time_s: float) -> ScanResult:
     q = np.array([v.q for v in log]).reshape(-1, 8)
     wrist = np.stack([q[:, WRIST_ROLL], q[:, WRIST_FLEX] - protocol.scan_wrist_flex_rad], 1)
     station_ctx = s.station.GetMyContextFromRoot(context)
-    X_GO = s.station.GetOutputPort(ports.CHEAT_X_GO).Eval(station_ctx).GetAsMatrix4()
-    label = s.station.GetOutputPort(ports.CHEAT_LABEL).Eval(station_ctx)
+    spec = scan.object_model.spec if scan.object_model is not None else ""
+    X_GO, label = None, spec   # hardware stations have no cheat ports: the truth is unknown
+    if s.station.HasOutputPort(ports.CHEAT_X_GO):
+        X_GO = s.station.GetOutputPort(ports.CHEAT_X_GO).Eval(station_ctx).GetAsMatrix4()
+        label = s.station.GetOutputPort(ports.CHEAT_LABEL).Eval(station_ctx)
     counts = s.accumulator.counts_output.Eval(acc_ctx)
     return ScanResult(
         occupancy=s.accumulator.occupancy(counts), counts=counts,
         voxel_size_m=protocol.voxel_size_m, grid_origin_G=protocol.grid_origin_G, X_GO=X_GO,
-        object=scan.object_model.spec, label=label, wrist_poses=wrist,
+        object=spec, label=label, wrist_poses=wrist,
         stamps=np.array([v.stamp_s for v in log]), complete=len(log) == n and not faults,
         faults=faults, sim_time_s=context.get_time(), wall_time_s=wall_time_s,
         frames_rejected=np.array(s.median_filter.frames_rejected_output.Eval(med_ctx)),
-        empty_views=len(empty), protocol_digest=protocol.digest())
+        empty_views=len(empty), protocol_digest=protocol.digest(),
+        station_stats=(s.station.GetOutputPort(STATION_STATS).Eval(station_ctx).as_dict()
+                       if s.station.HasOutputPort(STATION_STATS) else None))

@@ -4,11 +4,10 @@ LEGO structures differ from the originals by less than the grasp-to-grasp variat
 import numpy as np
 import pytest
 
-from kiip_drake.metrics import precision_recall, truth_surface_voxels
 from kiip_drake.objects.catalogue import (LEGO_STRUCTURES, bounding_box_m, catalogue_names,
                                           category_of, get_object)
 from kiip_drake.objects.lego import BRICK_HEIGHT_M, STUD_PITCH_M, Brick, structure_cells
-from kiip_drake.scan import build_sim_scan, run_scan
+from kiip_drake.scan import build_sim_scan, run_scan, score_scan
 
 _CACHE = {}
 
@@ -56,11 +55,7 @@ def test_rebuilt_structures_keep_the_structure_and_change_the_pieces(name):
 def test_each_catalogue_object_scans_into_its_own_geometry(name):
     s, r = scan(name, 0)
     assert r.complete, r.faults
-    truth = truth_surface_voxels(s.object_model, r.X_GO, grid_origin_G=r.grid_origin_G,
-                                 voxel_size_m=r.voxel_size_m, grid_size=30,
-                                 exclude_boxes_G=s.gripper_boxes_G,
-                                 exclude_margin_m=s.protocol.gripper_margin_m)
-    precision, recall, strict = precision_recall(r.occupancy, truth)
+    precision, recall, strict = score_scan(s, r)
     assert precision >= 0.9 and recall >= 0.6 and strict >= 0.5, (precision, recall, strict)
 
 

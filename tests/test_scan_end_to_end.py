@@ -8,7 +8,7 @@ from kiip_drake.metrics import precision_recall, truth_surface_voxels
 from kiip_drake.objects import parse_object_spec
 from kiip_drake.protocol import KiipProtocol
 from kiip_drake.robot import HsrKinematics
-from kiip_drake.scan import build_sim_scan, run_scan
+from kiip_drake.scan import build_sim_scan, run_scan, score_scan
 from kiip_drake.scanfile import load_scan
 
 # The acceptance figures: >= 90% of occupied voxels within one voxel of the true
@@ -17,14 +17,9 @@ MIN_PRECISION, MIN_RECALL = 0.90, 0.60
 
 
 def scan_and_score(spec, grasp_seed, **kwargs):
-    obj = parse_object_spec(spec)
-    scan = build_sim_scan(object_model=obj, grasp_seed=grasp_seed, **kwargs)
+    scan = build_sim_scan(object_model=parse_object_spec(spec), grasp_seed=grasp_seed, **kwargs)
     result = run_scan(scan)
-    truth = truth_surface_voxels(
-        obj, result.X_GO, grid_origin_G=result.grid_origin_G,
-        voxel_size_m=result.voxel_size_m, grid_size=scan.protocol.grid_size,
-        exclude_boxes_G=scan.gripper_boxes_G, exclude_margin_m=scan.protocol.gripper_margin_m)
-    return scan, result, precision_recall(result.occupancy, truth)
+    return scan, result, score_scan(scan, result)
 
 
 @pytest.mark.parametrize("spec, seed", [
