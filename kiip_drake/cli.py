@@ -12,6 +12,11 @@ COMMAND_MODULES = (
     "kiip_drake.commands.plot",
     "kiip_drake.commands.objects",
     "kiip_drake.commands.collect",
+    "kiip_drake.commands.pretrain",
+    "kiip_drake.commands.train",
+    "kiip_drake.commands.evaluate",
+    "kiip_drake.commands.learn",
+    "kiip_drake.commands.classify",
 )
 
 

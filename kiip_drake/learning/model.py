@@ -1,0 +1,86 @@
+"""A trained classifier: network, class names, open-set detector and metrics in one object."""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numpy as np
+import torch
+
+from kiip_drake.learning.networks import grids_to_tensor
+from kiip_drake.learning.openset import OpenSetDetector
+
+UNKNOWN = "unknown"
+
+
+@dc.dataclass
+class Prediction:
+    """Per-scan results of ``TrainedModel.predict``: ``labels`` (N,) str (the best known class;
+    see ``unknown``), ``probabilities`` (N, K), ``unknown`` (N,) bool and ``openset_ratio``
+    (N,) distance / threshold (NaN without a detector)."""
+
+    labels: list
+    probabilities: np.ndarray
+    unknown: np.ndarray
+    openset_ratio: np.ndarray
+
+    def answers(self) -> list[str]:
+        """The label, or "unknown" where the open-set test rejects the scan."""
+        return [UNKNOWN if u else lab for lab, u in zip(self.labels, self.unknown)]
+
+
+@dc.dataclass
+class TrainedModel:
+    """``kind``: "fg", "fg-ol", "ol-e2e" (or "fg-base" for a pretrained FG); ``module`` maps
+    (B, 1, n, n, n) occupancy to logits (B, K) and has ``features``; ``metrics``: plain
+    numbers and strings (train_seconds, train_accuracy, ...)."""
+
+    kind: str
+    module: torch.nn.Module
+    class_names: list
+    openset: OpenSetDetector | None = None
+    metrics: dict = dc.field(default_factory=dict)
+
+    def __post_init__(self):
+        self.class_names = [str(n) for n in self.class_names]
+        if UNKNOWN in self.class_names:
+            raise ValueError(f"'{UNKNOWN}' is reserved for the open-set answer; rename that "
+                             "category")
+
+    @property
+    def grid_size(self) -> int:
+        return int(self.module.arch.get("grid_size", self.module.arch.get("fg", {})
+                                        .get("grid_size", 30)))
+
+    def features(self, grids, batch_size: int = 64) -> np.ndarray:
+        """Penultimate features (N, D) of ``grids`` (N, n, n, n)."""
+        return self._run(grids, batch_size)[1]
+
+    def predict(self, grids, batch_size: int = 64) -> Prediction:
+        """Labels, probabilities and open-set flags for ``grids`` (N, n, n, n) or one grid."""
+        grids = np.asarray(grids)
+        if grids.ndim == 3:
+            grids = grids[None]
+        logits, feats = self._run(grids, batch_size)
+        p = torch.softmax(torch.from_numpy(logits).double(), dim=1).numpy()
+        labels = [self.class_names[i] for i in np.argmax(p, axis=1)]
+        if self.openset is None:
+            unknown, ratio = np.zeros(len(p), bool), np.full(len(p), np.nan)
+        else:
+            unknown, _, ratio = self.openset.assess(grids, feats)
+        return Prediction(labels, p, unknown, ratio)
+
+    def _run(self, grids, batch_size):
+        x = grids_to_tensor(grids)
+        if tuple(x.shape[2:]) != (self.grid_size,) * 3:
+            raise ValueError(f"occupancy grids are {tuple(x.shape[2:])}, the model expects "
+                             f"{(self.grid_size,) * 3}")
+        self.module.eval()
+        logits, feats = [], []
+        with torch.no_grad():
+            for i in range(0, len(x), batch_size):
+                xb = x[i:i + batch_size]
+                f = self.module.features(xb)
+                feats.append(f.numpy())
+                logits.append(self.module.head(f).numpy())
+        return np.concatenate(logits).astype(np.float64), np.concatenate(feats)
