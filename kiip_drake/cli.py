@@ -17,6 +17,7 @@ COMMAND_MODULES = (
     "kiip_drake.commands.evaluate",
     "kiip_drake.commands.learn",
     "kiip_drake.commands.classify",
+    "kiip_drake.commands.reproduce",
 )
 
 

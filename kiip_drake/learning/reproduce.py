@@ -36,6 +36,8 @@ class ReproduceRow:
     unknown_rate: float
     num_train: int
     num_test: int
+    # confusion[t][p]: test scans of class t predicted as class p (closed set, class order).
+    confusion: list = dc.field(default_factory=list)
 
 
 @dc.dataclass
@@ -107,9 +109,11 @@ def reproduce(train_scans: list[dict], test_scans: list[dict], grips_list, *,
                 pred, _ = counter.most_common(1)[0]
                 per_object[truth] = (pred, counter[truth] / sum(counter.values()))
             secs = float(model.metrics["train_seconds"])
+            confusion = [[int(sum(1 for p, t in zip(ev.labels, ev.truths) if t == tn and p == pn))
+                          for pn in names] for tn in names]
             rows.append(ReproduceRow(net, int(g), None if net == "fg" else secs,
                                      secs if net == "fg" else None, per_object, ev.accuracy,
-                                     ev.unknown_rate, len(subset), len(test_scans)))
+                                     ev.unknown_rate, len(subset), len(test_scans), confusion))
             log(f"{_NAMES[net]:>6} {g:>2} grips: accuracy {ev.accuracy:.1%} "
                 f"({len(subset)} training scans, {secs:.2f} s)")
     result = ReproduceResult(names, rows, title)

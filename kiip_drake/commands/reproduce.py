@@ -1,0 +1,122 @@
+"""``kiip reproduce household|lego``: the paper's experiments (Tables 1 and 2) in simulation.
+
+household: train on 8 grasps per object (scenarios/household_learn.yaml), test on 20 other
+grasps per object (scenarios/household_test.yaml). lego: train on 1, 2, 4, 8, 16 grasps per
+structure (scenarios/lego_learn.yaml), test on the rebuilt structures at 20 random grasps each
+(scenarios/lego_test.yaml). Scans are collected once into --data (resumable) and reused.
+"""
+
+import dataclasses as dc
+import json
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent.parent
+EXPERIMENTS = {
+    "household": dict(train="household_learn.yaml", test="household_test.yaml", grips=[8],
+                      title="Household objects (paper Table 1)"),
+    "lego": dict(train="lego_learn.yaml", test="lego_test.yaml", grips=[1, 2, 4, 8, 16],
+                 title="LEGO structures, tested on rebuilt structures (paper Table 2)"),
+}
+# The paper's overall accuracies (Tables 1 and 2), network -> {grips: accuracy}.
+PAPER = {
+    "household": {"fg": {8: 0.80}, "fg-ol": {8: 0.80}, "ol-e2e": {8: 0.80}},
+    "lego": {"fg": {1: .40, 2: .40, 4: .20, 8: .20, 16: .00},
+             "fg-ol": {1: .60, 2: .40, 4: .60, 8: .40, 16: .60},
+             "ol-e2e": {1: .60, 2: .60, 4: .40, 8: .60, 16: .60}},
+}
+PAPER_SECONDS = {"lego": {"fg-ol": {1: 22.5, 2: 21.5, 4: 20.5, 8: 43.5, 16: 62.5},
+                          "ol-e2e": {1: 14, 2: 15, 4: 14, 8: 16.5, 16: 29.5}}}
+
+
+def register(subparsers):
+    p = subparsers.add_parser("reproduce", help="the paper's experiments in simulation")
+    p.add_argument("experiment", choices=sorted(EXPERIMENTS))
+    p.add_argument("--seed", type=int, default=0,
+                   help="scenario seed offset: training and test scans and training")
+    p.add_argument("--data", type=Path, default=Path("data"),
+                   help="where the scan datasets are collected (default ./data)")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--networks", default="fg,fg-ol,ol-e2e",
+                   help="comma-separated subset of fg, fg-ol, ol-e2e")
+    p.add_argument("--fg", type=Path, help="pretrained FG checkpoint (default: $KIIP_FG or "
+                   "~/.kiip/fg.pt, pretrained on the procedural corpus if missing)")
+    p.add_argument("--json", type=Path, help="write the results as JSON")
+    p.add_argument("--plots", type=Path, help="folder for table.md, accuracy_vs_grips.png, "
+                   "confusion.png")
+    p.set_defaults(func=run)
+
+
+def _dataset(name, seed, data, workers, log):
+    from kiip_drake.dataset import collect, load_dataset
+    from kiip_drake.scenario import load_scenario
+    scenario = load_scenario(ROOT / "scenarios" / name)
+    scenario = dc.replace(scenario, seed=scenario.seed + seed)
+    out = data / f"{Path(name).stem}_seed{scenario.seed}"
+    log(f"collecting {name} (seed {scenario.seed}) into {out}")
+    collect(scenario, out, workers=workers)
+    scans = load_dataset(out)
+    for d in scans:
+        d["grasp_index"] = d["manifest"]["grasp_index"]
+    return [d for d in scans if d["complete"]]
+
+
+def _fg(path, log):
+    from kiip_drake.learning.checkpoint import load_checkpoint, save_checkpoint
+    from kiip_drake.learning.pretrain import default_fg_path, pretrain_fg, pretraining_data
+    path = path or default_fg_path()
+    if not path.exists():
+        grids, labels, names, source = pretraining_data(None)
+        log(f"no FG checkpoint at {path}: pretraining on the {source}")
+        t0 = time.perf_counter()
+        save_checkpoint(path, pretrain_fg(grids, labels, names, source=source))
+        log(f"pretrained FG in {time.perf_counter() - t0:.1f} s -> {path}")
+    return load_checkpoint(path)
+
+
+def run(args) -> int:
+    from kiip_drake.learning.reproduce import reproduce, write_outputs
+    from kiip_drake.learning.networks import NETWORK_KINDS
+
+    log = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
+    exp = EXPERIMENTS[args.experiment]
+    networks = [n.strip() for n in args.networks.split(",") if n.strip()]
+    bad = [n for n in networks if n not in NETWORK_KINDS]
+    if bad:
+        print(f"kiip reproduce: error: unknown networks {bad}; expected {NETWORK_KINDS}",
+              file=sys.stderr)
+        return 2
+    train = _dataset(exp["train"], args.seed, args.data, args.workers, log)
+    test = _dataset(exp["test"], args.seed, args.data, args.workers, log)
+    fg = _fg(args.fg, log).module if any(n != "ol-e2e" for n in networks) else None
+    from kiip_drake.learning.train import TrainConfig
+    result = reproduce(train, test, exp["grips"], networks=networks, fg=fg,
+                       config=TrainConfig(seed=args.seed), title=exp["title"])
+    print(result.table())
+    print(f"\n{'network':>8}{'grips':>6}{'ours':>8}{'paper':>8}{'ours s':>8}{'paper s':>9}"
+          f"{'train':>7}{'test':>6}")
+    for r in result.rows:
+        paper = PAPER[args.experiment].get(r.network, {}).get(r.grips)
+        psec = PAPER_SECONDS.get(args.experiment, {}).get(r.network, {}).get(r.grips)
+        secs = "NA" if r.train_seconds is None else f"{r.train_seconds:.2f}"
+        print(f"{r.network:>8}{r.grips:>6}{r.accuracy:>8.1%}"
+              f"{(f'{paper:.0%}' if paper is not None else '-'):>8}{secs:>8}"
+              f"{(f'{psec:g}' if psec else 'NA'):>9}{r.num_train:>7}{r.num_test:>6}")
+    print("(paper: 1 test grasp per object on a real HSR, training times on a GPU; ours: "
+          f"{len(test) // max(1, len(result.class_names))} test grasps per object in "
+          "simulation, training on 2 CPU cores)")
+    if args.plots:
+        written = write_outputs(result, args.plots)
+        from kiip_drake.plots import plot_confusion
+        best = [r for r in result.rows if r.network == "ol-e2e"] or result.rows
+        row = max(best, key=lambda r: r.grips)
+        written.append(plot_confusion(row.confusion, result.class_names,
+                                      args.plots / "confusion.png",
+                                      title=f"{row.network} {row.grips} grips"))
+        print("wrote " + ", ".join(str(p) for p in written))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result.to_json(), indent=1) + "\n")
+        print(f"wrote {args.json}")
+    return 0
