@@ -12,7 +12,7 @@ from kiip_drake.learning.pretrain import pretrain_fg
 from kiip_drake.learning.train import TrainConfig, train_classifier
 
 torch.set_num_threads(2)
-FAST = TrainConfig(epochs=10, min_steps=40, seed=0)
+FAST = TrainConfig(epochs=10, min_steps=80, seed=0)
 
 
 def shell(kind, offset, size=7):
