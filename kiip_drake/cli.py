@@ -12,6 +12,7 @@ COMMAND_MODULES = (
     "kiip_drake.commands.plot",
     "kiip_drake.commands.objects",
     "kiip_drake.commands.collect",
+    "kiip_drake.commands.sim_robot",
     "kiip_drake.commands.pretrain",
     "kiip_drake.commands.train",
     "kiip_drake.commands.evaluate",

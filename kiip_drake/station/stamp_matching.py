@@ -15,9 +15,13 @@ The receiver (``StampMatcher``) polls its message source every ``poll_period_s``
 buffer of joint states, and matches each new frame once a joint state later than the frame has
 arrived. Matched pairs wait in a short queue and are released one per ``release_period_s`` (the
 depth filter's period) half a period away from the filter's sampling instants, so the filter sees
-every released pair exactly once. Frames that cannot be matched (older than the buffer, a gap
+every released pair exactly once (a backlog that lasts ``max_backlog_s`` is cut by one pair, so
+the latency stays near one frame). Frames that cannot be matched (older than the buffer, a gap
 between the bracketing joint states wider than ``max_interpolation_gap_s``, or no later joint
-state within ``match_wait_s``) are dropped and counted; they never reach the outputs.
+state within ``match_wait_s``) are dropped and counted; they never reach the outputs. When the
+frames stop or fall behind the joint states by more than ``max_state_lag_s``,
+``arm.state_measured`` carries the newest joint state instead (the sequencer still sees the
+arm), and its stamp no longer matches the frame's, so the depth filter rejects the frame.
 
 Faults (sticky, reported on the ``fault`` output, a non-empty string): no joint state or no depth
 frame at start-up or for longer than the timeouts, frames that keep failing to match (joint
@@ -137,20 +141,24 @@ class StampMatchingConfig:
     # One matched pair is released per period (must equal DepthMedianFilter's period), s.
     release_period_s: float = 1.0 / 30.0
     # Matched pairs waiting for release beyond this many are dropped (counted as skipped).
-    max_queued_frames: int = 3
+    max_queued_frames: int = 4
+    # Frames arrive as fast as they are released, so a backlog (more than one pair waiting
+    # after a release) would never drain by itself: one that lasts this long is cut by one
+    # pair (counted as skipped), which keeps the latency at about one frame, s.
+    max_backlog_s: float = 0.25
     # arm.state_measured is the released frame's joint state unless the newest joint state is
     # newer than that frame by more than this (frames late or stopped): then it is the newest
     # joint state, so the sequencer still sees the arm, and the frame fails the depth filter's
     # stamp-skew test (it is never used with a state not at its stamp), s.
-    max_state_lag_s: float = 0.15
+    max_state_lag_s: float = 0.5
     # Faults: no joint state / no depth frame within this long after start, s.
     startup_timeout_s: float = 5.0
     # Faults: no joint state for this long, s.
-    joint_state_timeout_s: float = 0.5
+    joint_state_timeout_s: float = 1.0
     # Faults: no depth frame for this long, s.
-    depth_timeout_s: float = 1.0
+    depth_timeout_s: float = 1.5
     # Faults: frames keep arriving but none has matched for this long, s.
-    unmatched_timeout_s: float = 1.0
+    unmatched_timeout_s: float = 1.5
     # Faults: more joint states than this arrived with a stamp before the previous one.
     max_out_of_order_joint_states: int = 5
 
@@ -229,6 +237,7 @@ class _MatcherState(_Immutable):
     cursor: tuple = ()                 # per-source bookkeeping (e.g. the last message keys)
     last_joint_seq: int = -1
     last_frame_seq: int = -1
+    backlog_since_s: float | None = None   # since when > 1 pair has waited after a release
     stats: MatchingStats = MatchingStats()
     fault: str = ""
 
@@ -399,6 +408,7 @@ class StampMatcher(LeafSystem):
         current, seq, next_release = s.current, s.seq, s.next_release_s
         if s.start_s is None:
             next_release = t + 0.5 * c.release_period_s
+        backlog_since = s.backlog_since_s
         if t >= next_release - 1e-9:
             if len(ready) > c.max_queued_frames:
                 st["frames_skipped"] += len(ready) - c.max_queued_frames
@@ -407,6 +417,13 @@ class StampMatcher(LeafSystem):
                 current, ready = ready[0], ready[1:]
                 seq += 1
                 st["frames_released"] += 1
+            if len(ready) < 2:
+                backlog_since = None
+            elif backlog_since is None:
+                backlog_since = t
+            elif t - backlog_since >= c.max_backlog_s - 1e-9:
+                ready, backlog_since = ready[1:], t
+                st["frames_skipped"] += 1
             P = c.release_period_s
             next_release = (math.floor((t - 0.5 * P) / P + 1e-6) + 1.5) * P
         if not fault:
@@ -426,7 +443,8 @@ class StampMatcher(LeafSystem):
             last_match_receipt_s=last_match, unmatched_recent=unmatched_recent,
             last_unmatched=last_unmatched, last_unusable=last_unusable,
             last_out_of_order=last_ooo, cursor=cursor, last_joint_seq=last_joint_seq,
-            last_frame_seq=last_frame_seq, stats=MatchingStats(**st), fault=fault)
+            last_frame_seq=last_frame_seq, backlog_since_s=backlog_since,
+            stats=MatchingStats(**st), fault=fault)
 
     def _health(self, t, start, joints, last_joint, last_depth, last_match, unmatched_recent,
                 last_unmatched, last_unusable, st) -> str:
