@@ -114,16 +114,22 @@ class Progress:
               file=out, flush=True)
 
 
-def _run_local(todo, scenario, out_dir, workers, on_done):
-    if workers <= 1:
+# pydrake never frees a Diagram that holds Python systems (~19 MB per scan), so long runs go
+# through worker processes that are replaced after this many scans.
+SCANS_PER_WORKER_PROCESS = 16
+
+
+def _run_local(todo, scenario_yaml, out_dir, workers, on_done):
+    if workers <= 1 and len(todo) <= SCANS_PER_WORKER_PROCESS:
         for item in todo:
-            on_done(scan_item(item, scenario, out_dir))
+            on_done(scan_item(item, scenario_yaml, out_dir))
         return
     import concurrent.futures as cf
     import multiprocessing as mp
     # spawn, not fork: each worker gets fresh Drake/VTK state.
-    with cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-        futures = [pool.submit(scan_item, item, scenario, out_dir) for item in todo]
+    with cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
+                                max_tasks_per_child=SCANS_PER_WORKER_PROCESS) as pool:
+        futures = [pool.submit(scan_item, item, scenario_yaml, out_dir) for item in todo]
         for f in cf.as_completed(futures):
             on_done(f.result())
 
