@@ -72,6 +72,13 @@ class KiipProtocol:
     occupancy_min_points: int = 4
     # Points within this distance of the gripper's own collision boxes are removed.
     gripper_margin_m: float = 0.004
+    # A view with fewer points than this in the crop is empty (a real view of even the smallest
+    # LEGO structure has hundreds; sensor noise at the finger edges leaves a handful). A view can
+    # legitimately come out empty (a thin sliver of the object behind a finger, lost to depth
+    # dropouts); more empty views than max_empty_views make the scan a fault (the object is
+    # missing: never grasped, dropped, or out of sight).
+    min_view_points: int = 30
+    max_empty_views: int = 2
 
     @property
     def voxel_size_m(self) -> float:
@@ -150,6 +157,9 @@ class KiipProtocol:
              "[x, y, z] in metres, each within +-0.5 m")
         need(2 <= self.grid_size <= 256, "grid_size", "an integer in [2, 256]")
         need(self.occupancy_min_points >= 1, "occupancy_min_points", "an integer >= 1")
+        need(self.min_view_points >= 1, "min_view_points", "an integer >= 1")
+        need(0 <= self.max_empty_views < self.num_poses, "max_empty_views",
+             f"an integer in [0, {self.num_poses - 1}] (fewer than the poses)")
         need(0.0 <= self.gripper_margin_m <= 0.02, "gripper_margin_m",
              "a distance in metres in [0, 0.02]")
         need(0.0 < self.scan_arm_lift_m <= 0.69 or self.scan_arm_lift_m == 0.0,

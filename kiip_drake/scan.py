@@ -73,7 +73,7 @@ def AddKiipSystems(*, builder, station, camera_info, protocol: KiipProtocol, bod
         gripper_margin_m=p.gripper_margin_m))
     accumulator = builder.AddNamedSystem("voxel_accumulator", VoxelAccumulator(
         grid_origin_G=p.grid_origin_G, voxel_size_m=p.voxel_size_m, grid_size=p.grid_size,
-        min_points=p.occupancy_min_points, period_s=period))
+        min_points=p.occupancy_min_points, period_s=period, min_view_points=p.min_view_points))
 
     state = station.GetOutputPort(ports.ARM_STATE_MEASURED)
     builder.Connect(sequencer.command_output, station.GetInputPort(ports.ARM_POSITION_COMMANDED))
@@ -269,10 +269,12 @@ def collect_result(scan: SimScan, context, wall_time_s: float) -> ScanResult:
     if len(log) < n and not fault:
         faults.append(f"scan stopped after {len(log)} of {n} views at t={context.get_time():.2f}"
                       " s (simulation time limit)")
-    empty = [i for i, v in enumerate(log) if v.num_points == 0]
-    if empty:
-        faults.append(f"views {empty} had no points in the crop (object missing from the "
-                      "gripper, or out of the camera's view)")
+    empty = [i for i, v in enumerate(log) if v.num_points < protocol.min_view_points]
+    if len(empty) > protocol.max_empty_views:
+        faults.append(f"views {empty} had (almost) no points in the crop (fewer than "
+                      f"min_view_points={protocol.min_view_points}; more than max_empty_views="
+                      f"{protocol.max_empty_views}: the object is missing from the gripper, or "
+                      "out of the camera's view)")
     q = np.array([v.q for v in log]).reshape(-1, 8)
     wrist = np.stack([q[:, WRIST_ROLL], q[:, WRIST_FLEX] - protocol.scan_wrist_flex_rad], 1)
     station_ctx = s.station.GetMyContextFromRoot(context)

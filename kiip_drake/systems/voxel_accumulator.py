@@ -62,16 +62,17 @@ class VoxelAccumulator(LeafSystem):
     Every ``period_s`` the accumulator compares ``views_completed`` (from DepthMedianFilter)
     with the last value it saw: when it has grown, the current ``point_cloud_G`` is added and a
     ViewRecord (stamp, joint positions, point count) is appended to ``view_log``; when it has
-    gone down (a new scan started) the grid is reset first. A view with no points is still
-    integrated and counted in ``empty_views`` (the object is missing from the crop: dropped,
-    never grasped, or out of sight). ``counts`` is int32 and ``occupancy`` uint8, both
+    gone down (a new scan started) the grid is reset first. A view with fewer than
+    ``min_view_points`` points is still integrated and counted in ``empty_views`` (the object
+    is missing from the crop: dropped, never grasped, or out of sight). ``counts`` is int32 and ``occupancy`` uint8, both
     (grid_size,)*3 indexed [i, j, k] along x_G, y_G, z_G with voxel (0, 0, 0) at
     ``grid_origin_G``.
     """
 
     def __init__(self, *, grid_origin_G, voxel_size_m, grid_size=30, min_points=4,
-                 period_s=1.0 / 30.0):
+                 period_s=1.0 / 30.0, min_view_points=1):
         super().__init__()
+        self._min_view_points = int(min_view_points)
         self._origin = np.asarray(grid_origin_G, float)
         self._voxel = float(voxel_size_m)
         self._n = int(grid_size)
@@ -96,7 +97,8 @@ class VoxelAccumulator(LeafSystem):
             prerequisites_of_calc=ticket)
         self.empty_views_output = self.DeclareVectorOutputPort(
             "empty_views", 1,
-            lambda c, o: o.SetAtIndex(0, sum(v.num_points == 0 for v in self._get(c).views)),
+            lambda c, o: o.SetAtIndex(0, sum(v.num_points < self._min_view_points
+                                             for v in self._get(c).views)),
             prerequisites_of_calc=ticket)
         self.view_log_output = self.DeclareAbstractOutputPort(
             "view_log", lambda: AbstractValue.Make([]),
