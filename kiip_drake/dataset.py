@@ -161,6 +161,10 @@ def collect(scenario, out_dir, *, workers: int = 1, backend: str = "local",
         raise ValueError(f"backend {backend!r}: expected 'local' or 'ray'")
     if workers < 1:
         raise ValueError(f"workers = {workers}: expected >= 1")
+    from kiip_drake.scenario import Sim
+    if not isinstance(scenario.station, Sim):
+        raise ValueError(f"collect simulates its scans: the scenario's station must be !Sim, "
+                         f"not !{type(scenario.station).__name__}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     for stale in out.rglob(".*.tmp"):   # temporaries of a killed run

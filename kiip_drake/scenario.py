@@ -11,13 +11,14 @@ objects:
     grasps: 4
     label: ell              # default: the catalogue category (lego/ell@rebuilt -> lego/ell)
 protocol: {frames_per_pose: 10}   # KiipProtocol fields; merge into the paper's defaults
-station:                    # the station backend (sim only for now)
+station: !Sim               # the station backend: !Sim, !Lcm or !Ros
   fidelity: kinematic
   noise: {seed: 0}          # (the per-scan noise seed is derived, see scan_seeds)
 ```
 """
 
 import dataclasses as dc
+import typing
 import zlib
 from pathlib import Path
 
@@ -27,12 +28,24 @@ from kiip_drake.config import ConfigError, load_typed
 from kiip_drake.objects.catalogue import category_of, get_object
 from kiip_drake.objects.spec import ObjectSpecError
 from kiip_drake.protocol import KiipProtocol
+from kiip_drake.station.lcm import LcmStationConfig
+from kiip_drake.station.ros import RosStationConfig
 from kiip_drake.station.sim import SimStationConfig
 
 
 @dc.dataclass
 class Sim(SimStationConfig):
     """``!Sim``: the simulated station (SimStationConfig)."""
+
+
+@dc.dataclass
+class Lcm(LcmStationConfig):
+    """``!Lcm``: the robot over LCM (LcmStationConfig)."""
+
+
+@dc.dataclass
+class Ros(RosStationConfig):
+    """``!Ros``: the robot over ROS 1 (RosStationConfig)."""
 
 
 @dc.dataclass
@@ -49,9 +62,8 @@ class Scenario:
     grasps_per_object: int = 8
     objects: list[ScenarioObject] = dc.field(default_factory=list)
     protocol: KiipProtocol = dc.field(default_factory=KiipProtocol)
-    # The station backend. (Becomes a tagged variant !Sim | !Lcm | !Ros when the hardware
-    # backends land; Drake collapses a one-type Union, so it is plain Sim until then.)
-    station: Sim = dc.field(default_factory=Sim)
+    # The station backend: !Sim (default), !Lcm or !Ros. Datasets (kiip collect) need !Sim.
+    station: typing.Union[Sim, Lcm, Ros] = dc.field(default_factory=Sim)
 
     def validate(self):
         if not self.objects:

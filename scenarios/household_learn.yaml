@@ -10,5 +10,5 @@ objects:
   - name: household/small_bottle
   - name: household/juice_box
 protocol: {}            # the paper's protocol (kiip_drake/protocol.py)
-station:
+station: !Sim
   fidelity: kinematic

@@ -10,5 +10,5 @@ objects:
   - name: household/small_bottle
   - name: household/juice_box
 protocol: {}
-station:
+station: !Sim
   fidelity: kinematic

@@ -10,5 +10,5 @@ objects:
   - name: lego/cross
   - name: lego/bridge
 protocol: {}
-station:
+station: !Sim
   fidelity: kinematic

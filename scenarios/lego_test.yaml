@@ -11,5 +11,5 @@ objects:
   - name: lego/cross@rebuilt
   - name: lego/bridge@rebuilt
 protocol: {}
-station:
+station: !Sim
   fidelity: kinematic
