@@ -76,7 +76,7 @@ class KiipProtocol:
     # LEGO structure has hundreds; sensor noise at the finger edges leaves a handful). A view can
     # legitimately come out empty (a thin sliver of the object behind a finger, lost to depth
     # dropouts); more empty views than max_empty_views make the scan a fault (the object is
-    # missing: never grasped, dropped, or out of sight).
+    # missing: never grasped, dropped, or out of sight), and so do all views empty.
     min_view_points: int = 30
     max_empty_views: int = 2
 
@@ -158,8 +158,7 @@ class KiipProtocol:
         need(2 <= self.grid_size <= 256, "grid_size", "an integer in [2, 256]")
         need(self.occupancy_min_points >= 1, "occupancy_min_points", "an integer >= 1")
         need(self.min_view_points >= 1, "min_view_points", "an integer >= 1")
-        need(0 <= self.max_empty_views < self.num_poses, "max_empty_views",
-             f"an integer in [0, {self.num_poses - 1}] (fewer than the poses)")
+        need(self.max_empty_views >= 0, "max_empty_views", "an integer >= 0")
         need(0.0 <= self.gripper_margin_m <= 0.02, "gripper_margin_m",
              "a distance in metres in [0, 0.02]")
         need(0.0 < self.scan_arm_lift_m <= 0.69 or self.scan_arm_lift_m == 0.0,

@@ -270,7 +270,7 @@ def collect_result(scan: SimScan, context, wall_time_s: float) -> ScanResult:
         faults.append(f"scan stopped after {len(log)} of {n} views at t={context.get_time():.2f}"
                       " s (simulation time limit)")
     empty = [i for i, v in enumerate(log) if v.num_points < protocol.min_view_points]
-    if len(empty) > protocol.max_empty_views:
+    if len(empty) > protocol.max_empty_views or (log and len(empty) == len(log)):
         faults.append(f"views {empty} had (almost) no points in the crop (fewer than "
                       f"min_view_points={protocol.min_view_points}; more than max_empty_views="
                       f"{protocol.max_empty_views}: the object is missing from the gripper, or "

@@ -86,7 +86,8 @@ def test_kiip_scan_command_writes_a_self_contained_scan_file(tmp_path, capsys):
     assert precision >= MIN_PRECISION and strict >= MIN_RECALL
 
 
-def test_object_missing_from_the_gripper_is_a_fault_and_not_complete(tmp_path):
+@pytest.mark.parametrize("views", [4, 2])  # more than max_empty_views=2; all (only 2) views
+def test_object_missing_from_the_gripper_is_a_fault_and_not_complete(tmp_path, views):
     """An 'object' held 30 cm beyond the fingertips is outside the crop in every view: the scan
     must end incomplete with a fault, and its file must say so."""
     from pydrake.math import RigidTransform
@@ -94,11 +95,11 @@ def test_object_missing_from_the_gripper_is_a_fault_and_not_complete(tmp_path):
     from kiip_drake.objects.grasp import Grasp
     from kiip_drake.scanfile import save_scan
 
-    quick = KiipProtocol(roll_count=4, pitch_poses_deg=[])
+    quick = KiipProtocol(roll_count=views, pitch_poses_deg=[])
     scan = build_sim_scan(object_model=parse_object_spec("box:0.04,0.04,0.04"), protocol=quick,
                           grasp=Grasp(RigidTransform([0, 0, 0.3]), 0.04, 0.3))
     r = run_scan(scan)
-    assert not r.complete and r.empty_views == 4, r.faults
+    assert not r.complete and r.empty_views == views, r.faults
     assert any("points in the crop" in f for f in r.faults), r.faults
     d = load_scan(save_scan(tmp_path / "missing.npz", r))
     assert not d["complete"] and "points in the crop" in d["faults"][0]
