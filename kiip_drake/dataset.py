@@ -119,19 +119,24 @@ class Progress:
 SCANS_PER_WORKER_PROCESS = 16
 
 
+def _scan_item_args(args):
+    return scan_item(*args)
+
+
 def _run_local(todo, scenario_yaml, out_dir, workers, on_done):
     if workers <= 1 and len(todo) <= SCANS_PER_WORKER_PROCESS:
         for item in todo:
             on_done(scan_item(item, scenario_yaml, out_dir))
         return
-    import concurrent.futures as cf
     import multiprocessing as mp
-    # spawn, not fork: each worker gets fresh Drake/VTK state.
-    with cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
-                                max_tasks_per_child=SCANS_PER_WORKER_PROCESS) as pool:
-        futures = [pool.submit(scan_item, item, scenario_yaml, out_dir) for item in todo]
-        for f in cf.as_completed(futures):
-            on_done(f.result())
+    # spawn, not fork: each worker gets fresh Drake/VTK state. multiprocessing.Pool, not
+    # concurrent.futures: ProcessPoolExecutor(max_tasks_per_child=...) deadlocks on Python 3.11
+    # when it replaces a worker (seen here: a collect stalled at 32 of 80 scans).
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(workers, maxtasksperchild=SCANS_PER_WORKER_PROCESS) as pool:
+        args = [(item, scenario_yaml, out_dir) for item in todo]
+        for relpath in pool.imap_unordered(_scan_item_args, args):
+            on_done(relpath)
 
 
 def _run_ray(todo, scenario, out_dir, workers, on_done, address):

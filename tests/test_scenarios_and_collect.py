@@ -133,3 +133,19 @@ def test_killed_and_resumed_collect_equals_an_uninterrupted_one(tiny, tmp_path):
     assert len(list(out.rglob("*.npz"))) == 5
     assert not list(out.rglob("*.tmp"))
     assert json.loads((out / "manifest.json").read_text())["scans"] == got["scans"]
+
+
+def test_long_collect_replaces_its_worker_processes_without_stalling(tmp_path):
+    """More scans than SCANS_PER_WORKER_PROCESS go through worker processes that are replaced
+    (pydrake never frees a Diagram with Python systems); a replacement must not deadlock, so
+    the run is a subprocess with a time limit."""
+    from kiip_drake.dataset import SCANS_PER_WORKER_PROCESS
+    n = SCANS_PER_WORKER_PROCESS + 2
+    (tmp_path / "many.yaml").write_text(
+        f"seed: 5\ngrasps_per_object: {n}\nobjects:\n  - name: box:0.04,0.03,0.05\n"
+        "protocol: {roll_count: 2, pitch_poses_deg: []}\n")
+    subprocess.run([sys.executable, "-m", "kiip_drake.cli", "collect",
+                    str(tmp_path / "many.yaml"), "--out", str(tmp_path / "out")],
+                   check=True, timeout=300, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
+    assert len(manifest["scans"]) == n and all(r["complete"] for r in manifest["scans"])
