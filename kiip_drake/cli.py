@@ -9,6 +9,7 @@ import sys
 COMMAND_MODULES = (
     "kiip_drake.commands.scan",
     "kiip_drake.commands.demo",
+    "kiip_drake.commands.run",
     "kiip_drake.commands.plot",
     "kiip_drake.commands.objects",
     "kiip_drake.commands.collect",

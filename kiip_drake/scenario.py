@@ -27,6 +27,7 @@ import numpy as np
 from kiip_drake.config import ConfigError, load_typed
 from kiip_drake.objects.catalogue import category_of, get_object
 from kiip_drake.objects.spec import ObjectSpecError
+from kiip_drake.pile.config import PileConfig
 from kiip_drake.protocol import KiipProtocol
 from kiip_drake.station.lcm import LcmStationConfig
 from kiip_drake.station.ros import RosStationConfig
@@ -64,6 +65,8 @@ class Scenario:
     protocol: KiipProtocol = dc.field(default_factory=KiipProtocol)
     # The station backend: !Sim (default), !Lcm or !Ros. Datasets (kiip collect) need !Sim.
     station: typing.Union[Sim, Lcm, Ros] = dc.field(default_factory=Sim)
+    # A pile-clearing episode (kiip run): table, bins, drop region (kiip_drake/pile/config.py).
+    pile: PileConfig | None = None
 
     def validate(self):
         if not self.objects:
@@ -83,6 +86,8 @@ class Scenario:
                 raise ValueError(f"scenario objects[{i}]: {e}") from None
         self.protocol.validate()
         self.station.validate()
+        if self.pile is not None:
+            self.pile.validate()
 
     def label_of(self, entry: ScenarioObject) -> str:
         return entry.label or category_of(entry.name)

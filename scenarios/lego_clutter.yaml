@@ -1,8 +1,10 @@
-# The paper's LEGO evaluation set: the five structures rebuilt from new pieces, each picked up
-# at a random grasp (as the robot takes the topmost object of a pile). Labels are the
-# structures' (lego/tower@rebuilt is a lego/tower). The pile itself (dynamic fidelity) comes
-# with the pick-observe-classify episode; here the grasps are sampled directly.
-description: rebuilt LEGO structures at random grasps (the evaluation pile)
+# The paper's LEGO evaluation (Section 4.2): the five structures rebuilt from new pieces are
+# dropped into a dense pile on a table; the robot grabs the topmost object, scans it with KIIP,
+# classifies it and drops it into the bin of its class, until the table is clear
+# (`kiip run scenarios/lego_clutter.yaml`, `kiip demo`). Labels are the structures' (a
+# lego/tower@rebuilt is a lego/tower). The grasp section below is what `kiip collect` uses for
+# sampled in-hand scans of the same objects (kinematic fidelity).
+description: rebuilt LEGO structures in a pile (the evaluation pile)
 seed: 1
 grasps_per_object: 20
 objects:
@@ -14,3 +16,20 @@ objects:
 protocol: {}
 station:
   fidelity: kinematic
+pile:                             # kiip_drake/pile/config.py (PileConfig)
+  num_objects: 5                  # one of each
+  table_center_m: [0.45, 0.06]    # the table top in the robot's base frame
+  table_size_m: [0.46, 0.52]
+  table_height_m: 0.40
+  drop_center_m: [0.43, 0.06]     # the pile: drops within +-drop_spread_m of this
+  drop_spread_m: 0.02
+  bins:                           # open boxes on the table: classes left, discard right
+    - {label: lego/tower, center_m: [0.26, 0.245], inner_size_m: [0.066, 0.10]}
+    - {label: lego/pyramid, center_m: [0.335, 0.245], inner_size_m: [0.066, 0.10]}
+    - {label: lego/ell, center_m: [0.41, 0.245], inner_size_m: [0.066, 0.10]}
+    - {label: lego/cross, center_m: [0.485, 0.245], inner_size_m: [0.066, 0.10]}
+    - {label: lego/bridge, center_m: [0.56, 0.245], inner_size_m: [0.066, 0.10]}
+    - {label: discard, center_m: [0.32, -0.06], inner_size_m: [0.07, 0.07]}
+  min_confidence: 0.5
+  max_attempts_per_object: 3
+  max_rescans: 1

@@ -1,39 +1,89 @@
-"""``kiip demo``: the default demonstration."""
+"""``kiip demo``: the paper's LEGO experiment end to end. The robot learns the five LEGO
+structures from 8 scans of each (kinematic-fidelity scans, as ``kiip collect`` makes them),
+then clears a pile of their rebuilt versions (dynamic fidelity: pick, scan, classify, bin) and
+prints the per-object table."""
 
 import sys
+import tempfile
+import time
+from pathlib import Path
 
-from kiip_drake.commands import progress_printer
+ROOT = Path(__file__).resolve().parents[2]
+LEARN = ROOT / "scenarios" / "lego_learn.yaml"
+PILE = ROOT / "scenarios" / "lego_clutter.yaml"
 
 
 def register(subparsers):
-    p = subparsers.add_parser("demo", help="the default demonstration (also: kiip with no "
+    p = subparsers.add_parser("demo", help="learn five LEGO structures from 8 scans each, then "
+                              "clear a pile of their rebuilt versions (also: kiip with no "
                               "arguments)")
+    p.add_argument("--seed", type=int, default=0, help="pile seed")
+    p.add_argument("--scans-per-object", type=int, default=8)
+    p.add_argument("--data", type=Path, default=None,
+                   help="folder for the training scans (reused when it holds them; default: "
+                        "a temporary folder)")
+    p.add_argument("--workers", type=int, default=2, help="parallel training scans")
+    p.add_argument("--json", type=Path, default=None, help="write the episode report here")
+    p.add_argument("--meshcat", action="store_true", help="(accepted; visualization to come)")
     p.set_defaults(func=run)
 
 
+def learn(learn_scenario_path, data_dir, *, scans_per_object=8, workers=2, log=sys.stderr):
+    """Collects ``scans_per_object`` scans of each object of the learning scenario into
+    ``data_dir`` (resumable) and fits the fallback classifier on them. Returns
+    (classifier, info dict)."""
+    import dataclasses as dc
+
+    from kiip_drake.dataset import collect, load_dataset
+    from kiip_drake.pile.classify import PoseNormalizedNearestMean
+    from kiip_drake.scenario import load_scenario
+
+    scenario = load_scenario(learn_scenario_path)
+    scenario = dc.replace(scenario, grasps_per_object=scans_per_object,
+                          objects=[dc.replace(o, grasps=0) for o in scenario.objects])
+    t0 = time.perf_counter()
+    collect(scenario, data_dir, workers=workers, progress=log is not None)
+    t_collect = time.perf_counter() - t0
+    scans = load_dataset(data_dir)
+    grids = [d["occupancy"] for d in scans]
+    labels = [d["manifest"]["label"] for d in scans]
+    t1 = time.perf_counter()
+    clf = PoseNormalizedNearestMean().fit(grids, labels)
+    train_acc = sum(clf(g)[0] == lab for g, lab in zip(grids, labels)) / len(grids)
+    return clf, dict(scans=len(scans), classes=clf.class_names, collect_s=t_collect,
+                     fit_s=time.perf_counter() - t1, train_accuracy=train_acc)
+
+
 def run(args) -> int:
-    """Until the pile-clearing episode exists: scan a few primitives and print the table."""
-    from kiip_drake.metrics import precision_recall, truth_surface_voxels
-    from kiip_drake.objects import parse_object_spec
-    from kiip_drake.scan import build_sim_scan, run_scan
+    import json
 
-    rows = []
-    for spec, seed in [("box:0.05,0.03,0.07", 3), ("cylinder:0.033,0.09", 1),
-                       ("sphere:0.03", 2)]:
-        obj = parse_object_spec(spec)
-        scan = build_sim_scan(object_model=obj, grasp_seed=seed)
-        print(f"scanning {spec} (grasp seed {seed})", file=sys.stderr)
-        r = run_scan(scan, progress=progress_printer())
-        truth = truth_surface_voxels(
-            obj, r.X_GO, grid_origin_G=r.grid_origin_G, voxel_size_m=r.voxel_size_m,
-            grid_size=scan.protocol.grid_size, exclude_boxes_G=scan.gripper_boxes_G,
-            exclude_margin_m=scan.protocol.gripper_margin_m)
-        rows.append((spec, seed, int(r.occupancy.sum()), *precision_recall(r.occupancy, truth),
-                     r.sim_time_s, r.wall_time_s, r.complete))
-    print(f"{'object':<22}{'seed':>5}{'voxels':>8}{'prec':>7}{'recall':>8}{'strict':>8}"
-          f"{'robot s':>9}{'wall s':>8}  complete")
-    for spec, seed, nv, p, rc, st, ts, tw, ok in rows:
-        print(f"{spec:<22}{seed:>5}{nv:>8}{p:>7.3f}{rc:>8.3f}{st:>8.3f}{ts:>9.1f}{tw:>8.2f}  {ok}")
-    return 0 if all(r[-1] for r in rows) else 1
+    from kiip_drake.commands.run import print_table
+    from kiip_drake.episode import run_episode
+    from kiip_drake.scenario import load_scenario
 
-
+    t0 = time.perf_counter()
+    tmp = None
+    data = args.data
+    if data is None:
+        tmp = tempfile.TemporaryDirectory(prefix="kiip_demo_")
+        data = Path(tmp.name)
+    print(f"1. learning {LEARN.name}: {args.scans_per_object} scans per structure "
+          f"(kinematic fidelity) -> {data}", file=sys.stderr)
+    clf, info = learn(LEARN, data, scans_per_object=args.scans_per_object,
+                      workers=args.workers)
+    print(f"   {info['scans']} scans of {len(info['classes'])} classes in "
+          f"{info['collect_s']:.0f} s; fallback classifier (pose-normalized nearest class "
+          f"mean) fitted in {info['fit_s']:.2f} s, training accuracy "
+          f"{info['train_accuracy']:.2f}", file=sys.stderr)
+    scenario = load_scenario(PILE)
+    print(f"2. clearing the pile of {PILE.name} (seed {args.seed}, dynamic fidelity)",
+          file=sys.stderr)
+    result = run_episode(scenario, seed=args.seed, classify=clf, name=PILE.name)
+    print_table(result)
+    if args.json:
+        args.json.write_text(json.dumps(result.to_json(), indent=1))
+    print(f"demo wall time {time.perf_counter() - t0:.0f} s")
+    if tmp is not None:
+        tmp.cleanup()
+    t = result.totals()
+    return 0 if t["cleared"] == t["objects"] else 1

@@ -1,0 +1,114 @@
+# No `from __future__ import annotations`: Drake's yaml_load_typed needs real types.
+"""``PileConfig``: the ``pile:`` section of a scenario (table, drop region, bins, attempts).
+
+World frame W = the robot's base_link at the start (the base stays at the origin): +x ahead of
+the robot, +y to its left, +z up. Units are in the field names.
+
+```yaml
+pile:
+  num_objects: 5                 # 0: all the scenario's objects (one of each)
+  table_center_m: [0.45, 0.06]   # x, y of the table top's centre
+  table_size_m: [0.46, 0.52]     # x, y extents
+  table_height_m: 0.40           # height of the table top
+  drop_center_m: [0.43, 0.06]    # x, y: where the pile is dropped
+  drop_spread_m: 0.02            # each drop lands within +-this of the centre (x and y)
+  bins:                          # one per class label, plus the discard bin
+    - {label: lego/tower, center_m: [0.24, 0.24]}
+  max_attempts_per_object: 3
+```
+"""
+
+import dataclasses as dc
+import math
+
+DISCARD = "discard"
+
+
+@dc.dataclass
+class BinConfig:
+    """An open box on the table: ``label`` is the class it collects (``discard``: unknown or
+    unsure objects). ``center_m`` is its centre x, y on the table top."""
+
+    label: str = DISCARD
+    center_m: list[float] = dc.field(default_factory=lambda: [0.3, 0.24])
+    inner_size_m: list[float] = dc.field(default_factory=lambda: [0.07, 0.10])
+    wall_height_m: float = 0.04
+    wall_thickness_m: float = 0.004
+
+
+def _default_bins():
+    """The five LEGO classes on the robot's left, the discard bin on its right (all within
+    the arm's reach from the fixed base)."""
+    labels = ["lego/tower", "lego/pyramid", "lego/ell", "lego/cross", "lego/bridge"]
+    return [BinConfig(label=lab, center_m=[0.26 + 0.075 * i, 0.245],
+                      inner_size_m=[0.066, 0.10]) for i, lab in enumerate(labels)] + [
+        BinConfig(label=DISCARD, center_m=[0.32, -0.06], inner_size_m=[0.07, 0.07])]
+
+
+@dc.dataclass
+class PileConfig:
+    """A pile-clearing episode in dynamic fidelity (see the module docstring)."""
+
+    fidelity: str = "dynamic"
+    num_objects: int = 0
+    table_center_m: list[float] = dc.field(default_factory=lambda: [0.45, 0.06])
+    table_size_m: list[float] = dc.field(default_factory=lambda: [0.46, 0.52])
+    table_height_m: float = 0.40
+    table_thickness_m: float = 0.03
+    drop_center_m: list[float] = dc.field(default_factory=lambda: [0.43, 0.06])
+    drop_spread_m: float = 0.02
+    # Each object is released this far above the current top of the pile, then settles.
+    drop_height_m: float = 0.03
+    settle_time_s: float = 0.6
+    # The pile counts as settled when every object is slower than these.
+    settle_speed_m_s: float = 0.005
+    settle_spin_rad_s: float = 0.2
+    bins: list[BinConfig] = dc.field(default_factory=_default_bins)
+    # A class's bin is used when the classifier is at least this confident and not "unknown".
+    min_confidence: float = 0.5
+    max_attempts_per_object: int = 3
+    # Rescans of an object still in hand whose scan had more than half its views empty (it
+    # may have shifted in the fingers); a scan with fewer empty views is used as it is.
+    max_rescans: int = 1
+    # The episode gives up after this many grasp attempts in all.
+    max_total_attempts: int = 25
+    # Kinematic shortcut: while an object is scanned, the objects left on the table are taken
+    # out of the simulation (parked in free fall far away, no contacts) and put back exactly
+    # where they rested afterwards; a scan is ~18 s of robot time, and resting contacts are
+    # most of a step's cost.
+    park_pile_during_scan: bool = True
+    # Dynamic station settings.
+    time_step_s: float = 0.002
+
+    def validate(self):
+        def need(ok, field, expected):
+            if not ok:
+                raise ValueError(f"pile field '{field}' = {getattr(self, field)!r}: "
+                                 f"expected {expected}")
+        need(self.fidelity == "dynamic", "fidelity", "'dynamic' (the pile needs contact physics)")
+        need(self.num_objects >= 0, "num_objects", "an integer >= 0 (0: all objects)")
+        for name, n in (("table_center_m", 2), ("table_size_m", 2), ("drop_center_m", 2)):
+            v = getattr(self, name)
+            need(len(v) == n and all(math.isfinite(x) and abs(x) < 5 for x in v), name,
+                 f"{n} numbers in metres")
+        need(all(0.05 <= s <= 3.0 for s in self.table_size_m), "table_size_m",
+             "extents in metres in [0.05, 3]")
+        need(0.05 <= self.table_height_m <= 1.2, "table_height_m", "metres in [0.05, 1.2]")
+        need(0.0 <= self.drop_spread_m <= 0.2, "drop_spread_m", "metres in [0, 0.2]")
+        need(0.0 < self.drop_height_m <= 0.5, "drop_height_m", "metres in (0, 0.5]")
+        need(self.max_attempts_per_object >= 1, "max_attempts_per_object", "an integer >= 1")
+        need(self.max_rescans >= 0, "max_rescans", "an integer >= 0")
+        need(0.0 <= self.min_confidence <= 1.0, "min_confidence", "a number in [0, 1]")
+        need(1e-4 <= self.time_step_s <= 0.01, "time_step_s", "seconds in [1e-4, 0.01]")
+        labels = [b.label for b in self.bins]
+        need(len(set(labels)) == len(labels), "bins", "one bin per label (labels repeat)")
+        need(DISCARD in labels, "bins", f"a bin labelled '{DISCARD}'")
+        for b in self.bins:
+            need(len(b.center_m) == 2 and len(b.inner_size_m) == 2, "bins",
+                 "center_m [x, y] and inner_size_m [x, y] in metres")
+
+    def bin_for(self, label: str) -> BinConfig:
+        for b in self.bins:
+            if b.label == label:
+                return b
+        return self.bin_for(DISCARD)

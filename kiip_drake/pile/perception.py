@@ -1,0 +1,258 @@
+"""Perceiving the pile from the head camera: the scene cloud in the world frame, table
+removal, clusters of the above-table points, and the topmost object's segment.
+
+Only robot-side data is used: depth images from the station's ``head.depth_image_32f`` port,
+the measured joints from ``arm.state_measured``, forward kinematics on the robot's own model
+(``robot.HsrKinematics``), and the table's nominal place from the scenario (the robot's map).
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numpy as np
+import open3d as o3d
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.perception import BaseField, DepthImageToPointCloud
+from pydrake.systems.sensors import ImageDepth32F, PixelType
+
+from kiip_drake.pile.config import PileConfig
+from kiip_drake.robot import CAMERA_FRAME, HsrKinematics
+from kiip_drake.systems.depth_median_filter import median_of_valid
+
+
+@dc.dataclass
+class PerceptionConfig:
+    """Scene segmentation settings (m, rad)."""
+
+    frames: int = 5                     # depth frames per scene view (median of valid samples)
+    min_valid_samples: int = 3
+    table_margin_m: float = 0.01        # points this close to the table's edges are ignored
+    above_table_m: float = 0.004        # points this far above the fitted table are objects
+    max_height_m: float = 0.25          # ... and at most this far
+    bin_margin_m: float = 0.012         # points over a bin (and this margin) are ignored
+    normal_radius_m: float = 0.006
+    cluster_eps_m: float = 0.003
+    cluster_min_points: int = 15
+    min_object_points: int = 40
+    # Region growing inside the topmost cluster: neighbours within this radius join when the
+    # surface between them is convex or flat (concave creases separate touching objects).
+    grow_radius_m: float = 0.004
+    concavity_tol: float = 0.15
+
+
+@dc.dataclass
+class SceneView:
+    """One perceived scene: the world-frame cloud of the table area (``p_W``, (N, 3)), its
+    points above the table (``objects_W``) with normals (``normals_W``), their cluster labels
+    (``labels``, -1 = noise), the fitted table height, and the camera pose."""
+
+    p_W: np.ndarray
+    objects_W: np.ndarray
+    normals_W: np.ndarray
+    labels: np.ndarray
+    table_z_m: float
+    X_WC: RigidTransform
+    # The median depth image it came from (NaN: no depth) and the intrinsics (fx, fy, cx, cy):
+    # what the camera could not see (space behind the observed surfaces) is known from it.
+    depth: np.ndarray | None = None
+    intrinsics: tuple | None = None
+
+    def occluded(self, p_W: np.ndarray, margin_m: float = 0.003):
+        """For points (N, 3): a mask of those behind the observed surface (hidden from the
+        camera), and the observed surface points in front of them (N, 3; NaN if not)."""
+        n = len(p_W)
+        hidden = np.zeros(n, bool)
+        front = np.full((n, 3), np.nan)
+        if self.depth is None or not n:
+            return hidden, front
+        fx, fy, cx, cy = self.intrinsics
+        X_CW = self.X_WC.inverse()
+        p_C = p_W @ X_CW.rotation().matrix().T + X_CW.translation()
+        z = p_C[:, 2]
+        ok = z > 0.05
+        u = np.full(n, -1)
+        v = np.full(n, -1)
+        u[ok] = np.round(fx * p_C[ok, 0] / z[ok] + cx).astype(int)
+        v[ok] = np.round(fy * p_C[ok, 1] / z[ok] + cy).astype(int)
+        h, w = self.depth.shape
+        ok &= (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        d = np.full(n, np.nan)
+        d[ok] = self.depth[v[ok], u[ok]]
+        ok &= np.isfinite(d) & (d > 0)
+        hidden[ok] = z[ok] > d[ok] + margin_m
+        q = np.flatnonzero(hidden)
+        ray = p_C[q] / z[q, None]
+        obs_C = ray * d[q, None]
+        front[q] = obs_C @ self.X_WC.rotation().matrix().T + self.X_WC.translation()
+        return hidden, front
+
+    @property
+    def num_clusters(self) -> int:
+        return int(self.labels.max() + 1) if len(self.labels) else 0
+
+    def cluster(self, k: int) -> np.ndarray:
+        return self.objects_W[self.labels == k]
+
+
+class DepthToWorldCloud:
+    """Drake's DepthImageToPointCloud with the camera pose as input: depth image + X_WC ->
+    world-frame points (a standalone system evaluated on its own context)."""
+
+    def __init__(self, camera_info):
+        self.system = DepthImageToPointCloud(camera_info, PixelType.kDepth32F, 1.0,
+                                             BaseField.kXYZs)
+        self.context = self.system.CreateDefaultContext()
+        self._w, self._h = camera_info.width(), camera_info.height()
+
+    def __call__(self, depth: np.ndarray, X_WC: RigidTransform) -> np.ndarray:
+        image = ImageDepth32F(self._w, self._h)
+        image.mutable_data[:, :, 0] = depth
+        self.system.depth_image_input_port().FixValue(self.context, image)
+        self.system.camera_pose_input_port().FixValue(self.context,
+                                                      AbstractValue.Make(X_WC))
+        xyz = self.system.point_cloud_output_port().Eval(self.context).xyzs().T
+        return xyz[np.all(np.isfinite(xyz), axis=1)]
+
+
+def median_depth(frames) -> np.ndarray:
+    return median_of_valid(np.stack([np.asarray(f, np.float32) for f in frames]),
+                           min_valid=max(1, (len(frames) + 1) // 2))
+
+
+def camera_pose_W(kinematics: HsrKinematics, q_measured, X_WB=RigidTransform()):
+    """X_WC from forward kinematics at the measured joints (X_WB: the base's pose)."""
+    kinematics.set_measured(q_measured)
+    return X_WB @ kinematics.X_AB("world", CAMERA_FRAME)
+
+
+def perceive(p_W: np.ndarray, X_WC: RigidTransform, pile: PileConfig,
+             config: PerceptionConfig | None = None, *, ignore_boxes_W=(), depth=None,
+             camera_info=None) -> SceneView:
+    """Table removal and clustering of a world-frame cloud of the scene.
+
+    The table's height is re-fitted (RANSAC plane, Open3D) from the points near its nominal
+    height; points over the table top (minus ``table_margin_m``) from ``above_table_m`` to
+    ``max_height_m`` above it, not over a bin or inside ``ignore_boxes_W`` ((lo, hi) pairs),
+    are the objects. They get normals (Open3D, oriented to the camera) and DBSCAN clusters.
+    ``depth`` (the median image) and ``camera_info`` let the view tell hidden space apart."""
+    cfg = config or PerceptionConfig()
+    intr = None if camera_info is None else (camera_info.focal_x(), camera_info.focal_y(),
+                                             camera_info.center_x(), camera_info.center_y())
+    c, s = np.asarray(pile.table_center_m), np.asarray(pile.table_size_m)
+    inside = np.all(np.abs(p_W[:, :2] - c) <= s / 2 - cfg.table_margin_m, axis=1)
+    for b in pile.bins:
+        bc, bs = np.asarray(b.center_m), np.asarray(b.inner_size_m)
+        inside &= ~np.all(np.abs(p_W[:, :2] - bc) <= bs / 2 + b.wall_thickness_m
+                          + cfg.bin_margin_m, axis=1)
+    for lo, hi in ignore_boxes_W:
+        inside &= ~np.all((p_W >= lo) & (p_W <= hi), axis=1)
+    pts = p_W[inside & (p_W[:, 2] > pile.table_height_m - 0.05)
+              & (p_W[:, 2] < pile.table_height_m + cfg.max_height_m)]
+    table_z = _fit_table(pts, pile.table_height_m)
+    above = pts[pts[:, 2] > table_z + cfg.above_table_m]
+    if len(above) < cfg.cluster_min_points:
+        return SceneView(pts, above, np.zeros_like(above), np.full(len(above), -1), table_z,
+                         X_WC, depth, intr)
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(above))
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(cfg.normal_radius_m, 30))
+    pcd.orient_normals_towards_camera_location(X_WC.translation())
+    labels = np.asarray(pcd.cluster_dbscan(cfg.cluster_eps_m, cfg.cluster_min_points))
+    # Small clusters are noise (speckle, edge fragments).
+    for k in range(labels.max() + 1 if len(labels) else 0):
+        if np.sum(labels == k) < cfg.min_object_points:
+            labels[labels == k] = -1
+    labels = _relabel(labels)
+    return SceneView(pts, above, np.asarray(pcd.normals), labels, table_z, X_WC, depth, intr)
+
+
+def _relabel(labels):
+    out = np.full_like(labels, -1)
+    for new, k in enumerate(sorted(set(labels[labels >= 0]))):
+        out[labels == k] = new
+    return out
+
+
+def _fit_table(pts, nominal_z):
+    """The table top's height: a least-squares plane through the points near the nominal
+    height, re-fitted twice on the points within 3 mm of it (a deterministic trimmed fit;
+    the pile's points are the outliers). Returns the plane's height at the inliers' centre,
+    or the nominal height if the fit is not a level plane."""
+    near = pts[np.abs(pts[:, 2] - nominal_z) < 0.015]
+    if len(near) < 100:
+        return float(nominal_z)
+    inl = near
+    for _ in range(3):
+        A = np.c_[inl[:, :2], np.ones(len(inl))]
+        coef, *_ = np.linalg.lstsq(A, inl[:, 2], rcond=None)
+        resid = near[:, 2] - np.c_[near[:, :2], np.ones(len(near))] @ coef
+        inl = near[np.abs(resid) < 0.003]
+        if len(inl) < 50:
+            return float(nominal_z)
+    if np.hypot(*coef[:2]) > 0.05:      # more than ~3 deg from level
+        return float(nominal_z)
+    return float(np.median(inl[:, 2]))
+
+
+@dc.dataclass
+class Segment:
+    """The topmost object's points (``p_W``, normals ``n_W``), its cluster index, the height
+    of its highest point, and which of the view's ``objects_W`` it holds (``mask``)."""
+
+    p_W: np.ndarray
+    n_W: np.ndarray
+    cluster: int
+    top_z_m: float
+    mask: np.ndarray | None = None
+
+
+def topmost_segment(view: SceneView, config: PerceptionConfig | None = None) -> Segment | None:
+    """The topmost object: the cluster holding the highest above-table point (its 99th
+    percentile, robust to stray points), refined by region growing from that point through
+    convex or flat connections only, so that an object lying on another one is separated
+    from it at the concave crease between them. None when nothing is above the table."""
+    cfg = config or PerceptionConfig()
+    if view.num_clusters == 0:
+        return None
+    tops = [np.percentile(view.cluster(k)[:, 2], 99) for k in range(view.num_clusters)]
+    k = int(np.argmax(tops))
+    mask = view.labels == k
+    p, n = view.objects_W[mask], view.normals_W[mask]
+    keep = _grow_convex(p, n, seed=int(np.argmax(p[:, 2])), cfg=cfg)
+    if keep.sum() >= cfg.min_object_points:
+        p, n = p[keep], n[keep]
+        idx = np.flatnonzero(mask)
+        mask = np.zeros_like(mask)
+        mask[idx[keep]] = True
+    return Segment(p, n, k, float(np.percentile(p[:, 2], 99)), mask)
+
+
+def _grow_convex(p, n, seed, cfg) -> np.ndarray:
+    """Region growing over a radius graph; an edge (i, j) is kept when
+    (n_i - n_j) . (p_i - p_j) >= -concavity_tol * |p_i - p_j| (convex or flat)."""
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p))
+    tree = o3d.geometry.KDTreeFlann(pcd)
+    # Seed from a robust top point: the highest point with enough neighbours.
+    order = np.argsort(-p[:, 2])
+    for cand in order[:50]:
+        _, idx, _ = tree.search_radius_vector_3d(p[cand], cfg.grow_radius_m)
+        if len(idx) >= 5:
+            seed = int(cand)
+            break
+    visited = np.zeros(len(p), bool)
+    visited[seed] = True
+    stack = [seed]
+    while stack:
+        i = stack.pop()
+        _, idx, _ = tree.search_radius_vector_3d(p[i], cfg.grow_radius_m)
+        idx = np.asarray(idx)
+        idx = idx[~visited[idx]]
+        if not len(idx):
+            continue
+        d = p[idx] - p[i]
+        conv = np.einsum("ij,ij->i", n[i] - n[idx], -d)
+        ok = conv >= -cfg.concavity_tol * np.linalg.norm(d, axis=1)
+        visited[idx[ok]] = True
+        stack.extend(idx[ok].tolist())
+    return visited

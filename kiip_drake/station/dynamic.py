@@ -1,0 +1,654 @@
+# No `from __future__ import annotations`: Drake's yaml_load_typed needs real types.
+"""The simulated HSR station in DYNAMIC fidelity: MultibodyPlant contact simulation of the robot,
+a table, bins and free objects, behind the same ports as the kinematic station
+(``station.STATION_PORTS`` plus the cheat ports), so ``scan.AddKiipSystems`` runs on it unchanged.
+
+Physics (see the note on <mimic> in kiip_drake/robot.py):
+  * A discrete plant (``time_step_s``, default 2 ms) with a SAP-family contact approximation
+    (``lagged`` by default), which also enforces the URDF's mimic couplings (torso = 0.5
+    arm_lift, the fingers follow hand_motor) as coupler constraints.
+  * Position control: each of the 8 URDF actuators (robot.MEASURED_JOINTS) is a PD controller
+    inside SAP (implicit, so stiff gains are stable) tracking a desired state from
+    ``JointCommandInterpolator``, which moves a set-point towards the commanded positions no
+    faster than the joint velocity limits (the same semantics as the kinematic station's
+    driver). The robot's own weight is switched off (``GravityField.set_enabled``): it stands
+    for the real HSR's gravity compensation; the objects keep their weight.
+  * The grip is a force, not a weld: the hand is commanded to close past the object's width
+    and its PD torque, clipped to ``hand_effort_limit_Nm``, squeezes it; friction holds it.
+  * Kinematic shortcuts: the planar base is held at a reference pose by ``BaseHolder`` (a
+    stiff spring applied as generalized forces, with heavy joint damping, which SAP treats
+    implicitly); the two unactuated finger spring joints get the position limits [0, 0]
+    (rigid fingers, as in the kinematics model). Drake 1.51.1 segfaults when a plant with the
+    HSR's coupler constraints has a ``Joint.Lock``-ed joint and any contact (checked with
+    lagged, sap and similar), so joint locking is not used.
+  * Contact: hydroelastic with point-contact fallback. Objects are compliant-hydroelastic
+    compounds of COARSE boxes (``coarse_collision_parts``: LEGO studs and other parts under
+    5 mm are visual only, and bricks that together form a box are merged); the hand's boxes,
+    the table and the bins are rigid-hydroelastic; the floor is a rigid box. The robot's
+    self-collisions are filtered out (its joints' limits keep it apart in this model).
+  * The head camera is a continuous RgbdSensor (renders only when its port is evaluated),
+    followed by the seeded DepthNoise, exactly as in the kinematic station.
+"""
+
+import dataclasses as dc
+import math
+
+import numpy as np
+from pydrake.common.schema import Transform
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import (AddCompliantHydroelasticProperties, AddContactMaterial,
+                              AddRigidHydroelasticProperties, Box, CollisionFilterDeclaration,
+                              GeometrySet, MakeRenderEngineVtk, ProximityProperties,
+                              RenderEngineVtkParams, Role, RoleAssign)
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.plant import (AddMultibodyPlant, CoulombFriction,
+                                     MultibodyPlant, MultibodyPlantConfig)
+from pydrake.multibody.tree import PdControllerGains, SpatialInertia, UnitInertia
+from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import Adder, ConstantVectorSource, MatrixGain
+from pydrake.systems.sensors import CameraConfig, RgbdSensor
+
+from kiip_drake import station as ports
+from kiip_drake.objects.spec import ObjectModel, Part
+from kiip_drake.robot import (BASE_JOINT, CAMERA_FRAME, FINGER_SIDES, GRIPPER_BODIES,
+                              GRIPPER_FRAME, MEASURED_JOINTS, HsrCoupling, add_hsr,
+                              measured_joint_limits)
+from kiip_drake.station.depth_noise import DepthNoise, DepthNoiseConfig
+from kiip_drake.station.sim import head_camera_config
+from kiip_drake.systems.joint_state import NUM_BODY, NUM_MEASURED, STATE_SIZE
+
+# Parts whose largest dimension is at most this are visual only (LEGO studs: 4.8 mm).
+SMALL_PART_M = 0.005
+# Boxes whose union is a box to within this are merged into one collision box.
+MERGE_TOLERANCE_M = 0.0008
+# Where the grasp centre sits in G: between the pads, ~2.5 cm in from the tips (closed).
+GRASP_CENTER_G = np.array([0.0, 0.0, 0.065])
+# A held object's origin is at most this far from the grasp centre (cheat port).
+HELD_RADIUS_M = 0.06
+
+
+@dc.dataclass
+class JointGains:
+    """PD gains of one actuated joint: kp in N/m or N*m/rad, kd in N*s/m or N*m*s/rad."""
+    kp: float = 1000.0
+    kd: float = 20.0
+
+
+def _default_gains():
+    return {"arm_lift_joint": JointGains(1e5, 2e3), "arm_flex_joint": JointGains(1e4, 150.0),
+            "arm_roll_joint": JointGains(2e3, 20.0), "wrist_flex_joint": JointGains(2e3, 20.0),
+            "wrist_roll_joint": JointGains(2e3, 10.0), "head_pan_joint": JointGains(500.0, 10.0),
+            "head_tilt_joint": JointGains(500.0, 10.0)}
+
+
+@dc.dataclass
+class DynamicStationConfig:
+    """The dynamic-fidelity simulated station. Units are in the field names."""
+
+    time_step_s: float = 0.002
+    contact_model: str = "hydroelastic_with_fallback"
+    discrete_contact_approximation: str = "lagged"
+    camera: CameraConfig = dc.field(default_factory=head_camera_config)
+    noise: DepthNoiseConfig = dc.field(default_factory=DepthNoiseConfig)
+    # Update period of arm.state_measured, s (as the kinematic station's driver).
+    state_period_s: float = 0.01
+    # Update period of the controllers' set-point (JointCommandInterpolator), s.
+    command_period_s: float = 0.004
+    gains: dict[str, JointGains] = dc.field(default_factory=_default_gains)
+    # The gripper: a soft PD on hand_motor_joint whose torque is clipped, so a close command
+    # past the object squeezes it with at most hand_effort_limit_Nm.
+    hand_kp_Nm_per_rad: float = 6.0
+    hand_kd_Nms_per_rad: float = 0.08
+    hand_effort_limit_Nm: float = 1.2
+    # Objects: compliant hydroelastic boxes.
+    object_hydroelastic_modulus_Pa: float = 2e6
+    object_dissipation_s_per_m: float = 5.0
+    friction_coefficient: float = 0.8
+    robot_friction_coefficient: float = 1.0
+
+    def validate(self):
+        if not 1e-4 <= self.time_step_s <= 0.01:
+            raise ValueError(f"dynamic station time_step_s={self.time_step_s} must be in "
+                             "[1e-4, 0.01] s")
+        if self.discrete_contact_approximation not in ("sap", "similar", "lagged"):
+            raise ValueError(f"discrete_contact_approximation "
+                             f"{self.discrete_contact_approximation!r}: expected 'sap', "
+                             "'similar' or 'lagged' (SAP-family: they enforce the HSR's mimic "
+                             "couplings and joint locking)")
+        if not self.time_step_s <= self.state_period_s <= 0.1:
+            raise ValueError(f"state_period_s={self.state_period_s} must be in "
+                             f"[time_step_s, 0.1] s")
+        for name in self.gains:
+            if name not in MEASURED_JOINTS[:NUM_BODY]:
+                raise ValueError(f"gains for unknown joint {name!r}; expected some of "
+                                 f"{MEASURED_JOINTS[:NUM_BODY]}")
+        if not 0 < self.hand_effort_limit_Nm <= 100:
+            raise ValueError(f"hand_effort_limit_Nm={self.hand_effort_limit_Nm} must be in "
+                             "(0, 100] N*m")
+        self.noise.validate()
+
+
+@dc.dataclass
+class StaticBox:
+    """A welded box (table top, bin wall, floor): centre and size in the world, m."""
+    name: str
+    center_W: tuple
+    size: tuple
+    color: tuple = (0.6, 0.45, 0.3, 1.0)
+    yaw_rad: float = 0.0
+
+
+@dc.dataclass
+class SceneObject:
+    """A free object of the scene: plant model-instance name, model and true label."""
+    name: str
+    model: ObjectModel
+    label: str
+
+
+@dc.dataclass
+class DynamicScene:
+    """What the station contains besides the robot."""
+    static_boxes: list
+    objects: list
+
+
+# ------------------------------------------------------------------------------------------
+# Coarse collision geometry of compound objects
+# ------------------------------------------------------------------------------------------
+
+def _axis_aligned_box(part: Part, tol: float = 1e-6):
+    """(lo, hi) in O of a box part whose axes are O's (up to axis permutation), else None."""
+    if part.shape != "box":
+        return None
+    R = np.abs(part.X_OP.rotation().matrix())
+    if not np.allclose(np.sort(R, axis=0)[-1], 1.0, atol=tol):
+        return None
+    half = R @ (0.5 * np.asarray(part.dims))
+    c = part.X_OP.translation()
+    return c - half, c + half
+
+
+def coarse_collision_parts(obj: ObjectModel, *, small_part_m: float = SMALL_PART_M,
+                           merge_tol_m: float = MERGE_TOLERANCE_M) -> list[Part]:
+    """The parts of ``obj`` used as collision geometry in dynamic fidelity: parts no larger
+    than ``small_part_m`` in every dimension (LEGO studs) are dropped, and axis-aligned boxes
+    whose union is a box (within ``merge_tol_m``: bricks side by side or stacked, with their
+    0.1 mm play) are merged, repeatedly. Other parts are kept as they are."""
+    keep, boxes = [], []
+    for p in obj.parts:
+        if p.shape != "mesh" and np.max(2 * p.half_extents_P()) <= small_part_m:
+            continue
+        aabb = _axis_aligned_box(p)
+        if aabb is None:
+            keep.append(p)
+        else:
+            boxes.append(aabb)
+    merged = True
+    while merged and len(boxes) > 1:
+        merged = False
+        for i in range(len(boxes)):
+            for j in range(i + 1, len(boxes)):
+                (lo1, hi1), (lo2, hi2) = boxes[i], boxes[j]
+                same = np.abs(lo1 - lo2) <= merge_tol_m
+                same &= np.abs(hi1 - hi2) <= merge_tol_m
+                if same.sum() != 2:
+                    continue
+                k = int(np.argmin(same))   # the one axis where they differ: must abut
+                if abs(hi1[k] - lo2[k]) <= merge_tol_m or abs(hi2[k] - lo1[k]) <= merge_tol_m:
+                    lo, hi = np.minimum(lo1, lo2), np.maximum(hi1, hi2)
+                    boxes[i] = (lo, hi)
+                    del boxes[j]
+                    merged = True
+                    break
+            if merged:
+                break
+    out = [Part("box", tuple(hi - lo), RigidTransform(0.5 * (lo + hi))) for lo, hi in boxes]
+    return out + keep
+
+
+def _object_inertia(obj: ObjectModel) -> SpatialInertia:
+    density = obj.mass_kg / obj.volume_m3()
+    inertia = None
+    for part in obj.parts:
+        m = density * part.volume_m3()
+        if part.shape == "box":
+            unit = UnitInertia.SolidBox(*part.dims)
+        elif part.shape == "cylinder":
+            unit = UnitInertia.SolidCylinder(part.dims[0], part.dims[1], [0, 0, 1])
+        elif part.shape == "sphere":
+            unit = UnitInertia.SolidSphere(part.dims[0])
+        else:
+            unit = UnitInertia.SolidBox(*(2 * part.half_extents_P()))
+        M = SpatialInertia(m, np.zeros(3), unit).ReExpress(part.X_OP.rotation()).Shift(
+            -part.X_OP.translation())
+        if inertia is None:
+            inertia = M
+        else:
+            inertia += M
+    return inertia
+
+
+def add_dynamic_object(plant: MultibodyPlant, obj: ObjectModel, name: str,
+                       config: DynamicStationConfig):
+    """Adds ``obj`` as one free rigid body: every part as a visual (the camera sees studs), the
+    coarse parts as compliant-hydroelastic collision geometry. Returns the body."""
+    instance = plant.AddModelInstance(name)
+    body = plant.AddRigidBody(name, instance, _object_inertia(obj))
+    for k, part in enumerate(coarse_collision_parts(obj)):
+        props = ProximityProperties()
+        AddContactMaterial(dissipation=config.object_dissipation_s_per_m,
+                           friction=CoulombFriction(config.friction_coefficient,
+                                                    config.friction_coefficient),
+                           properties=props)
+        AddCompliantHydroelasticProperties(
+            resolution_hint=0.005, hydroelastic_modulus=config.object_hydroelastic_modulus_Pa,
+            properties=props)
+        plant.RegisterCollisionGeometry(body, part.X_OP, part.drake_shape(), f"{name}_c{k}",
+                                        props)
+    for k, part in enumerate(obj.parts):
+        plant.RegisterVisualGeometry(body, part.X_OP, part.drake_shape(), f"{name}_v{k}",
+                                     np.asarray(obj.color))
+    return body
+
+
+def _rigid_props(friction: float, size_m: float) -> ProximityProperties:
+    """Rigid hydroelastic properties for a box of largest edge ``size_m``: a box's rigid
+    surface mesh is exact at any resolution, so the coarsest one is used (a fine hint on a
+    4 m floor would make hundreds of thousands of triangles)."""
+    props = ProximityProperties()
+    AddContactMaterial(friction=CoulombFriction(friction, friction), properties=props)
+    AddRigidHydroelasticProperties(resolution_hint=float(size_m), properties=props)
+    return props
+
+
+# ------------------------------------------------------------------------------------------
+# Systems
+# ------------------------------------------------------------------------------------------
+
+class JointCommandInterpolator(LeafSystem):
+    """The position controller's set-point: moves towards the commanded joint positions at no
+    more than the joint velocity limits, and outputs the plant's PD desired state.
+
+    .. pydrake_system::
+
+        name: JointCommandInterpolator
+        input_ports:
+        - body_position_commanded
+        - hand_position_commanded
+        output_ports:
+        - desired_state
+        - setpoint
+
+    Every ``period_s`` each of the 8 MEASURED_JOINTS set-points steps towards its command
+    (clipped to the position limits) by at most ``velocity_limits * period_s``; its velocity is
+    that step over the period. ``desired_state`` is [q_d; v_d] in the order of the plant's
+    actuators (``actuator_order``: index into MEASURED_JOINTS for each actuator), as
+    ``MultibodyPlant.get_desired_state_input_port`` wants; ``setpoint`` is [q_s (8), v_s (8)]
+    over MEASURED_JOINTS. A NaN command raises ValueError naming the joint.
+    """
+
+    def __init__(self, *, lower, upper, velocity_limits, actuator_order, period_s,
+                 initial_q=None):
+        super().__init__()
+        self._lower, self._upper = np.asarray(lower, float), np.asarray(upper, float)
+        self._vmax = np.asarray(velocity_limits, float)
+        self._order = np.asarray(actuator_order, int)
+        self._period = float(period_s)
+        self.body_command_input = self.DeclareVectorInputPort("body_position_commanded",
+                                                              NUM_BODY)
+        self.hand_command_input = self.DeclareVectorInputPort("hand_position_commanded", 1)
+        q0 = np.zeros(NUM_MEASURED) if initial_q is None else np.asarray(initial_q, float)
+        self._xd = self.DeclareDiscreteState(BasicVector(
+            np.concatenate([np.clip(q0, self._lower, self._upper), np.zeros(NUM_MEASURED)])))
+        ticket = {self.discrete_state_ticket(self._xd)}
+        self.desired_state_output = self.DeclareVectorOutputPort(
+            "desired_state", 2 * len(self._order), self._calc_desired,
+            prerequisites_of_calc=ticket)
+        self.setpoint_output = self.DeclareStateOutputPort("setpoint", self._xd)
+        self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
+
+    def set_setpoint(self, context, q) -> None:
+        """Puts the set-point at ``q`` (8,) with zero velocity (initialising a context)."""
+        q = np.clip(np.asarray(q, float), self._lower, self._upper)
+        context.get_mutable_discrete_state(self._xd).SetFromVector(
+            np.concatenate([q, np.zeros(NUM_MEASURED)]))
+
+    def _update(self, context, discrete_state):
+        q = context.get_discrete_state(self._xd).get_value()[:NUM_MEASURED]
+        cmd = np.concatenate([self.body_command_input.Eval(context),
+                              self.hand_command_input.Eval(context)])
+        bad = ~np.isfinite(cmd)
+        if bad.any():
+            raise ValueError(f"commanded position of {MEASURED_JOINTS[int(np.argmax(bad))]} "
+                             f"is {cmd[bad][0]}")
+        cmd = np.clip(cmd, self._lower, self._upper)
+        step = np.clip(cmd - q, -self._vmax * self._period, self._vmax * self._period)
+        discrete_state.get_mutable_vector(self._xd).SetFromVector(
+            np.concatenate([q + step, step / self._period]))
+
+    def _calc_desired(self, context, output):
+        x = context.get_discrete_state(self._xd).get_value()
+        q, v = x[:NUM_MEASURED], x[NUM_MEASURED:]
+        output.SetFromVector(np.concatenate([q[self._order], v[self._order]]))
+
+
+class MeasuredStateSampler(LeafSystem):
+    """arm.state_measured of the dynamic station: samples the plant's measured joints.
+
+    .. pydrake_system::
+
+        name: MeasuredStateSampler
+        input_ports:
+        - plant_state
+        output_ports:
+        - state_measured
+
+    Every ``period_s`` the positions and velocities of the 8 MEASURED_JOINTS are read from the
+    plant's state vector (``q_indices``, ``v_indices`` into it) and held with the sample time as
+    the stamp: [q (8), v (8), stamp].
+    """
+
+    def __init__(self, *, num_plant_states, q_indices, v_indices, period_s, initial_q=None):
+        super().__init__()
+        self._qi, self._vi = np.asarray(q_indices, int), np.asarray(v_indices, int)
+        self.plant_state_input = self.DeclareVectorInputPort("plant_state", num_plant_states)
+        x0 = np.zeros(STATE_SIZE)
+        if initial_q is not None:
+            x0[:NUM_MEASURED] = initial_q
+        self._xd = self.DeclareDiscreteState(BasicVector(x0))
+        self.state_output = self.DeclareStateOutputPort("state_measured", self._xd)
+        self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self._update)
+        self.DeclareForcedDiscreteUpdateEvent(self._update)
+
+    def _update(self, context, discrete_state):
+        x = self.plant_state_input.Eval(context)
+        discrete_state.get_mutable_vector(self._xd).SetFromVector(
+            np.concatenate([x[self._qi], x[self._vi], [context.get_time()]]))
+
+
+class HeldObjectTruth(LeafSystem):
+    """Ground truth for the cheat ports: which object is in the hand, and its pose in G.
+
+    .. pydrake_system::
+
+        name: HeldObjectTruth
+        input_ports:
+        - body_poses
+        output_ports:
+        - X_GO
+        - object_label
+
+    The held object is the one whose origin is nearest to the grasp centre (GRASP_CENTER_G)
+    and within HELD_RADIUS_M of it; with none, X_GO is all-NaN-free identity and the label "".
+    Simulation only: perception never reads these ports.
+    """
+
+    def __init__(self, plant, gripper_body, object_bodies, labels):
+        super().__init__()
+        self._G = gripper_body.index()
+        self._bodies = [b.index() for b in object_bodies]
+        self._labels = list(labels)
+        self.body_poses_input = self.DeclareAbstractInputPort(
+            "body_poses", plant.get_body_poses_output_port().Allocate())
+        self.X_GO_output = self.DeclareAbstractOutputPort(
+            "X_GO", lambda: AbstractValue.Make(RigidTransform()),
+            lambda c, o: o.set_value(self.held(c)[1]))
+        self.label_output = self.DeclareAbstractOutputPort(
+            "object_label", lambda: AbstractValue.Make(""),
+            lambda c, o: o.set_value(self.held(c)[2]))
+
+    def held(self, context):
+        """(index into the objects or -1, X_GO, label)."""
+        poses = self.body_poses_input.Eval(context)
+        X_WG = poses[int(self._G)]
+        X_GW = X_WG.inverse()
+        best, best_d = -1, HELD_RADIUS_M
+        for i, b in enumerate(self._bodies):
+            d = np.linalg.norm(X_GW.multiply(poses[int(b)].translation()) - GRASP_CENTER_G)
+            if d < best_d:
+                best, best_d = i, d
+        if best < 0:
+            return -1, RigidTransform(), ""
+        return best, X_GW @ poses[int(self._bodies[best])], self._labels[best]
+
+
+class BaseHolder:
+    """Holds the planar base (x, y, yaw) at a reference pose: the base's drive, as a linear
+    spring-damper applied through the plant's generalized-force input, built from Drake's C++
+    systems (it is evaluated at every time step):
+
+        generalized_force = -K_p (q_b - q_ref) - K_d v_b   on the base's three coordinates,
+
+    i.e. MatrixGain(-[K_p, K_d] selection) on the plant state plus MatrixGain(K_p) on the
+    reference, a ConstantVectorSource whose value ``set_reference`` changes in a context."""
+
+    def __init__(self, builder, *, num_plant_states, num_velocities, q_indices, v_indices,
+                 kp=(2e4, 2e4, 2e3), kd=(500.0, 500.0, 50.0)):
+        self.q_indices = np.asarray(q_indices, int)
+        self.v_indices = np.asarray(v_indices, int)
+        nq = num_plant_states - num_velocities
+        K = np.zeros((num_velocities, num_plant_states))
+        R = np.zeros((num_velocities, 3))
+        for k in range(3):
+            K[self.v_indices[k], self.q_indices[k]] = -kp[k]
+            K[self.v_indices[k], nq + self.v_indices[k]] = -kd[k]
+            R[self.v_indices[k], k] = kp[k]
+        self.state_gain = builder.AddNamedSystem("base_holder_state_gain", MatrixGain(K))
+        self.reference = builder.AddNamedSystem("base_holder_reference",
+                                                ConstantVectorSource(np.zeros(3)))
+        ref_gain = builder.AddNamedSystem("base_holder_reference_gain", MatrixGain(R))
+        self.adder = builder.AddNamedSystem("base_holder_sum", Adder(2, num_velocities))
+        builder.Connect(self.reference.get_output_port(), ref_gain.get_input_port())
+        builder.Connect(self.state_gain.get_output_port(), self.adder.get_input_port(0))
+        builder.Connect(ref_gain.get_output_port(), self.adder.get_input_port(1))
+        self.plant_state_input = self.state_gain.get_input_port()
+        self.force_output = self.adder.get_output_port()
+
+    def set_reference(self, root_context, base_pose) -> None:
+        ctx = self.reference.GetMyMutableContextFromRoot(root_context)
+        self.reference.get_mutable_source_value(ctx).SetFromVector(np.asarray(base_pose, float))
+
+
+class _ClockStamp(LeafSystem):
+    """Outputs the context time: the stamp of the image the continuous RgbdSensor renders."""
+
+    def __init__(self):
+        super().__init__()
+        self.DeclareVectorOutputPort("stamp", 1, lambda c, o: o.SetAtIndex(0, c.get_time()),
+                                     prerequisites_of_calc={self.time_ticket()})
+
+
+# ------------------------------------------------------------------------------------------
+# The station
+# ------------------------------------------------------------------------------------------
+
+@dc.dataclass
+class DynamicStation:
+    """The built dynamic station and its handles. ``plant`` is the simulation's plant:
+    perception must never read it (ground truth and tests only)."""
+
+    diagram: object
+    plant: MultibodyPlant
+    scene_graph: object
+    hsr_instance: object
+    object_bodies: list
+    scene: DynamicScene
+    interpolator: JointCommandInterpolator
+    sampler: MeasuredStateSampler
+    sensor: RgbdSensor
+    noise: DepthNoise
+    truth: HeldObjectTruth
+    base_holder: BaseHolder
+    camera_info: object
+    coupling: HsrCoupling
+    config: DynamicStationConfig
+
+    def initialize(self, root_context, *, q_measured=None, object_poses=None,
+                   plant_state=None, base_pose=(0.0, 0.0, 0.0), setpoint_q=None):
+        """Sets a fresh ``root_context`` (of ``diagram`` or a Diagram containing it): the
+        robot at ``q_measured`` (8,) with the couplings applied and at rest, the base at
+        ``base_pose`` (x, y, yaw), the objects at ``object_poses`` (list of RigidTransform);
+        or the whole plant state ``plant_state`` [q; v] copied from another context of an
+        identical station. The controller's set-point, the base holder's reference and the
+        measured state start at the robot's joints (the set-point at ``setpoint_q`` when
+        given: e.g. a hand command that keeps squeezing a held object)."""
+        plant_ctx = self.plant.GetMyMutableContextFromRoot(root_context)
+        if plant_state is not None:
+            self.plant.SetPositionsAndVelocities(plant_ctx, plant_state)
+            q_full = self.plant.GetPositions(plant_ctx)
+            q_measured = q_full[self.coupling.measured_indices]
+            base_pose = q_full[self.base_holder.q_indices]
+        else:
+            q_full = self.coupling.full_positions(q_measured,
+                                                  self.plant.GetPositions(plant_ctx))
+            q_full[self.base_holder.q_indices] = base_pose
+            self.plant.SetPositions(plant_ctx, q_full)
+            self.plant.SetVelocities(plant_ctx, np.zeros(self.plant.num_velocities()))
+            for body, X in zip(self.object_bodies, object_poses or []):
+                self.plant.SetFreeBodyPose(plant_ctx, body, X)
+        self.base_holder.set_reference(root_context, base_pose)
+        q_measured = np.clip(q_measured, self.coupling.q_lower, self.coupling.q_upper)
+        self.interpolator.set_setpoint(self.interpolator.GetMyMutableContextFromRoot(
+            root_context), q_measured if setpoint_q is None else setpoint_q)
+        sampler_ctx = self.sampler.GetMyMutableContextFromRoot(root_context)
+        x = np.zeros(STATE_SIZE)
+        x[:NUM_MEASURED] = q_measured
+        x[-1] = root_context.get_time()
+        sampler_ctx.get_mutable_discrete_state(0).SetFromVector(x)
+
+    def object_poses(self, root_context) -> list:
+        plant_ctx = self.plant.GetMyContextFromRoot(root_context)
+        return [self.plant.EvalBodyPoseInWorld(plant_ctx, b) for b in self.object_bodies]
+
+
+def MakeDynamicStation(*, scene: DynamicScene, config: DynamicStationConfig | None = None,
+                       initial_q=None, name="dynamic_station") -> DynamicStation:
+    """Builds the dynamic station: the HSR (base at the world origin), the scene's static boxes
+    and free objects. Exports ``station.STATION_PORTS``, the cheat ports ``X_GO`` and
+    ``object_label``, and ``body_poses``, ``plant_state``, ``query_object`` (ground truth)."""
+    config = config or DynamicStationConfig()
+    config.validate()
+    builder = DiagramBuilder()
+    plant_config = MultibodyPlantConfig(
+        time_step=config.time_step_s, contact_model=config.contact_model,
+        discrete_contact_approximation=config.discrete_contact_approximation)
+    plant, scene_graph = AddMultibodyPlant(plant_config, builder)
+    hsr = add_hsr(plant)
+    plant.mutable_gravity_field().set_enabled(hsr, False)
+    base_joint = plant.GetJointByName(BASE_JOINT, hsr)
+    base_joint.set_default_damping_vector([2e3, 2e3, 200.0])
+    for side in FINGER_SIDES:
+        spring = plant.GetJointByName(f"hand_{side}_spring_proximal_joint", hsr)
+        spring.set_position_limits([0.0], [0.0])
+
+    world = plant.world_body()
+    for box in scene.static_boxes:
+        X = RigidTransform(RotationMatrix.MakeZRotation(box.yaw_rad), np.asarray(box.center_W))
+        plant.RegisterCollisionGeometry(world, X, Box(*box.size), box.name,
+                                        _rigid_props(config.friction_coefficient,
+                                                     max(box.size)))
+        plant.RegisterVisualGeometry(world, X, Box(*box.size), box.name + "_visual",
+                                     np.asarray(box.color))
+    bodies = [add_dynamic_object(plant, o.model, o.name, config) for o in scene.objects]
+
+    # Actuators: PD inside SAP; the hand's torque is clipped (the grip force).
+    # (GetJointActuatorIndices(model_instance) is empty before Finalize: use all of them.)
+    for index in plant.GetJointActuatorIndices():
+        actuator = plant.get_mutable_joint_actuator(index)
+        if actuator.model_instance() != hsr:
+            continue
+        joint = actuator.joint().name()
+        if joint == "hand_motor_joint":
+            actuator.set_controller_gains(PdControllerGains(
+                p=config.hand_kp_Nm_per_rad, d=config.hand_kd_Nms_per_rad))
+            actuator.set_effort_limit(config.hand_effort_limit_Nm)
+        else:
+            g = config.gains.get(joint, JointGains())
+            actuator.set_controller_gains(PdControllerGains(p=g.kp, d=g.kd))
+    plant.Finalize()
+
+    # The hand's collision boxes are rigid hydroelastic (patch contact: torsional friction),
+    # the rest of the robot stays point contact; robot self-collisions are filtered.
+    inspector = scene_graph.model_inspector()
+    robot_geoms = []
+    for body_index in plant.GetBodyIndices(hsr):
+        body = plant.get_body(body_index)
+        for gid in plant.GetCollisionGeometriesForBody(body):
+            robot_geoms.append(gid)
+            props = ProximityProperties(inspector.GetProximityProperties(gid))
+            if body.name() in GRIPPER_BODIES:
+                shape = inspector.GetShape(gid)
+                hint = max(shape.width(), shape.depth(), shape.height()) if isinstance(
+                    shape, Box) else 0.01
+                AddRigidHydroelasticProperties(resolution_hint=hint, properties=props)
+            if props.HasProperty("material", "coulomb_friction"):
+                props.UpdateProperty("material", "coulomb_friction", CoulombFriction(
+                    config.robot_friction_coefficient, config.robot_friction_coefficient))
+            else:
+                props.AddProperty("material", "coulomb_friction", CoulombFriction(
+                    config.robot_friction_coefficient, config.robot_friction_coefficient))
+            scene_graph.AssignRole(plant.get_source_id(), gid, props, RoleAssign.kReplace)
+    scene_graph.collision_filter_manager().Apply(
+        CollisionFilterDeclaration().ExcludeWithin(GeometrySet(robot_geoms)))
+
+    cam = config.camera
+    scene_graph.AddRenderer(cam.renderer_name, MakeRenderEngineVtk(RenderEngineVtkParams()))
+
+    coupling = HsrCoupling(plant, hsr)
+    lower, upper, vmax = measured_joint_limits(plant, hsr)
+    order = [MEASURED_JOINTS.index(plant.get_joint_actuator(i).joint().name())
+             for i in plant.GetJointActuatorIndices(hsr)]
+    q0 = np.zeros(NUM_MEASURED) if initial_q is None else np.asarray(initial_q, float)
+    interpolator = builder.AddNamedSystem("joint_command_interpolator", JointCommandInterpolator(
+        lower=lower, upper=upper, velocity_limits=vmax, actuator_order=order,
+        period_s=config.command_period_s, initial_q=q0))
+    builder.Connect(interpolator.desired_state_output, plant.get_desired_state_input_port(hsr))
+
+    nq = plant.num_positions()
+    q_idx = [plant.GetJointByName(n, hsr).position_start() for n in MEASURED_JOINTS]
+    v_idx = [nq + plant.GetJointByName(n, hsr).velocity_start() for n in MEASURED_JOINTS]
+    sampler = builder.AddNamedSystem("measured_state_sampler", MeasuredStateSampler(
+        num_plant_states=nq + plant.num_velocities(), q_indices=q_idx, v_indices=v_idx,
+        period_s=config.state_period_s, initial_q=q0))
+    builder.Connect(plant.get_state_output_port(), sampler.plant_state_input)
+
+    base_holder = BaseHolder(
+        builder, num_plant_states=nq + plant.num_velocities(),
+        num_velocities=plant.num_velocities(),
+        q_indices=np.arange(base_joint.position_start(), base_joint.position_start() + 3),
+        v_indices=np.arange(base_joint.velocity_start(), base_joint.velocity_start() + 3))
+    builder.Connect(plant.get_state_output_port(), base_holder.plant_state_input)
+    builder.Connect(base_holder.force_output, plant.get_applied_generalized_force_input_port())
+
+    color_camera, depth_camera = cam.MakeCameras()
+    camera_body = plant.GetBodyByName(CAMERA_FRAME, hsr)
+    sensor = builder.AddNamedSystem("head_rgbd", RgbdSensor(
+        parent_id=plant.GetBodyFrameIdOrThrow(camera_body.index()),
+        X_PB=RigidTransform(), color_camera=color_camera, depth_camera=depth_camera))
+    builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
+    info = depth_camera.core().intrinsics()
+    noise_config = dc.replace(config.noise, min_depth_m=cam.z_near, max_depth_m=cam.z_far)
+    noise = builder.AddNamedSystem("depth_noise", DepthNoise(noise_config, info))
+    builder.Connect(sensor.depth_image_32F_output_port(), noise.get_input_port(0))
+    clock = builder.AddNamedSystem("depth_clock", _ClockStamp())
+    truth = builder.AddNamedSystem("held_object_truth", HeldObjectTruth(
+        plant, plant.GetBodyByName(GRIPPER_FRAME, hsr), bodies,
+        [o.label for o in scene.objects]))
+    builder.Connect(plant.get_body_poses_output_port(), truth.body_poses_input)
+
+    builder.ExportInput(interpolator.body_command_input, ports.ARM_POSITION_COMMANDED)
+    builder.ExportInput(interpolator.hand_command_input, ports.HAND_POSITION_COMMANDED)
+    builder.ExportOutput(sampler.state_output, ports.ARM_STATE_MEASURED)
+    builder.ExportOutput(noise.get_output_port(0), ports.DEPTH_IMAGE)
+    builder.ExportOutput(clock.get_output_port(0), ports.DEPTH_STAMP)
+    builder.ExportOutput(truth.X_GO_output, ports.CHEAT_X_GO)
+    builder.ExportOutput(truth.label_output, ports.CHEAT_LABEL)
+    builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
+    builder.ExportOutput(plant.get_state_output_port(), "plant_state")
+    builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
+    diagram = builder.Build()
+    diagram.set_name(name)
+    return DynamicStation(diagram, plant, scene_graph, hsr, bodies, scene, interpolator,
+                          sampler, sensor, noise, truth, base_holder, info, coupling,
+                          config)

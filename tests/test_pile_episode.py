@@ -1,0 +1,68 @@
+"""The pick-observe-classify episode on small piles with a short scan protocol: a forced grasp
+miss is detected and retried, an object dropped during the scan is detected, an object knocked
+off the table is found on the floor, and the JSON report agrees with the simulator's ground
+truth. (The 3-seed, 5-object success-rate check is ``python -m benchmarks.demo --pile``.)"""
+
+import json
+
+import numpy as np
+import pytest
+
+from kiip_drake.episode import FaultInjection, run_episode
+from tests.test_pile_physics import SHORT, lego_scenario
+
+
+def by_label(occupancy):
+    return "lego/tower", 0.9, False
+
+
+def check_against_truth(result):
+    """The report's per-object outcomes agree with where the simulator has the objects."""
+    doc = json.loads(json.dumps(result.to_json()))        # the JSON round trip
+    for o in doc["objects"]:
+        loc = o["final_location"]
+        if o["outcome"] in ("placed", "unscanned"):
+            assert loc == f"bin:{o['bin']}", o
+        elif o["outcome"] == "knocked_off":
+            assert loc == "floor", o
+        else:
+            assert not loc.startswith("bin:"), o
+    for a in doc["attempts"]:
+        # A success is an object really lifted; a failure left the hand empty.
+        assert a["success"] == (a["held_truth"] >= 0), a
+    assert doc["totals"]["attempts"] == len(doc["attempts"])
+    return doc
+
+
+def test_forced_miss_is_retried_and_a_drop_during_the_scan_is_detected():
+    sc = lego_scenario(1)
+    faults = FaultInjection(miss_attempts=(1,), drop_scans={1: 2})
+    result = run_episode(sc, seed=3, classify=by_label, protocol=SHORT, faults=faults,
+                         log=None)
+    doc = check_against_truth(result)
+    a = result.attempts
+    assert not a[0].success and a[0].reason.startswith("missed"), a[0]
+    assert a[0].held_truth == -1                       # truth: the fingers closed on nothing
+    assert a[1].success and a[1].held_truth == 0       # retried with the next grasp: lifted
+    assert any("dropped during the scan" in e for e in result.events)
+    assert any("injected drop" in e for e in result.events)
+    # After the drop the object is picked again (or given up on where it fell): in no case
+    # is it reported placed without being in its bin.
+    assert doc["objects"][0]["scans"] >= 1
+
+
+def test_knocked_off_object_is_found_on_the_floor_and_the_rest_is_cleared():
+    sc = lego_scenario(2)
+    result = run_episode(sc, seed=4, classify=by_label, protocol=SHORT,
+                         faults=FaultInjection(knock_off={1: 1}), log=None)
+    doc = check_against_truth(result)
+    objs = {o["name"]: o for o in doc["objects"]}
+    assert objs["obj1"]["outcome"] == "knocked_off"
+    assert any("knocked off the table" in e for e in result.events)
+    assert objs["obj0"]["outcome"] == "placed"
+    assert objs["obj0"]["final_location"] == "bin:lego/tower"
+    t = result.totals()
+    assert t["grasp_success_rate"] >= 0.5
+    assert result.stability["min_bottom_above_floor_m"] > -0.002   # nothing through the floor
+    assert result.stability["min_bottom_above_table_m"] > -0.002   # nor through the table
+    assert result.stability["max_object_speed_m_s"] < 3.0          # no explosion (a fall is < 3)
