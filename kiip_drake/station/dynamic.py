@@ -54,7 +54,7 @@ from kiip_drake.robot import (BASE_JOINT, CAMERA_FRAME, FINGER_SIDES, GRIPPER_BO
                               GRIPPER_FRAME, MEASURED_JOINTS, HsrCoupling, add_hsr,
                               measured_joint_limits)
 from kiip_drake.station.depth_noise import DepthNoise, DepthNoiseConfig
-from kiip_drake.station.sim import head_camera_config
+from kiip_drake.station.sim import ClockStamp, head_camera_config
 from kiip_drake.systems.joint_state import NUM_BODY, NUM_MEASURED, STATE_SIZE
 
 # Parts whose largest dimension is at most this are visual only (LEGO studs: 4.8 mm).
@@ -450,15 +450,6 @@ class BaseHolder:
         self.reference.get_mutable_source_value(ctx).SetFromVector(np.asarray(base_pose, float))
 
 
-class _ClockStamp(LeafSystem):
-    """Outputs the context time: the stamp of the image the continuous RgbdSensor renders."""
-
-    def __init__(self):
-        super().__init__()
-        self.DeclareVectorOutputPort("stamp", 1, lambda c, o: o.SetAtIndex(0, c.get_time()),
-                                     prerequisites_of_calc={self.time_ticket()})
-
-
 # ------------------------------------------------------------------------------------------
 # The station
 # ------------------------------------------------------------------------------------------
@@ -631,7 +622,7 @@ def MakeDynamicStation(*, scene: DynamicScene, config: DynamicStationConfig | No
     noise_config = dc.replace(config.noise, min_depth_m=cam.z_near, max_depth_m=cam.z_far)
     noise = builder.AddNamedSystem("depth_noise", DepthNoise(noise_config, info))
     builder.Connect(sensor.depth_image_32F_output_port(), noise.get_input_port(0))
-    clock = builder.AddNamedSystem("depth_clock", _ClockStamp())
+    clock = builder.AddNamedSystem("depth_clock", ClockStamp())
     truth = builder.AddNamedSystem("held_object_truth", HeldObjectTruth(
         plant, plant.GetBodyByName(GRIPPER_FRAME, hsr), bodies,
         [o.label for o in scene.objects]))

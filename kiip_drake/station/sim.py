@@ -66,7 +66,7 @@ def camera_info_of(config: CameraConfig) -> CameraInfo:
     return depth.core().intrinsics()
 
 
-class _ClockStamp(LeafSystem):
+class ClockStamp(LeafSystem):
     """Outputs the context time: the stamp of the image the continuous RgbdSensor renders."""
 
     def __init__(self):
@@ -135,7 +135,7 @@ def MakeSimStation(*, object_model, grasp, config: SimStationConfig, initial_q,
     noise = builder.AddSystem(DepthNoise(noise_config, info))
     noise.set_name("depth_noise")
     builder.Connect(sensor.depth_image_32F_output_port(), noise.get_input_port(0))
-    clock = builder.AddSystem(_ClockStamp())
+    clock = builder.AddSystem(ClockStamp())
 
     builder.ExportInput(driver.body_command_input, ports.ARM_POSITION_COMMANDED)
     builder.ExportInput(driver.hand_command_input, ports.HAND_POSITION_COMMANDED)
