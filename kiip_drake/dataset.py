@@ -49,8 +49,12 @@ def plan(scenario) -> list[ScanItem]:
         label = scenario.label_of(entry)
         for k in range(scenario.grasps_of(entry)):
             grasp_seed, noise_seed = scan_seeds(scenario.seed, entry.name, k)
+            # Spread grasps are other scans than random ones: their own file names, so that a
+            # folder collected one way is never taken as done the other way.
+            tag = "s" if scenario.grasp_selection == "spread" else ""
             items.append(ScanItem(entry.name, label, k, grasp_seed, noise_seed,
-                                  f"{_safe(label)}/{_safe(Path(entry.name).name)}__g{k:03d}.npz"))
+                                  f"{_safe(label)}/{_safe(Path(entry.name).name)}"
+                                  f"__g{k:03d}{tag}.npz"))
     return items
 
 
@@ -70,8 +74,10 @@ def scan_item(item: ScanItem, scenario_yaml: str, out_dir: str) -> str:
     scenario = _scenario_from_yaml(scenario_yaml)
     station = dc.replace(scenario.station, noise=dc.replace(scenario.station.noise,
                                                             seed=item.noise_seed))
+    family = item.grasp_index if scenario.grasp_selection == "spread" else None
     scan = build_sim_scan(object_model=get_object(item.name), grasp_seed=item.grasp_seed,
-                          protocol=scenario.protocol, station_config=station)
+                          protocol=scenario.protocol, station_config=station,
+                          grasp_axis_family=family)
     result = run_scan(scan)
     result.label = item.label
     save_scan(Path(out_dir) / item.relpath, result)

@@ -141,9 +141,10 @@ class SimScan:
 
 def build_sim_scan(*, object_model, grasp_seed=0, protocol=None, station_config=None,
                    grasp=None, classifier=None, kinematics_factory=HsrKinematics,
-                   add_systems=None) -> SimScan:
+                   add_systems=None, grasp_axis_family=None) -> SimScan:
     """Builds the simulated station holding ``object_model`` at a grasp sampled with
-    ``grasp_seed`` (or the given ``grasp``) and the KIIP systems in one Diagram.
+    ``grasp_seed`` (or the given ``grasp``; ``grasp_axis_family``: see
+    ``objects.grasp.sample_grasp``) and the KIIP systems in one Diagram.
     ``kinematics_factory`` makes the perception systems' kinematics (tests swap in a
     miscalibrated one to show that misregistration is caught). ``add_systems``, when given, is
     called as ``add_systems(builder, systems, protocol=, camera_info=)`` before Build to add
@@ -153,7 +154,8 @@ def build_sim_scan(*, object_model, grasp_seed=0, protocol=None, station_config=
     station_config = station_config or SimStationConfig()
     kin = HsrKinematics()
     if grasp is None:
-        grasp = sample_grasp(object_model, kin, np.random.default_rng(grasp_seed))
+        grasp = sample_grasp(object_model, kin, np.random.default_rng(grasp_seed),
+                             axis_family=grasp_axis_family)
     q0, targets = scan_start_q(protocol, kin, grasp.hand_motor_rad)
     kin.set_measured(q0)
     gripper_boxes = kin.gripper_boxes_G()
@@ -174,12 +176,13 @@ def build_sim_scan(*, object_model, grasp_seed=0, protocol=None, station_config=
 
 def build_station_scan(*, station, protocol=None, hand_motor_rad=0.0, object_model=None,
                        grasp=None, classifier=None, kinematics_factory=HsrKinematics,
-                       builder=None) -> SimScan:
+                       builder=None, add_systems=None) -> SimScan:
     """The KIIP systems wired to a hardware ``station`` (an LCM or ROS HardwareStation, whose
     ``diagram`` exports ``station.STATION_PORTS``) in one Diagram. ``hand_motor_rad`` is the
     hand command (published only when the station's config says command_gripper) and sizes the
     gripper boxes; ``object_model`` (optional) names what is held; ``builder`` may already hold
-    other systems (e.g. an in-process simulated robot)."""
+    other systems (e.g. an in-process simulated robot); ``add_systems`` as in
+    ``build_sim_scan``."""
     protocol = protocol or KiipProtocol()
     protocol.validate()
     kin = HsrKinematics()
@@ -191,6 +194,8 @@ def build_station_scan(*, station, protocol=None, hand_motor_rad=0.0, object_mod
                              camera_info=station.camera_info, protocol=protocol,
                              body_targets=targets, hand_command_rad=hand_motor_rad,
                              classifier=classifier, kinematics_factory=kinematics_factory)
+    if add_systems is not None:
+        add_systems(builder, systems, protocol=protocol, camera_info=station.camera_info)
     systems.diagram = builder.Build()
     systems.diagram.set_name("kiip_scan")
     return SimScan(systems, station, grasp, object_model, protocol, q0, targets,

@@ -5,6 +5,7 @@
 description: five LEGO structures, 16 grasps each
 seed: 0                     # every grasp and noise seed derives from this
 grasps_per_object: 16       # default for objects that do not say
+grasp_selection: spread     # random (default) | spread: grasp k by the k-th grasp-axis family
 objects:
   - name: lego/tower        # catalogue name, primitive spec, or YAML object file
   - name: lego/ell
@@ -56,11 +57,19 @@ class ScenarioObject:
     grasps: int = 0   # 0: the scenario's grasps_per_object
 
 
+GRASP_SELECTIONS = ("random", "spread")
+
+
 @dc.dataclass
 class Scenario:
     description: str = ""
     seed: int = 0
     grasps_per_object: int = 8
+    # How an object's grasps are drawn: "random" (each grasp any antipodal pair: the test
+    # condition, objects picked up where they lie) or "spread" (grasp k uses the object's k-th
+    # grasp-axis family, see objects/grasp.py sample_grasp: how a learner takes its few
+    # training grasps).
+    grasp_selection: str = "random"
     objects: list[ScenarioObject] = dc.field(default_factory=list)
     protocol: KiipProtocol = dc.field(default_factory=KiipProtocol)
     # The station backend: !Sim (default), !Lcm or !Ros. Datasets (kiip collect) need !Sim.
@@ -74,6 +83,9 @@ class Scenario:
         if self.grasps_per_object < 1:
             raise ValueError(f"scenario field 'grasps_per_object' = {self.grasps_per_object}: "
                              "expected an integer >= 1")
+        if self.grasp_selection not in GRASP_SELECTIONS:
+            raise ValueError(f"scenario field 'grasp_selection' = {self.grasp_selection!r}: "
+                             f"expected one of {GRASP_SELECTIONS}")
         for i, entry in enumerate(self.objects):
             if not entry.name:
                 raise ValueError(f"scenario objects[{i}] has no 'name'")

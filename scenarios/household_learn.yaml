@@ -3,6 +3,7 @@
 description: five household objects, 8 grasps each
 seed: 0
 grasps_per_object: 8
+grasp_selection: spread     # training grasps spread over the grasp-axis families
 objects:
   - name: household/mug
   - name: household/paper_cup

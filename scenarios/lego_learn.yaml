@@ -3,6 +3,7 @@
 description: five LEGO structures, 16 grasps each
 seed: 0
 grasps_per_object: 16
+grasp_selection: spread     # training grasps spread over the grasp-axis families
 objects:
   - name: lego/tower
   - name: lego/pyramid

@@ -23,7 +23,8 @@ torch.set_num_threads(2)
 def model():
     x, y = separable(6, 0)
     return train_classifier("ol-e2e", x, y, list(KINDS),
-                            config=TrainConfig(epochs=10, min_steps=40, seed=0))
+                            config=TrainConfig(epochs=10, min_steps=150, seed=0,
+                                               input_frame="gripper"))
 
 
 def test_round_trip_keeps_weights_classes_and_detector(model, tmp_path):

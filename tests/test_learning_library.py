@@ -20,7 +20,7 @@ from kiip_drake.scanfile import save_scan
 from tests.test_learning_networks import separable
 
 torch.set_num_threads(2)
-FAST = TrainConfig(epochs=10, min_steps=40, seed=0)
+FAST = TrainConfig(epochs=10, min_steps=40, seed=0, input_frame="gripper")  # centred shapes
 NAMES = ("cube", "sphere", "cylinder")
 
 

@@ -12,7 +12,9 @@ from kiip_drake.learning.pretrain import pretrain_fg
 from kiip_drake.learning.train import TrainConfig, train_classifier
 
 torch.set_num_threads(2)
-FAST = TrainConfig(epochs=10, min_steps=80, seed=0)
+# The gripper frame: these synthetic shapes are centred in G already (the canonical frame has
+# its own tests in test_learning_frames.py).
+FAST = TrainConfig(epochs=10, min_steps=80, seed=0, input_frame="gripper")
 
 
 def shell(kind, offset, size=7):
@@ -75,7 +77,8 @@ def test_shapes_of_the_paper_architectures():
 def test_each_network_learns_a_separable_problem(kind, data, fg):
     (x, y), (xt, yt) = data
     model = train_classifier(kind, x, y, list(KINDS), fg=fg,
-                             config=FAST if kind == "ol-e2e" else TrainConfig(seed=0))
+                             config=FAST if kind == "ol-e2e" else TrainConfig(
+                                     seed=0, input_frame="gripper"))
     pred = model.predict(xt)
     acc = np.mean(np.array(pred.labels) == np.array(KINDS)[yt])
     assert acc >= 8 / 9, (kind, pred.labels)

@@ -6,7 +6,8 @@ bool, lists, dicts and tensors:
     format: "kiip-model", version: 1, kind: "fg" | "fg-ol" | "ol-e2e" | "fg-base",
     arch: the network's constructor ints (``module.arch``), class_names: [str],
     state_dict: {name: tensor}, openset: {means, scale, thresholds} tensors or absent,
-    metrics: {str: number | str}, sha256: hex digest of every tensor's name, dtype, shape and
+    metrics: {str: number | str}, input_frame: "gripper" | "canonical" (absent in older
+    files: "gripper"), sha256: hex digest of every tensor's name, dtype, shape and
     bytes (zip entries carry no checksum torch checks: flipped bytes inside a weight would load)
 
 It is read with ``torch.load(weights_only=True)``: torch's restricted unpickler, which builds
@@ -28,6 +29,7 @@ from pathlib import Path
 
 import torch
 
+from kiip_drake.learning.frames import FRAMES
 from kiip_drake.learning.model import TrainedModel
 from kiip_drake.learning.networks import build_network
 from kiip_drake.learning.openset import OpenSetDetector
@@ -69,6 +71,7 @@ def to_payload(model: TrainedModel) -> dict:
         "arch": _plain(model.module.arch, "arch"), "class_names": list(model.class_names),
         "state_dict": {k: v.detach().cpu().clone() for k, v in model.module.state_dict().items()},
         "metrics": _plain(model.metrics, "metrics"),
+        "input_frame": str(model.input_frame),
     }
     if model.openset is not None:
         payload["openset"] = model.openset.to_payload()
@@ -158,6 +161,9 @@ def _from_payload(p, name: str) -> TrainedModel:
     if not isinstance(arch, dict) or not isinstance(state, dict) or not all(
             isinstance(v, torch.Tensor) for v in state.values()):
         raise bad("arch must be a dict and state_dict a dict of tensors")
+    frame = p.get("input_frame", "gripper")
+    if frame not in FRAMES:
+        raise bad(f"input_frame {frame!r}, expected one of {FRAMES}")
     opens = p.get("openset", {})
     if not isinstance(opens, dict) or not all(isinstance(v, torch.Tensor)
                                               for v in opens.values()):
@@ -184,4 +190,5 @@ def _from_payload(p, name: str) -> TrainedModel:
         except (KeyError, TypeError, ValueError, AttributeError) as e:
             raise bad(f"malformed open-set detector ({e})") from None
     module.eval()
-    return TrainedModel(kind, module, names, openset, dict(p.get("metrics") or {}))
+    return TrainedModel(kind, module, names, openset, dict(p.get("metrics") or {}),
+                        input_frame=frame)

@@ -7,6 +7,7 @@ import dataclasses as dc
 import numpy as np
 import torch
 
+from kiip_drake.learning.frames import InputFrame
 from kiip_drake.learning.networks import grids_to_tensor
 from kiip_drake.learning.openset import OpenSetDetector
 
@@ -33,15 +34,20 @@ class Prediction:
 class TrainedModel:
     """``kind``: "fg", "fg-ol", "ol-e2e" (or "fg-base" for a pretrained FG); ``module`` maps
     (B, 1, n, n, n) occupancy to logits (B, K) and has ``features``; ``metrics``: plain
-    numbers and strings (train_seconds, train_accuracy, ...)."""
+    numbers and strings (train_seconds, train_accuracy, ...). ``input_frame``: "gripper" or
+    "canonical" (learning/frames.py): scanned grids are mapped into it before the network, and
+    a prediction averages the softmax over the frame's test-time views (the rolls of the
+    gripper frame only for OL-E2E, which trained on endlessly varied grids)."""
 
     kind: str
     module: torch.nn.Module
     class_names: list
     openset: OpenSetDetector | None = None
     metrics: dict = dc.field(default_factory=dict)
+    input_frame: str = "gripper"
 
     def __post_init__(self):
+        self._frame = InputFrame(self.input_frame)
         self.class_names = [str(n) for n in self.class_names]
         if UNKNOWN in self.class_names:
             raise ValueError(f"'{UNKNOWN}' is reserved for the open-set answer; rename that "
@@ -53,16 +59,20 @@ class TrainedModel:
                                         .get("grid_size", 30)))
 
     def features(self, grids, batch_size: int = 64) -> np.ndarray:
-        """Penultimate features (N, D) of ``grids`` (N, n, n, n)."""
-        return self._run(grids, batch_size)[1]
+        """Penultimate features (N, D) of ``grids`` (N, n, n, n), in the input frame."""
+        return self._run(self._frame.prepare(grids), batch_size)[1]
 
     def predict(self, grids, batch_size: int = 64) -> Prediction:
         """Labels, probabilities and open-set flags for ``grids`` (N, n, n, n) or one grid."""
         grids = np.asarray(grids)
         if grids.ndim == 3:
             grids = grids[None]
-        logits, feats = self._run(grids, batch_size)
-        p = torch.softmax(torch.from_numpy(logits).double(), dim=1).numpy()
+        x = self._frame.prepare(grids)
+        logits, feats = self._run(x, batch_size)
+        views = [torch.softmax(torch.from_numpy(self._run(v, batch_size)[0]), dim=1).numpy()
+                 for v in self._frame.views(x, rolls=self.kind == "ol-e2e")]
+        p = np.mean(views, axis=0) if views else torch.softmax(
+            torch.from_numpy(logits), dim=1).numpy()
         labels = [self.class_names[i] for i in np.argmax(p, axis=1)]
         if self.openset is None:
             unknown, ratio = np.zeros(len(p), bool), np.full(len(p), np.nan)

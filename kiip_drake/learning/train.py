@@ -4,8 +4,12 @@
 open-set detector calibrated on the training scans and ``metrics``: ``train_seconds`` (wall
 time of the training proper, s), ``train_accuracy``, ``epochs``, ``num_scans``, ``seed``.
 
-* "ol-e2e": Adam on the cross entropy, mini-batches, every batch varied by ``GraspVariation``
-  (a random roll about the closing axis and an insertion shift) when ``augment``.
+Grids are first mapped into the model's input frame (``TrainConfig.input_frame``; "auto"
+chooses per training set, see learning/frames.py), and augmentation is that frame's.
+
+* "ol-e2e": Adam on the cross entropy, mini-batches, every batch varied by the frame's
+  variation when ``augment`` (gripper frame: a random roll about the closing axis and an
+  insertion shift; canonical frame: a sign flip of the principal axes and a small tilt).
 * "fg-ol": the frozen FG's features of the training scans (and of ``augment_copies`` varied
   copies) are computed once; the softmax layer is then trained full-batch on them.
 * "fg": no training: the frozen FG's features of the training scans are the nearest-neighbour
@@ -28,7 +32,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from kiip_drake.learning.augment import GraspVariation
+from kiip_drake.learning.frames import CHOICES as FRAME_CHOICES
+from kiip_drake.learning.frames import InputFrame, choose_frame
 from kiip_drake.learning.model import TrainedModel
 from kiip_drake.learning.networks import FG, FGNearest, FGOL, NETWORK_KINDS, OLE2E, grids_to_tensor
 from kiip_drake.learning.openset import DEFAULT_MARGIN, DEFAULT_QUANTILE, OpenSetDetector
@@ -56,12 +61,16 @@ class TrainConfig:
     threads: int | None = None
     openset_quantile: float = DEFAULT_QUANTILE
     openset_margin: float = DEFAULT_MARGIN
+    # The frame the network sees grids in (learning/frames.py): gripper, canonical or auto.
+    input_frame: str = "auto"
 
     def resolved(self, kind: str) -> "TrainConfig":
         epochs, lr = _DEFAULTS.get(kind, (0, 0.0))
         c = dc.replace(self, epochs=self.epochs if self.epochs is not None else epochs,
                        learning_rate=self.learning_rate or lr,
                        threads=self.threads if self.threads is not None else auto_threads())
+        if c.input_frame not in FRAME_CHOICES:
+            raise ValueError(f"input frame {c.input_frame!r}; expected one of {FRAME_CHOICES}")
         if c.epochs < 0 or c.batch_size < 1 or c.threads < 1 or (kind != "fg" and
                                                                    c.learning_rate <= 0):
             raise ValueError(f"bad training settings for {kind}: epochs {c.epochs}, batch size "
@@ -163,23 +172,26 @@ def train_classifier(kind: str, grids, labels, class_names, *, fg: FG | None = N
     grids, labels = _check(grids, labels, class_names)
     k = len(class_names)
     n = grids.shape[1]
-    variation = GraspVariation(n) if config.augment else None
+    frame_name = choose_frame(grids) if config.input_frame == "auto" else config.input_frame
+    frame = InputFrame(frame_name)
+    prepared = frame.prepare(grids)
+    variation = frame.variation(n, wide_shifts=kind == "ol-e2e") if config.augment else None
     with torch_settings(config.threads):
         torch.manual_seed(config.seed)
         t0 = time.perf_counter()
         if kind == "ol-e2e":
             module = OLE2E(k, grid_size=n)
-            loss = fit_module(module, grids, labels, config, variation=variation)
+            loss = fit_module(module, prepared, labels, config, variation=variation)
         elif kind == "fg-ol":
             module = FGOL(copy.deepcopy(fg), k)
-            loss = _fit_head(module, grids, labels, config, variation)
+            loss = _fit_head(module, prepared, labels, config, variation)
         else:
             fg_copy = copy.deepcopy(fg)
-            module = FGNearest(fg_copy, k, _features(fg_copy.eval(), grids),
+            module = FGNearest(fg_copy, k, _features(fg_copy.eval(), prepared),
                                torch.from_numpy(labels))
             loss = float("nan")
         seconds = time.perf_counter() - t0
-        model = TrainedModel(kind, module.eval(), list(class_names))
+        model = TrainedModel(kind, module.eval(), list(class_names), input_frame=frame_name)
         feats = model.features(grids)
         model.openset = OpenSetDetector.fit(grids, feats, labels, k,
                                             quantile=config.openset_quantile,
@@ -189,7 +201,8 @@ def train_classifier(kind: str, grids, labels, class_names, *, fg: FG | None = N
     model.metrics = dict(train_seconds=round(seconds, 4), train_accuracy=train_acc,
                          final_loss=loss, epochs=int(config.epochs if kind != "fg" else 0),
                          num_scans=int(len(grids)), seed=int(config.seed),
-                         augment=bool(config.augment), threads=int(config.threads))
+                         augment=bool(config.augment), threads=int(config.threads),
+                         input_frame=frame_name)
     return model
 
 

@@ -128,18 +128,49 @@ def max_grasp_width_m(kinematics, upper_m: float = 0.2) -> float:
     return lo
 
 
+# Grasp-axis families (``axis_families``): representatives closer than this are one family.
+FAMILY_SEPARATION_DEG = 25.0
+MAX_FAMILIES = 8
+
+
+def axis_families(axes: np.ndarray, *, separation_deg: float = FAMILY_SEPARATION_DEG,
+                  max_families: int = MAX_FAMILIES) -> np.ndarray:
+    """Representative closing axes (F, 3) of the unit ``axes`` (M, 3), sign ignored, in
+    farthest-point order: the first axis, then each time the axis whose angle to the nearest
+    representative is largest, until that angle is below ``separation_deg``. A cylinder gives
+    a diameter, its axis, the perpendicular diameter, ...; a box its three face normals."""
+    axes = np.asarray(axes, float)
+    reps = [0]
+    near = np.abs(axes @ axes[0])                 # |cos| to the nearest representative
+    cos_sep = math.cos(math.radians(separation_deg))
+    while len(reps) < max_families:
+        j = int(np.argmin(near))
+        if near[j] >= cos_sep:
+            break
+        reps.append(j)
+        near = np.maximum(near, np.abs(axes @ axes[j]))
+    return axes[reps]
+
+
 def sample_grasp(obj: ObjectModel, kinematics, rng: np.random.Generator,
-                 max_width_m: float | None = None, max_tries: int = 50) -> Grasp:
+                 max_width_m: float | None = None, max_tries: int = 50,
+                 axis_family: int | None = None) -> Grasp:
     """Samples a grasp of ``obj`` for the HSR gripper (``kinematics``: robot.HsrKinematics).
 
     An antipodal pair whose width fits between the pads is put on y_G, the object is rolled
     about y_G at random, and inserted so that its near side is 3..33 mm from the palm with the
     contacts under the finger pads (pairs and rolls that cannot satisfy that are resampled).
     Raises GraspError naming the object and its widths when nothing fits the fingers.
+
+    ``axis_family`` k (None: any pair): only pairs of the k-th (mod F) of the object's F
+    grasp-axis families (``axis_families`` of its feasible pairs, found with a fixed seed so
+    every grasp of the object agrees on them; a pair belongs to its nearest representative).
+    Consecutive k then grasp the object by different axes -- how a learner spreads its few
+    training grasps over an object instead of drawing them at random.
     """
     if max_width_m is None:
         max_width_m = max_grasp_width_m(kinematics)
-    pairs = antipodal_pairs(obj, rng)
+    pairs = antipodal_pairs(obj, rng if axis_family is None else np.random.default_rng(0))
     feasible = [c for c in pairs if MIN_GRASP_WIDTH_M <= c.width_m <= max_width_m]
     if not feasible:
         widths = sorted({round(c.width_m, 3) for c in pairs})
@@ -147,8 +178,33 @@ def sample_grasp(obj: ObjectModel, kinematics, rng: np.random.Generator,
         raise GraspError(f"object {obj.spec!r} does not fit the HSR gripper: its antipodal "
                          f"widths are {shown} m, the fingers hold widths in "
                          f"[{MIN_GRASP_WIDTH_M}, {max_width_m:.3f}] m")
+    if axis_family is None:
+        grasp = _place(obj, kinematics, rng, feasible, max_width_m, max_tries)
+    else:
+        axes = np.array([c.axis for c in feasible])
+        reps = axis_families(axes)
+        family = np.argmax(np.abs(axes @ reps.T), axis=1)
+        grasp = None
+        # A family whose pairs cannot be placed under the pads gives way to the next one.
+        for f in (np.arange(len(reps)) + axis_family) % len(reps):
+            grasp = _place(obj, kinematics, rng, [c for c, g in zip(feasible, family)
+                                                   if g == f], max_width_m, max_tries)
+            if grasp is not None:
+                break
+    if grasp is not None:
+        return grasp
+    raise GraspError(f"object {obj.spec!r}: no antipodal pair of width <= {max_width_m:.3f} m "
+                     f"puts its contacts under the finger pads without the object touching "
+                     f"the palm ({max_tries} tries)")
+
+
+def _place(obj, kinematics, rng, candidates, max_width_m, max_tries):
+    """A grasp on one of ``candidates`` (AntipodalPair) with a random roll and insertion, or
+    None after ``max_tries`` draws that do not fit under the pads."""
+    if not candidates:
+        return None
     for _ in range(max_tries):
-        c = feasible[rng.integers(len(feasible))]
+        c = candidates[rng.integers(len(candidates))]
         # Exact support planes (the pair was found on surface samples).
         s_plus = obj.support_extent(c.axis)
         width = s_plus + obj.support_extent(-c.axis)
@@ -171,6 +227,4 @@ def sample_grasp(obj: ObjectModel, kinematics, rng: np.random.Generator,
             continue
         t[2] = rng.uniform(lo, hi)
         return Grasp(RigidTransform(RotationMatrix(R_GO), t), float(width), float(hand_motor))
-    raise GraspError(f"object {obj.spec!r}: no antipodal pair of width <= {max_width_m:.3f} m "
-                     f"puts its contacts under the finger pads without the object touching "
-                     f"the palm ({max_tries} tries)")
+    return None
