@@ -8,6 +8,7 @@ the argument.
 * ``plot_confusion(matrix, class_names, path)`` — a confusion matrix (rows: true class)
 * ``plot_accuracy_vs_grips(table, path)``      — accuracy against the number of grips per class
 * ``plot_training_curve(losses, path)``        — loss (and optional accuracy) per epoch
+* ``plot_episode(report, path)``               — a pile episode's outcome per object
 """
 
 from __future__ import annotations
@@ -323,4 +324,50 @@ def plot_training_curve(losses, path, *, val_losses=None, accuracy=None, val_acc
         handles, labels = handles + h2, labels + l2
     ax.legend(handles, labels, loc="center right")
     ax.set_title(title or "training curve")
+    return _save(fig, path)
+
+
+OUTCOME_COLOURS = {"placed": "tab:green", "unscanned": "tab:olive", "dropped": "tab:orange",
+                   "knocked_off": "tab:red", "given_up": "tab:purple", "left": "tab:grey"}
+
+
+def plot_episode(report, path, *, title: str | None = None) -> Path:
+    """A pile episode's outcome per object (``report``: ``EpisodeResult.to_json()``, the JSON of
+    ``kiip run --json``): grasp attempts and scan robot time per object as bars coloured by the
+    outcome, each row labelled with the true and the predicted label (a ``?`` marks an
+    "unknown" answer) and where the object ended up; the title gives the totals."""
+    objects = report.get("objects") if isinstance(report, Mapping) else None
+    if not objects:
+        raise ValueError("report must be an episode report (EpisodeResult.to_json()) with "
+                         "'objects'")
+    names = [f"{o['name']}: {o['true_label']}" for o in objects]
+    colours = [OUTCOME_COLOURS.get(o["outcome"], "tab:grey") for o in objects]
+    y = np.arange(len(objects))[::-1]
+    fig = _figure(8.0, 1.4 + 0.55 * len(objects))
+    ax_att, ax_scan = fig.subplots(1, 2, sharey=True, width_ratios=[1, 2])
+    ax_att.barh(y, [o["attempts"] for o in objects], color=colours)
+    ax_att.set_yticks(y, names)
+    ax_att.set_xlabel("grasp attempts")
+    from matplotlib.ticker import MaxNLocator
+    ax_att.xaxis.set_major_locator(MaxNLocator(integer=True))
+    scan_s = [o["scan_sim_s"] for o in objects]
+    ax_scan.barh(y, scan_s, color=colours)
+    top = max(scan_s + [1.0])
+    for yi, o, s in zip(y, objects, scan_s):
+        answer = (o["predicted"] or "-") + ("?" if o["unknown"] else "")
+        ax_scan.text(s + 0.02 * top, yi, f"-> {answer}; {o['outcome']} ({o['final_location']})",
+                     va="center", fontsize=8)
+    ax_scan.set_xlim(0, top * 2.2)
+    ax_scan.set_xlabel("scan robot time (s)")
+    for ax in (ax_att, ax_scan):
+        ax.grid(axis="x", alpha=0.3)
+    t = report.get("totals", {})
+    from matplotlib.patches import Patch
+    used = dict.fromkeys(o["outcome"] for o in objects)
+    ax_scan.legend(handles=[Patch(color=OUTCOME_COLOURS.get(k, "tab:grey"), label=k)
+                            for k in used], loc="lower right", fontsize=8)
+    fig.suptitle(title or (f"{t.get('cleared', '?')}/{t.get('objects', '?')} objects in bins, "
+                           f"{t.get('correct', '?')}/{t.get('placed', '?')} classified correctly, "
+                           f"{t.get('successful_attempts', '?')}/{t.get('attempts', '?')} "
+                           "grasps lifted an object"))
     return _save(fig, path)

@@ -91,6 +91,22 @@ def test_plot_training_curve(tmp_path):
         plots.plot_training_curve([1.0, 0.5], tmp_path / "bad.png", accuracy=[0.5, 2.0])
 
 
+def test_plot_episode(tmp_path):
+    def obj(name, label, predicted, unknown, attempts, scan_s, outcome, where):
+        return dict(name=name, true_label=label, predicted=predicted, unknown=unknown,
+                    attempts=attempts, scan_sim_s=scan_s, outcome=outcome, final_location=where)
+    report = dict(objects=[
+        obj("obj0", "lego/tower", "lego/tower", False, 1, 8.0, "placed", "bin:lego/tower"),
+        obj("obj1", "lego/cross", "lego/ell", True, 2, 16.0, "placed", "bin:discard"),
+        obj("obj2", "lego/ell", "", False, 3, 0.0, "given_up", "table")],
+        totals=dict(objects=3, cleared=2, placed=2, correct=1, attempts=6,
+                    successful_attempts=3))
+    rgb = assert_png(plots.plot_episode(report, tmp_path / "episode.png"), 880, 335)
+    assert (saturation(rgb) > 0.5).sum() > 3000           # the coloured outcome bars
+    with pytest.raises(ValueError, match="objects"):
+        plots.plot_episode({"objects": []}, tmp_path / "bad.png")
+
+
 def fake_scan_file(path):
     counts = shell_counts(radius=8.0)
     result = types.SimpleNamespace(

@@ -390,8 +390,11 @@ def run_hardware_scan(args) -> int:
             station = MakeLcmStation(config, log_path=args.replay)
         else:
             station = MakeRosStation(config, bag_path=args.replay)
+        from kiip_drake.viz.scan_meshcat import session_from_args
+        viz = session_from_args(args)   # --meshcat / --html (a no-op session without them)
         scan = build_station_scan(station=station, protocol=protocol,
-                                  hand_motor_rad=args.gripper_rad or 0.0, object_model=obj)
+                                  hand_motor_rad=args.gripper_rad or 0.0, object_model=obj,
+                                  add_systems=viz.add_systems)
     except (ConfigError, ValueError, FileNotFoundError, RuntimeError, ImportError) as e:
         print(f"kiip scan: error: {e}", file=sys.stderr)
         if station is not None:
@@ -401,8 +404,11 @@ def run_hardware_scan(args) -> int:
     print(f"scanning {obj.spec} over {args.backend} ({source}, {protocol.num_poses} wrist poses)",
           file=sys.stderr, flush=True)
     try:
-        result = run_scan(scan, progress=progress_printer(),
-                          realtime_rate=0.0 if args.replay else 1.0)
+        with viz.running():
+            # The live robot runs in real time; a replay as fast as possible (or as
+            # --realtime-rate / --meshcat say).
+            result = run_scan(scan, progress=progress_printer(),
+                              realtime_rate=viz.realtime_rate if args.replay else 1.0)
     finally:
         station.close()
     out = save_scan(args.out, result)
@@ -415,4 +421,5 @@ def run_hardware_scan(args) -> int:
           f"{[int(x) for x in result.frames_rejected]}")
     for fault in result.faults:
         print(f"FAULT: {fault}", file=sys.stderr)
+    viz.hold()
     return 0 if result.complete else 1

@@ -1,5 +1,6 @@
-"""Inspecting KIIP scans: Meshcat scenes (``viz.scan_meshcat``), headless-browser screenshots
-(``viz.browser``) and the command-line options that turn them on.
+"""Inspecting KIIP scans and pile episodes: Meshcat scenes (``viz.scan_meshcat`` for a scan,
+``viz.episode_meshcat`` for a ``kiip run`` / ``kiip demo`` episode), headless-browser
+screenshots (``viz.browser``) and the command-line options that turn them on.
 
 This module imports nothing heavy, so that commands can register their options cheaply::
 

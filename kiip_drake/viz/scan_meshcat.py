@@ -1,8 +1,8 @@
 """Meshcat views of a KIIP scan: the robot, the head camera's frustum and depth, every view's
 cloud, the voxel grid as it grows, the gripper frame and the classifier's label.
 
-Reusable by every command that runs a KIIP Diagram (``kiip scan`` now; ``kiip run`` and
-``kiip demo`` later)::
+Reusable by every command that runs a KIIP Diagram (``kiip scan``; ``kiip run`` and
+``kiip demo`` use it for each scan of an episode through ``viz.episode_meshcat``)::
 
     from kiip_drake.viz.scan_meshcat import KiipMeshcat, start_meshcat
     meshcat = start_meshcat()                      # binds 127.0.0.1 only; prints nothing
@@ -90,6 +90,9 @@ class MeshcatScanConfig:
     live_depth_stride: int = 4
     # Every this many points of each view's camera-frame cloud are drawn (HTML size).
     view_cloud_stride: int = 2
+    # Draw each view's camera-frame cloud at the camera (``kiip run`` does not: its views hold
+    # the table and the floor).
+    view_clouds_at_camera: bool = True
     frustum_depth_m: float = 0.8
     # The inspection frame: its origin in W (it turns to face the viewer), and the
     # magnification of the G-frame content shown there (the views' clouds on its left, the
@@ -329,6 +332,9 @@ class KiipScanVisualizer(LeafSystem):
         self._crop = (np.asarray(crop_min_G, float), np.asarray(crop_max_G, float))
         self._class_names = list(class_names) if class_names is not None else None
         self._kin = kinematics or HsrKinematics()
+        # The Meshcat path of everything drawn (ROOT); it may be changed between simulations
+        # (``kiip run`` draws each scan of an episode under a path of its own).
+        self.root = ROOT
         self._tmp = tempfile.TemporaryDirectory(prefix="kiip_meshcat_")
 
         self.state_input = self.DeclareVectorInputPort("state_measured", STATE_SIZE)
@@ -380,7 +386,7 @@ class KiipScanVisualizer(LeafSystem):
     # -- events --
     def _initialize(self, context):
         m, c = self._meshcat, self._config
-        m.Delete(ROOT)
+        m.Delete(self.root)
         self._drawn, self._view_times, self._last_time = 0, [], context.get_time()
         if c.hide_grid_and_axes:
             m.SetProperty("/Grid", "visible", False)
@@ -388,19 +394,19 @@ class KiipScanVisualizer(LeafSystem):
         m.SetCameraPose(np.asarray(c.viewer_position_W, float),
                         np.asarray(c.viewer_target_W, float))
         start, end = frustum_edges(self._info, [0.5, c.frustum_depth_m])
-        m.SetLineSegments(f"{ROOT}/camera/frustum", start, end, 1.0, Rgba(0.2, 0.4, 0.9, 0.7))
-        set_triad(m, f"{ROOT}/camera/triad", 0.06, 0.002)
-        set_triad(m, f"{ROOT}/gripper/triad", 0.08, 0.0025)
+        m.SetLineSegments(f"{self.root}/camera/frustum", start, end, 1.0, Rgba(0.2, 0.4, 0.9, 0.7))
+        set_triad(m, f"{self.root}/camera/triad", 0.06, 0.002)
+        set_triad(m, f"{self.root}/gripper/triad", 0.08, 0.0025)
         start, end = box_edges(*self._crop)
-        m.SetLineSegments(f"{ROOT}/gripper/crop_box", start, end, 1.5, Rgba(0.9, 0.5, 0.1, 1))
+        m.SetLineSegments(f"{self.root}/gripper/crop_box", start, end, 1.5, Rgba(0.9, 0.5, 0.1, 1))
         s = c.inspect_scale
         gap = 0.07 * s
-        m.SetTransform(f"{ROOT}/inspect", self.inspect_pose())
+        m.SetTransform(f"{self.root}/inspect", self.inspect_pose())
         for sub, y in (("clouds", -gap), ("grid", gap)):
-            m.SetTransform(f"{ROOT}/inspect/{sub}", RigidTransform([0.0, y, 0.0]))
-            m.SetLineSegments(f"{ROOT}/inspect/{sub}/box", start * s, end * s, 1.5,
+            m.SetTransform(f"{self.root}/inspect/{sub}", RigidTransform([0.0, y, 0.0]))
+            m.SetLineSegments(f"{self.root}/inspect/{sub}/box", start * s, end * s, 1.5,
                               Rgba(0.3, 0.3, 0.3, 1))
-            set_triad(m, f"{ROOT}/inspect/{sub}/triad", 0.02 * s, 0.0008 * s)
+            set_triad(m, f"{self.root}/inspect/{sub}/triad", 0.02 * s, 0.0008 * s)
         self._publish_frames(context)
 
     def _publish_frames(self, context):
@@ -408,8 +414,9 @@ class KiipScanVisualizer(LeafSystem):
         self._last_time = max(self._last_time, t)
         q, _, _ = split_state(self.state_input.Eval(context))
         self._kin.set_measured(np.clip(q, self._kin.coupling.q_lower, self._kin.coupling.q_upper))
-        self._meshcat.SetTransform(f"{ROOT}/camera", self._kin.X_AB("world", CAMERA_FRAME), t)
-        self._meshcat.SetTransform(f"{ROOT}/gripper", self._kin.X_AB("world", GRIPPER_FRAME), t)
+        r = self.root
+        self._meshcat.SetTransform(f"{r}/camera", self._kin.X_AB("world", CAMERA_FRAME), t)
+        self._meshcat.SetTransform(f"{r}/gripper", self._kin.X_AB("world", GRIPPER_FRAME), t)
 
     def _publish_live_depth(self, context):
         if not self.depth_input.HasValue(context):
@@ -420,7 +427,7 @@ class KiipScanVisualizer(LeafSystem):
         p_C = depth_to_points_C(image.data[:, :, 0], self._info, self._config.live_depth_stride)
         z = p_C[:, 2]
         rgb = _colormap("turbo", (z - 0.5) / 1.0) if len(z) else None
-        self._meshcat.SetObject(f"{ROOT}/camera/live_depth", make_cloud(p_C, rgb), 0.003,
+        self._meshcat.SetObject(f"{self.root}/camera/live_depth", make_cloud(p_C, rgb), 0.003,
                                 Rgba(0.2, 0.6, 1.0, 1))
 
     def _publish_views(self, context):
@@ -431,7 +438,7 @@ class KiipScanVisualizer(LeafSystem):
         if views < self._drawn:            # a new scan in the same Diagram
             for sub in ("camera/views", "gripper/grid", "inspect/grid/voxels",
                         "inspect/clouds/views", "inspect/label"):
-                m.Delete(f"{ROOT}/{sub}")
+                m.Delete(f"{self.root}/{sub}")
             self._drawn, self._view_times = 0, []
             if views == 0:
                 return
@@ -447,30 +454,32 @@ class KiipScanVisualizer(LeafSystem):
             m.SetProperty(path, "visible", True, t)
 
         # This view's median-depth cloud, at the camera.
-        cloud_C = self.view_cloud_C_input.Eval(context)
-        xyz = cloud_C.xyzs()
-        p_C = xyz[:, np.isfinite(xyz[2])].T[::self._config.view_cloud_stride]
-        m.SetObject(f"{ROOT}/camera/views/{name}", make_cloud(p_C), 0.001,
-                    Rgba(0.85, 0.1, 0.6, 1))
+        if self._config.view_clouds_at_camera:
+            cloud_C = self.view_cloud_C_input.Eval(context)
+            xyz = cloud_C.xyzs()
+            p_C = xyz[:, np.isfinite(xyz[2])].T[::self._config.view_cloud_stride]
+            m.SetObject(f"{self.root}/camera/views/{name}", make_cloud(p_C), 0.001,
+                        Rgba(0.85, 0.1, 0.6, 1))
         # This view's gripper-frame cloud, magnified in the inspection frame.
         p_G = self.view_cloud_G_input.Eval(context).xyzs().T
         color = _colormap("tab20", np.array([(k % 20 + 0.5) / 20.0]))[:, 0]
-        m.SetObject(f"{ROOT}/inspect/clouds/views/{name}", make_cloud(p_G * s), 0.0025 * s,
+        m.SetObject(f"{self.root}/inspect/clouds/views/{name}", make_cloud(p_G * s), 0.0025 * s,
                     Rgba(*color, 1))
         # The grid so far: voxel centres on the hand, voxel cubes in the inspection frame.
         counts = np.asarray(self.counts_input.Eval(context))
         centres, c = voxel_centres(counts, self._origin, self._voxel, self._min_points)
         rgb = count_colors(c) if len(c) else None
-        m.SetObject(f"{ROOT}/gripper/grid/{name}", make_cloud(centres, rgb), self._voxel,
+        m.SetObject(f"{self.root}/gripper/grid/{name}", make_cloud(centres, rgb), self._voxel,
                     Rgba(0.2, 0.2, 0.8, 1))
         vertices, faces, colours = voxel_mesh(counts, self._origin, self._voxel,
                                               self._min_points, s)
-        m.Delete(f"{ROOT}/inspect/grid/voxels/{name}")
+        m.Delete(f"{self.root}/inspect/grid/voxels/{name}")
         if faces.shape[1]:
-            m.SetTriangleColorMesh(f"{ROOT}/inspect/grid/voxels/{name}", vertices, faces,
+            m.SetTriangleColorMesh(f"{self.root}/inspect/grid/voxels/{name}", vertices, faces,
                                    colours)
-        paths = [f"{ROOT}/camera/views/{name}", f"{ROOT}/gripper/grid/{name}",
-                 f"{ROOT}/inspect/grid/voxels/{name}", f"{ROOT}/inspect/clouds/views/{name}"]
+        paths = [f"{self.root}/{sub}/{name}" for sub in ("camera/views", "gripper/grid",
+                                                         "inspect/grid/voxels",
+                                                         "inspect/clouds/views")]
         # The classifier's answer.
         if self._class_names is not None and self.label_input.HasValue(context):
             label = self.label_input.Eval(context)
@@ -479,10 +488,10 @@ class KiipScanVisualizer(LeafSystem):
             obj = write_label_mesh(f"{text}\nafter {views} view{'s' if views > 1 else ''}",
                                    Path(self._tmp.name),
                                    f"label_{name}", height_m=0.035 * s)
-            m.SetObject(f"{ROOT}/inspect/label/{name}", Mesh(str(obj)), Rgba(1, 1, 1, 1))
-            m.SetTransform(f"{ROOT}/inspect/label/{name}",
+            m.SetObject(f"{self.root}/inspect/label/{name}", Mesh(str(obj)), Rgba(1, 1, 1, 1))
+            m.SetTransform(f"{self.root}/inspect/label/{name}",
                            RigidTransform([0.0, 0.0, (self._crop[1][2] + 0.015) * s]))
-            paths.append(f"{ROOT}/inspect/label/{name}")
+            paths.append(f"{self.root}/inspect/label/{name}")
             for cls, value in zip(self._class_names, p):
                 slider = f"P({cls})"
                 if slider not in m.GetSliderNames():
@@ -493,8 +502,8 @@ class KiipScanVisualizer(LeafSystem):
         if previous is not None:
             for sub in ("camera/views", "gripper/grid", "inspect/grid/voxels",
                         "inspect/label"):
-                if m.HasPath(f"{ROOT}/{sub}/{previous}"):
-                    m.SetProperty(f"{ROOT}/{sub}/{previous}", "visible", False, t)
+                if m.HasPath(f"{self.root}/{sub}/{previous}"):
+                    m.SetProperty(f"{self.root}/{sub}/{previous}", "visible", False, t)
         self._drawn = views
         self._view_times.append(t)
 
@@ -579,7 +588,8 @@ class KiipMeshcat:
         anim.set_clamp_when_finished(True)
         anim.set_autoplay(True)
         # The live raw-depth cloud is not part of the replay (objects can't be animated).
-        live = f"{ROOT}/camera/live_depth"
+        root = self.visualizer.root if self.visualizer is not None else ROOT
+        live = f"{root}/camera/live_depth"
         if self.meshcat.HasPath(live):
             self.meshcat.SetProperty(live, "visible", False, 0.0)
         self.meshcat.PublishRecording()
