@@ -122,3 +122,54 @@ def test_checkpoint_keeps_the_input_frame_and_refuses_a_bad_one():
     torch.save(payload, buf)
     with pytest.raises(CheckpointError, match="input_frame 'upside-down'"):
         load_checkpoint(buf.getvalue())
+
+
+def voxels(*cells, n=30):
+    g = np.zeros((n, n, n), np.uint8)
+    for c in cells:
+        g[tuple(c)] = 1
+    return g
+
+
+def test_chamfer_distance_is_hand_computable():
+    from kiip_drake.learning.shape_match import ShapeMatchDetector
+
+    train = np.stack([voxels((13, 14, 10)), voxels((10, 10, 10), (10, 10, 12))])
+    det = ShapeMatchDetector.fit(train, [0, 1], 2)
+    # {(10,10,10)} -> {(13,14,10)}: 5 both ways (a flip only moves it further: to (19,19,10)
+    # or (10,19,19) ...); -> {(10,10,10), (10,10,12)}: 0 one way, (0 + 2) / 2 the other.
+    np.testing.assert_allclose(det.distances(voxels((10, 10, 10))), [5.0, 0.5])
+    # The sign flips: (1, 2, 3) matches (28, 27, 3) (i and j reversed) exactly.
+    flip = ShapeMatchDetector.fit(np.stack([voxels((28, 27, 3))] * 2), [0, 1], 2)
+    np.testing.assert_allclose(flip.distances(voxels((1, 2, 3))), [0.0, 0.0])
+    assert np.isinf(det.distances(np.zeros((30, 30, 30)))).all()
+    assert det.assess(np.zeros((30, 30, 30)))[0].tolist() == [True]
+
+
+def test_canonical_model_answers_unknown_by_shape():
+    """Known: an L and a T (several held poses each); a flat plate and a long rod are new,
+    the L held in a new way is not."""
+    rng = np.random.default_rng(3)
+    train = np.stack(_held(ell(), 4, rng) + _held(tee(), 4, rng))
+    model = train_classifier("ol-e2e", train, [0] * 4 + [1] * 4, ["ell", "tee"],
+                             config=TrainConfig(seed=0, min_steps=60, threads=1))
+    from kiip_drake.learning.shape_match import ShapeMatchDetector
+    assert isinstance(model.openset, ShapeMatchDetector)
+    plate, rod = block((5, 5, 14), (25, 25, 16)), block((14, 14, 3), (16, 16, 27))
+    pred = model.predict(np.stack(_held(ell(), 3, rng) + [plate, rod]))
+    assert pred.unknown.tolist() == [False, False, False, True, True], pred.openset_ratio
+    back = load_checkpoint(checkpoint_bytes(model))
+    assert isinstance(back.openset, ShapeMatchDetector)
+    np.testing.assert_array_equal(back.predict(plate).unknown, [True])
+
+
+def test_distance_field_is_the_exact_euclidean_distance():
+    from kiip_drake.learning.shape_match import distance_field
+
+    rng = np.random.default_rng(0)
+    pts = rng.integers(0, 12, (7, 3))
+    field = distance_field(pts, 12)
+    cells = np.indices((12, 12, 12)).reshape(3, -1).T
+    brute = np.linalg.norm(cells[:, None] - pts[None], axis=2).min(axis=1).reshape(12, 12, 12)
+    np.testing.assert_allclose(field, brute, rtol=1e-6)
+    assert np.isinf(distance_field(np.zeros((0, 3), int), 5)).all()

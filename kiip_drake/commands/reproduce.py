@@ -42,6 +42,8 @@ def register(subparsers):
                    help="comma-separated subset of fg, fg-ol, ol-e2e")
     p.add_argument("--fg", type=Path, help="pretrained FG checkpoint (default: $KIIP_FG or "
                    "~/.kiip/fg.pt, pretrained on the procedural corpus if missing)")
+    p.add_argument("--no-open-set", action="store_true",
+                   help="skip the open-set run (each class held out of OL-E2E's training)")
     p.add_argument("--json", type=Path, help="write the results as JSON")
     p.add_argument("--plots", type=Path, help="folder for table.md, accuracy_vs_grips.png, "
                    "confusion.png")
@@ -106,6 +108,15 @@ def run(args) -> int:
     print("(paper: 1 test grasp per object on a real HSR, training times on a GPU; ours: "
           f"{len(test) // max(1, len(result.class_names))} test grasps per object in "
           "simulation, training on 2 CPU cores)")
+    open_rows = []
+    if "ol-e2e" in networks and not args.no_open_set:
+        from kiip_drake.learning.reproduce import open_set, open_set_table
+        grips = max(exp["grips"])
+        open_rows = open_set(train, test, grips=grips, config=TrainConfig(seed=args.seed),
+                             log=log)
+        print(f"\n### Open set: OL-E2E with one category held out of training ({grips} "
+              "grips of the others)\n")
+        print(open_set_table(open_rows))
     if args.plots:
         written = write_outputs(result, args.plots)
         from kiip_drake.plots import plot_confusion
@@ -117,6 +128,7 @@ def run(args) -> int:
         print("wrote " + ", ".join(str(p) for p in written))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result.to_json(), indent=1) + "\n")
+        args.json.write_text(json.dumps({**result.to_json(), "open_set": [
+            dc.asdict(r) for r in open_rows]}, indent=1) + "\n")
         print(f"wrote {args.json}")
     return 0

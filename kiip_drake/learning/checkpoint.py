@@ -6,6 +6,7 @@ bool, lists, dicts and tensors:
     format: "kiip-model", version: 1, kind: "fg" | "fg-ol" | "ol-e2e" | "fg-base",
     arch: the network's constructor ints (``module.arch``), class_names: [str],
     state_dict: {name: tensor}, openset: {means, scale, thresholds} tensors or absent,
+    openset_type: "features" (openset.py) | "shape-match" (shape_match.py; absent: features),
     metrics: {str: number | str}, input_frame: "gripper" | "canonical" (absent in older
     files: "gripper"), sha256: hex digest of every tensor's name, dtype, shape and
     bytes (zip entries carry no checksum torch checks: flipped bytes inside a weight would load)
@@ -33,6 +34,7 @@ from kiip_drake.learning.frames import FRAMES
 from kiip_drake.learning.model import TrainedModel
 from kiip_drake.learning.networks import build_network
 from kiip_drake.learning.openset import OpenSetDetector
+from kiip_drake.learning.shape_match import ShapeMatchDetector
 
 FORMAT = "kiip-model"
 VERSION = 1
@@ -75,6 +77,8 @@ def to_payload(model: TrainedModel) -> dict:
     }
     if model.openset is not None:
         payload["openset"] = model.openset.to_payload()
+        payload["openset_type"] = ("shape-match" if isinstance(model.openset, ShapeMatchDetector)
+                                   else "features")
     payload["sha256"] = _digest(payload)
     return payload
 
@@ -186,7 +190,11 @@ def _from_payload(p, name: str) -> TrainedModel:
     openset = None
     if "openset" in p:
         try:
-            openset = OpenSetDetector.from_payload(p["openset"])
+            kind_os = p.get("openset_type", "features")
+            if kind_os not in ("features", "shape-match"):
+                raise ValueError(f"openset_type {kind_os!r}")
+            openset = (ShapeMatchDetector if kind_os == "shape-match"
+                       else OpenSetDetector).from_payload(p["openset"])
         except (KeyError, TypeError, ValueError, AttributeError) as e:
             raise bad(f"malformed open-set detector ({e})") from None
     module.eval()

@@ -10,6 +10,7 @@ import torch
 from kiip_drake.learning.frames import InputFrame
 from kiip_drake.learning.networks import grids_to_tensor
 from kiip_drake.learning.openset import OpenSetDetector
+from kiip_drake.learning.shape_match import ShapeMatchDetector
 
 UNKNOWN = "unknown"
 
@@ -42,7 +43,7 @@ class TrainedModel:
     kind: str
     module: torch.nn.Module
     class_names: list
-    openset: OpenSetDetector | None = None
+    openset: OpenSetDetector | ShapeMatchDetector | None = None
     metrics: dict = dc.field(default_factory=dict)
     input_frame: str = "gripper"
 
@@ -76,6 +77,8 @@ class TrainedModel:
         labels = [self.class_names[i] for i in np.argmax(p, axis=1)]
         if self.openset is None:
             unknown, ratio = np.zeros(len(p), bool), np.full(len(p), np.nan)
+        elif isinstance(self.openset, ShapeMatchDetector):
+            unknown, _, ratio = self.openset.assess(x)        # the canonical grids
         else:
             unknown, _, ratio = self.openset.assess(grids, feats)
         return Prediction(labels, p, unknown, ratio)

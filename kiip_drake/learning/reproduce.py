@@ -122,6 +122,61 @@ def reproduce(train_scans: list[dict], test_scans: list[dict], grips_list, *,
     return result
 
 
+@dc.dataclass
+class OpenSetRow:
+    """One category held out of training: the share of its test scans answered "unknown"
+    (``new_unknown``), the share of the known categories' test scans answered "unknown"
+    (``known_unknown``), the closed-set accuracy on those, and the detector used."""
+
+    held_out: str
+    new_unknown: float
+    known_unknown: float
+    known_accuracy: float
+    num_new: int
+    num_known: int
+    input_frame: str
+    detector: str
+
+
+def open_set(train_scans: list[dict], test_scans: list[dict], *, grips: int,
+             network: str = "ol-e2e", fg=None, config: TrainConfig | None = None,
+             log=None) -> list[OpenSetRow]:
+    """Holds each category out of training in turn (the others at ``grips`` grasps each)
+    and tests on every test scan: the paper's "unknown object" ability, measured."""
+    log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+    _, _, names = grids_and_labels(train_scans)
+    rows = []
+    for held in names:
+        train = first_grips([d for d in train_scans if d["label"] != held], grips)
+        known = [d for d in test_scans if d["label"] != held]
+        new = [d for d in test_scans if d["label"] == held]
+        if not new or not known:
+            raise ValueError(f"open set: no test scans of {held!r} or of the other classes")
+        grids, labels, kept = grids_and_labels(train)
+        model = train_classifier(network, grids, labels, kept, fg=fg, config=config)
+        ev_known, ev_new = evaluate(model, known), evaluate(model, new)
+        detector = type(model.openset).__name__ if model.openset is not None else "none"
+        rows.append(OpenSetRow(held, ev_new.unknown_rate, ev_known.unknown_rate,
+                               ev_known.accuracy, len(new), len(known), model.input_frame,
+                               detector))
+        log(f"open set, {held} held out: {ev_new.unknown_rate:.0%} of its scans unknown, "
+            f"{ev_known.unknown_rate:.0%} of the known ones")
+    return rows
+
+
+def open_set_table(rows: list[OpenSetRow]) -> str:
+    lines = ["| held out | its test scans answered unknown | known test scans answered unknown "
+             "| known accuracy |", "|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r.held_out} | {r.new_unknown:.0%} ({r.num_new}) | "
+                     f"{r.known_unknown:.0%} ({r.num_known}) | {r.known_accuracy:.0%} |")
+    if rows:
+        lines.append(f"| **mean** | **{sum(r.new_unknown for r in rows) / len(rows):.0%}** | "
+                     f"**{sum(r.known_unknown for r in rows) / len(rows):.0%}** | |")
+        lines.append(f"\n(input frame {rows[0].input_frame}, detector {rows[0].detector})")
+    return "\n".join(lines)
+
+
 def write_outputs(result: ReproduceResult, out_dir) -> list[Path]:
     """table.md, results.json and (with matplotlib) accuracy_vs_grips.png in ``out_dir``."""
     out = Path(out_dir)

@@ -36,7 +36,8 @@ from kiip_drake.learning.frames import CHOICES as FRAME_CHOICES
 from kiip_drake.learning.frames import InputFrame, choose_frame
 from kiip_drake.learning.model import TrainedModel
 from kiip_drake.learning.networks import FG, FGNearest, FGOL, NETWORK_KINDS, OLE2E, grids_to_tensor
-from kiip_drake.learning.openset import DEFAULT_MARGIN, DEFAULT_QUANTILE, OpenSetDetector
+from kiip_drake.learning.openset import OpenSetDetector
+from kiip_drake.learning.shape_match import ShapeMatchDetector
 
 # Per-kind defaults: epochs, learning rate.
 _DEFAULTS = {"ol-e2e": (40, 2e-3), "fg-ol": (300, 1e-2), "fg-base": (20, 1e-3)}
@@ -59,8 +60,10 @@ class TrainConfig:
     augment_copies: int = 4
     min_steps: int = 200
     threads: int | None = None
-    openset_quantile: float = DEFAULT_QUANTILE
-    openset_margin: float = DEFAULT_MARGIN
+    # Open-set calibration (None: the detector's default: openset.py for the gripper frame,
+    # shape_match.py for the canonical frame).
+    openset_quantile: float | None = None
+    openset_margin: float | None = None
     # The frame the network sees grids in (learning/frames.py): gripper, canonical or auto.
     input_frame: str = "auto"
 
@@ -193,9 +196,12 @@ def train_classifier(kind: str, grids, labels, class_names, *, fg: FG | None = N
         seconds = time.perf_counter() - t0
         model = TrainedModel(kind, module.eval(), list(class_names), input_frame=frame_name)
         feats = model.features(grids)
-        model.openset = OpenSetDetector.fit(grids, feats, labels, k,
-                                            quantile=config.openset_quantile,
-                                            margin=config.openset_margin)
+        calib = {key: v for key, v in (("quantile", config.openset_quantile),
+                                       ("margin", config.openset_margin)) if v is not None}
+        if frame_name == "canonical":
+            model.openset = ShapeMatchDetector.fit(prepared, labels, k, **calib)
+        else:
+            model.openset = OpenSetDetector.fit(grids, feats, labels, k, **calib)
         pred = model.predict(grids)
     train_acc = float(np.mean(np.array(pred.labels) == np.array(class_names)[labels]))
     model.metrics = dict(train_seconds=round(seconds, 4), train_accuracy=train_acc,
