@@ -173,3 +173,24 @@ def test_distance_field_is_the_exact_euclidean_distance():
     brute = np.linalg.norm(cells[:, None] - pts[None], axis=2).min(axis=1).reshape(12, 12, 12)
     np.testing.assert_allclose(field, brute, rtol=1e-6)
     assert np.isinf(distance_field(np.zeros((0, 3), int), 5)).all()
+
+
+def test_classifier_system_answers_as_the_model_does():
+    """The Drake Classifier built from a canonical-frame model gives model.predict's answer
+    (input frame, test-time views, shape-match open set), not the raw network's."""
+    from pydrake.common.value import AbstractValue
+
+    from kiip_drake.systems.classifier import Classifier
+
+    rng = np.random.default_rng(4)
+    model = train_classifier("ol-e2e", np.stack(_held(ell(), 3, rng) + _held(tee(), 3, rng)),
+                             [0] * 3 + [1] * 3, ["ell", "tee"],
+                             config=TrainConfig(seed=0, min_steps=60, threads=1))
+    clf = Classifier.FromModel(model)
+    ctx = clf.CreateDefaultContext()
+    for grid in _held(tee(), 2, rng) + [block((5, 5, 14), (25, 25, 16))]:
+        clf.occupancy_input.FixValue(ctx, AbstractValue.Make(grid))
+        pred = model.predict(grid)
+        assert clf.label_output.Eval(ctx) == pred.labels[0]
+        np.testing.assert_allclose(clf.probabilities_output.Eval(ctx), pred.probabilities[0])
+        assert clf.unknown_output.Eval(ctx)[0] == float(pred.unknown[0])

@@ -33,12 +33,17 @@ class Classifier(LeafSystem):
     the wrong shape raises ValueError naming it; an all-empty grid gives the label "" (nothing
     to classify), uniform probabilities and unknown [0.0].
 
-    ``Classifier.FromCheckpoint(path)`` builds one from a kiip model checkpoint (loaded with
-    ``torch.load(weights_only=True)``: no stored code runs; see learning/checkpoint.py).
+    ``Classifier.FromModel(model)`` / ``FromCheckpoint(path)`` build one from a trained kiip
+    model (a checkpoint is loaded with ``torch.load(weights_only=True)``: no stored code runs;
+    see learning/checkpoint.py); the answers are then ``TrainedModel.predict``'s: the grid in
+    the model's input frame, the softmax averaged over its test-time views, and its open-set
+    detector (features or shape matching).
     """
 
-    def __init__(self, module: torch.nn.Module, class_names, *, grid_size=30, openset=None):
+    def __init__(self, module: torch.nn.Module, class_names, *, grid_size=30, openset=None,
+                 model=None):
         super().__init__()
+        self._model = model
         self._module = module.eval()
         self._names = [str(n) for n in class_names]
         if len(self._names) < 1:
@@ -64,7 +69,7 @@ class Classifier(LeafSystem):
     def FromModel(cls, model) -> "Classifier":
         """From a ``kiip_drake.learning.model.TrainedModel``."""
         return cls(model.module, model.class_names, grid_size=model.grid_size,
-                   openset=model.openset)
+                   openset=model.openset, model=model)
 
     @classmethod
     def FromCheckpoint(cls, path) -> "Classifier":
@@ -91,6 +96,9 @@ class Classifier(LeafSystem):
         k = len(self._names)
         if not occ.any():
             return "", np.full(k, 1.0 / k), False
+        if self._model is not None:
+            pred = self._model.predict(occ[None])
+            return pred.labels[0], pred.probabilities[0], bool(pred.unknown[0])
         x = torch.from_numpy((occ > 0).astype(np.float32))[None, None]
         with torch.no_grad():
             if self._openset is not None:
