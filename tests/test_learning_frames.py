@@ -194,3 +194,16 @@ def test_classifier_system_answers_as_the_model_does():
         assert clf.label_output.Eval(ctx) == pred.labels[0]
         np.testing.assert_allclose(clf.probabilities_output.Eval(ctx), pred.probabilities[0])
         assert clf.unknown_output.Eval(ctx)[0] == float(pred.unknown[0])
+
+
+def test_canonical_variation_exchanges_only_nearly_equal_axes():
+    var = frames.CanonicalVariation(max_tilt_rad=0.0, max_shift_voxels=0)
+    rng = np.random.default_rng(0)
+    square = block((10, 10, 14), (20, 19, 16))      # 10 x 9 x 2: axes 0 and 1 nearly equal
+    bar = block((5, 13, 14), (25, 17, 16))          # 20 x 4 x 2
+    longest = lambda g: int(np.argmax(np.ptp(np.argwhere(g), axis=0)))  # noqa: E731
+    seen_square = {longest(var(square[None], rng)[0]) for _ in range(20)}
+    seen_bar = {longest(var(bar[None], rng)[0]) for _ in range(20)}
+    assert seen_square == {0, 1} and seen_bar == {0}
+    for _ in range(5):                              # flips and swaps keep the voxel count
+        assert var(square[None], rng)[0].sum() == square.sum()
