@@ -1,19 +1,17 @@
 """Benchmarks of the pile-clearing episode.
 
     python -m benchmarks.demo                 # `kiip demo` end to end: wall time, peak memory
-    python -m benchmarks.demo --pile 0 1 2    # 5-object piles on these seeds: grasp success
+    python -m benchmarks.demo --pile 0 1 2    # = python -m benchmarks.pile --seeds 0 1 2
 
 The first runs ``kiip demo`` (learn the five LEGO structures from 8 scans each, then clear a
 pile of their rebuilt versions) in a child process, as from a fresh clone (training scans in a
 temporary folder), and samples the resident memory of the whole process tree (the demo and its
 scan workers) every 0.2 s. Targets: <= 10 min wall, <= 2 GB peak on 2 cores.
 
-The second clears ``scenarios/lego_clutter.yaml``'s pile on each seed (full 20-pose scans, the
-discard bin for every object unless ``--train-data`` gives a ``kiip collect`` folder to fit the
-fallback classifier on) and checks every JSON outcome against the simulator's ground truth.
-Target: >= 90% of grasp attempts lift an object, over all seeds.
+The second is ``benchmarks/pile.py`` (see there): ``scenarios/lego_clutter.yaml``'s pile on
+each seed, every JSON outcome checked against the simulator's ground truth.
 
-Progress goes to stderr, the report to stdout.
+Progress goes to stderr, the report to stdout and to ``benchmarks/results/demo.txt``.
 """
 
 import argparse
@@ -69,83 +67,43 @@ def bench_demo(args) -> int:
         wall = time.perf_counter() - t0
         out = proc.stdout.read()
         doc = json.loads(report.read_text()) if report.exists() else None
-    print(out)
     load = os.getloadavg()
-    print(f"kiip demo benchmark ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
-          f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, load avg "
-          f"{load[0]:.2f}/{load[1]:.2f}/{load[2]:.2f} at the end)")
-    print(f"  exit status {proc.returncode}")
-    print(f"  wall time   {wall:7.1f} s   (target <= 600 s: {'MET' if wall <= 600 else 'NOT MET'})")
-    print(f"  peak memory {peak / 2**30:7.2f} GB  (process tree RSS, sampled every 0.2 s; "
-          f"target <= 2 GB: {'MET' if peak <= 2 * 2**30 else 'NOT MET'})")
+    lines = [out.rstrip("\n"), "",
+             f"kiip demo benchmark ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+             f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, load avg "
+             f"{load[0]:.2f}/{load[1]:.2f}/{load[2]:.2f} at the end)",
+             f"  exit status {proc.returncode}",
+             f"  wall time   {wall:7.1f} s   (target <= 600 s: "
+             f"{'MET' if wall <= 600 else 'NOT MET'})",
+             f"  peak memory {peak / 2**30:7.2f} GB  (process tree RSS, sampled every 0.2 s; "
+             f"target <= 2 GB: {'MET' if peak <= 2 * 2**30 else 'NOT MET'})"]
     if doc:
+        from benchmarks.pile import check_against_truth
         t = doc["totals"]
-        print(f"  pile: {t['cleared']}/{t['objects']} in bins, {t['correct']}/{t['placed']} "
-              f"correct, grasp success {t['successful_attempts']}/{t['attempts']}")
+        bad = check_against_truth(doc)
+        lines.append(f"  pile: {t['cleared']}/{t['objects']} in bins, {t['correct']}/"
+                     f"{t['placed']} correct, grasp success {t['successful_attempts']}/"
+                     f"{t['attempts']}; truth check {'ok' if not bad else '; '.join(bad)}")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if str(args.out) != "-":
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text)
+        print(f"wrote {args.out}", file=sys.stderr)
     return 0 if proc.returncode == 0 else 1
 
 
-def check_against_truth(doc) -> list[str]:
-    """Disagreements between the report's outcomes and the simulator's final state."""
-    bad = []
-    for o in doc["objects"]:
-        loc, out = o["final_location"], o["outcome"]
-        if out in ("placed", "unscanned") and loc != f"bin:{o['bin']}":
-            bad.append(f"{o['name']}: reported {out} in bin {o['bin']!r}, truth {loc}")
-        if out == "knocked_off" and loc != "floor":
-            bad.append(f"{o['name']}: reported knocked off, truth {loc}")
-        if out not in ("placed", "unscanned") and loc.startswith("bin:"):
-            bad.append(f"{o['name']}: reported {out}, truth {loc}")
-    for a in doc["attempts"]:
-        if a["success"] != (a["held_truth"] >= 0):
-            bad.append(f"attempt {a['index']}: reported success={a['success']}, truth "
-                       f"held {a['held_truth']}")
-    return bad
-
-
 def bench_pile(args) -> int:
-    from kiip_drake.commands.run import _all_unknown, print_table
-    from kiip_drake.episode import run_episode
-    from kiip_drake.scenario import load_scenario
-
-    scenario = load_scenario(ROOT / "scenarios" / "lego_clutter.yaml")
-    classify = _all_unknown
+    """``--pile``: the 3-seed pile benchmark (``benchmarks/pile.py``)."""
+    from benchmarks import pile
+    argv = ["--seeds", *map(str, args.pile)]
     if args.train_data:
-        from kiip_drake.dataset import load_dataset
-        from kiip_drake.pile.classify import PoseNormalizedNearestMean
-        scans = load_dataset(args.train_data)
-        classify = PoseNormalizedNearestMean().fit(
-            [d["occupancy"] for d in scans], [d["manifest"]["label"] for d in scans])
-    rows, docs = [], []
-    for seed in args.pile:
-        print(f"[pile] seed {seed}", file=sys.stderr, flush=True)
-        c0 = time.process_time()
-        r = run_episode(scenario, seed=seed, classify=classify, name="lego_clutter.yaml",
-                        log=sys.stderr if args.verbose else None)
-        print_table(r)
-        doc = json.loads(json.dumps(r.to_json()))
-        docs.append(doc)
-        rows.append((seed, r.totals(), check_against_truth(doc), time.process_time() - c0))
+        argv += ["--train-data", str(args.train_data)]
     if args.json:
-        args.json.write_text(json.dumps(docs, indent=1))
-    print(f"\npile benchmark: {scenario.pile.num_objects} objects per pile, full "
-          f"{scenario.protocol.num_poses}-pose scans")
-    print(f"{'seed':>5}{'cleared':>9}{'attempts':>10}{'lifted':>8}{'success':>9}"
-          f"{'robot s':>9}{'wall s':>8}{'cpu s':>7}  truth check")
-    n_att = n_ok = 0
-    for seed, t, bad, cpu in rows:
-        n_att += t["attempts"]
-        n_ok += t["successful_attempts"]
-        print(f"{seed:>5}{t['cleared']:>5}/{t['objects']:<3}{t['attempts']:>10}"
-              f"{t['successful_attempts']:>8}{t['grasp_success_rate']:>9.0%}"
-              f"{t['sim_time_s']:>9.0f}{t['wall_time_s']:>8.0f}{cpu:>7.0f}  "
-              f"{'ok' if not bad else '; '.join(bad)}")
-    rate = n_ok / n_att if n_att else float("nan")
-    print(f"grasp success over all seeds: {n_ok}/{n_att} = {rate:.0%} (target >= 90%: "
-          f"{'MET' if rate >= 0.9 else 'NOT MET'}); all piles cleared: "
-          f"{all(t['cleared'] == t['objects'] for _, t, _, _ in rows)}; "
-          f"truth checks: {'ok' if not any(b for _, _, b, _ in rows) else 'FAILED'}")
-    return 0 if rate >= 0.9 and not any(b for _, _, b, _ in rows) else 1
+        argv += ["--json", str(args.json)]
+    if args.verbose:
+        argv += ["--verbose"]
+    return pile.main(argv)
 
 
 def main(argv=None) -> int:
@@ -156,6 +114,8 @@ def main(argv=None) -> int:
     p.add_argument("--train-data", type=Path, default=None)
     p.add_argument("--json", type=Path, default=None)
     p.add_argument("--verbose", action="store_true")
+    p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "demo.txt",
+                   help="kiip demo's report file ('-': none)")
     args = p.parse_args(argv)
     if args.pile is not None:
         args.pile = args.pile or [0, 1, 2]

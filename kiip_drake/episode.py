@@ -18,6 +18,19 @@ Failures are detected from the robot's own signals and handled:
     ``max_rescans`` times.
   * knocked off the table: a new object-sized cluster appears on the floor around the table
     (the head camera sees the floor there). It is reported and left (no floor picking).
+  * failed placement: after every drop the head camera looks at the bins (from the home pile
+    view) and compares what it sees in each with what it saw before the pick (5 mm voxels):
+    the object must show up as new voxels in the bin it was dropped over. If it shows up in
+    another bin that one is reported; if in none, the placement is reported failed
+    ("misplaced"), the floor is checked, and an object that bounced onto the table is picked
+    again like any other.
+
+Reach: the arm reaches from the home base pose (the base at the world origin) only objects near
+the wrist's plane (y_B = 0.078 m, tilted grasps within about +-0.1 m of it). When the topmost
+object has no reachable grasp from home, the omni base drives sideways (``PileWorld.move_base``;
+odometry is the commanded base pose) until the wrist plane is over it, the robot looks again and
+picks that object (the cluster near it), and drives back home with it before the scan; scans
+and placements are always made from home.
 
 Ground truth (which object was where) comes from the simulator and is recorded next to what
 the robot believed, for the report and the tests; the robot's decisions never read it.
@@ -37,14 +50,16 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 
 from kiip_drake import station as ports
-from kiip_drake.motion import HAND, HsrIk, MotionError, TrajectoryCommandSource, joint_path
+from kiip_drake.motion import (HAND, HEAD_PAN, HEAD_TILT, HsrIk, MotionError,
+                               TrajectoryCommandSource, joint_path)
 from kiip_drake.objects.grasp import max_grasp_width_m
 from kiip_drake.pile import scene as pscene
 from kiip_drake.pile.classify import UNKNOWN
 from kiip_drake.pile.config import DISCARD, PileConfig
-from kiip_drake.pile.grasp import GraspConfig, grasp_candidates, pad_center_G
-from kiip_drake.pile.perception import (DepthToWorldCloud, PerceptionConfig, camera_pose_W,
-                                        median_depth, perceive, topmost_segment)
+from kiip_drake.pile.grasp import WRIST_PLANE_Y_M, GraspConfig, grasp_candidates, pad_center_G
+from kiip_drake.pile.perception import (DepthToWorldCloud, PerceptionConfig, bin_voxels,
+                                        camera_pose_W, median_depth, new_voxels, perceive,
+                                        topmost_segment)
 from kiip_drake.protocol import KiipProtocol
 from kiip_drake.robot import HsrKinematics
 from kiip_drake.scan import AddKiipSystems, SimScan, collect_result
@@ -57,6 +72,14 @@ from kiip_drake.systems.joint_state import split_state
 PERCEIVE_ARM = [0.0, 0.0, -1.57, -1.57, 0.0]
 OPEN_HAND_RAD = 1.0
 SPEED_FRACTION = 0.8
+# Sideways base moves (to reach objects the arm cannot from the home pose): peak speed, m/s
+# (the HSR's odometry limit is 0.2 m/s), and the furthest the base goes from home, m.
+BASE_SPEED_M_S = 0.15
+MAX_BASE_SHIFT_M = 0.3
+# ... and it moves only when the wrist plane would move by more than this, m.
+MIN_BASE_SHIFT_M = 0.04
+# A drop is seen to land in a bin when the bin shows at least this many new 5 mm voxels.
+MIN_NEW_BIN_VOXELS = 6
 
 
 @dc.dataclass
@@ -97,8 +120,11 @@ class ObjectRecord:
     scan_sim_s: float = 0.0
     scan_wall_s: float = 0.0
     bin: str = ""
-    outcome: str = "left"      # placed | unscanned | knocked_off | given_up | dropped | left
+    # placed | unscanned (both: seen in ``bin``) | misplaced (dropped over a bin but not seen
+    # in one) | knocked_off | given_up | dropped | left
+    outcome: str = "left"
     final_location: str = ""   # ground truth at the end: bin:<label> | table | floor | hand
+    final_xyz_m: list = dc.field(default_factory=list)   # ground truth: its origin in W at the end
 
 
 @dc.dataclass
@@ -146,8 +172,11 @@ class PileWorld:
     robot-side helpers (perception, IK) and ground-truth accessors."""
 
     def __init__(self, scenario, pile: PileConfig, *, seed: int, protocol: KiipProtocol,
-                 noise: DepthNoiseConfig | None = None, log=sys.stderr):
+                 noise: DepthNoiseConfig | None = None, log=sys.stderr, viz=None):
         self.pile, self.protocol, self.log = pile, protocol, log
+        # Optional view of the episode (kiip_drake.viz.episode_meshcat.EpisodeMeshcat): told
+        # when each Diagram is built and when a scan starts, finishes and is classified.
+        self.viz = viz
         self.objects = pscene.choose_objects(scenario, pile, seed)
         scene = pscene.make_scene(pile, self.objects)
         noise = noise if noise is not None else dc.replace(scenario.station.noise, seed=seed)
@@ -157,6 +186,7 @@ class PileWorld:
         q = np.r_[PERCEIVE_ARM, 0.0, 0.0, 0.0]
         self.q_perceive = self.ik.aim_head_at(
             q, [*pile.drop_center_m, pile.table_height_m + 0.02])
+        self.q_perceive_home = self.q_perceive     # the look at the pile from the home base
         # Pick diagram.
         self.station = MakeDynamicStation(scene=scene, config=cfg, initial_q=self.q_perceive)
         b = DiagramBuilder()
@@ -167,6 +197,8 @@ class PileWorld:
                   self.station.diagram.GetInputPort(ports.ARM_POSITION_COMMANDED))
         b.Connect(self.source.hand_output,
                   self.station.diagram.GetInputPort(ports.HAND_POSITION_COMMANDED))
+        if viz is not None:
+            viz.add_pick_systems(b, self)
         self.diagram = b.Build()
         self.simulator = Simulator(self.diagram)
         self.context = self.simulator.get_mutable_context()
@@ -183,6 +215,8 @@ class PileWorld:
         self.kiip = AddKiipSystems(builder=sb, station=self.scan_station.diagram,
                                    camera_info=self.scan_station.camera_info, protocol=protocol,
                                    body_targets=targets, hand_command_rad=0.5)
+        if viz is not None:
+            viz.add_scan_systems(sb, self)
         self.scan_diagram = sb.Build()
         self.kiip.diagram = self.scan_diagram
         self.scan_targets = targets
@@ -214,6 +248,41 @@ class PileWorld:
         self.source.play(self.source.GetMyMutableContextFromRoot(self.context), traj, t0)
         self.simulator.AdvanceTo(t0 + traj.end_time() + settle_s)
 
+    @property
+    def base_home(self) -> bool:
+        return bool(np.allclose(self.ik.base_pose, 0.0, atol=1e-6))
+
+    def move_base(self, y_m: float, *, look_at=None, speed_m_s: float = BASE_SPEED_M_S):
+        """Drives the omni base sideways (along y_W; x and yaw stay 0) to ``y_m``: the base
+        holder's reference follows a smooth rest-to-rest profile within the base's velocity
+        limit, then the base settles. The robot's odometry (``ik.base_pose``) becomes the
+        commanded pose. With ``look_at`` (a world point) the head is aimed at it from there;
+        at home the head returns to the pile view. The arm holds its command."""
+        start = np.array(self.ik.base_pose, float)
+        goal = np.array([0.0, float(y_m), 0.0])
+        dist = float(np.linalg.norm(goal - start))
+        if dist > 1e-6:
+            T = max(0.5, 1.5 * dist / speed_m_s)
+            t0 = self.context.get_time()
+            for t in np.arange(0.02, T + 1e-9, 0.02):
+                u = t / T
+                ref = start + (goal - start) * (3 * u * u - 2 * u ** 3)
+                self.station.base_holder.set_reference(self.context, ref)
+                self.simulator.AdvanceTo(t0 + t)
+            self.station.base_holder.set_reference(self.context, goal)
+            self.advance(0.3)
+        self.ik.base_pose = goal
+        if self.base_home:
+            q = self.q_perceive_home
+        else:
+            q = self.ik.aim_head_at(self.q_perceive_home, look_at if look_at is not None
+                                    else [*self.pile.drop_center_m, self.pile.table_height_m])
+        self.q_perceive = q
+        cmd = self.source.q(self.source.GetMyContextFromRoot(self.context))
+        head = cmd.copy()
+        head[HEAD_PAN], head[HEAD_TILT] = q[HEAD_PAN], q[HEAD_TILT]
+        self.play([head], settle_s=0.1)
+
     def ground_truth_held(self) -> int:
         i, _, _ = self.station.truth.held(self.station.truth.GetMyContextFromRoot(self.context))
         return i
@@ -238,7 +307,7 @@ class PileWorld:
         for _ in range(frames):
             self.advance(1.0 / 30.0)
             imgs.append(np.array(port.Eval(self._station_ctx).data[:, :, 0]))
-        X_WC = camera_pose_W(self.kin, self.q_measured())
+        X_WC = camera_pose_W(self.kin, self.q_measured(), self.ik.X_WB())
         self.last_depth = median_depth(imgs)
         return self.to_cloud(self.last_depth, X_WC), X_WC
 
@@ -277,7 +346,7 @@ class PileWorld:
         c, s = np.asarray(pile.table_center_m), np.asarray(pile.table_size_m)
         off_table = np.any(np.abs(p_W[:, :2] - c) > s / 2 + 0.02, axis=1)
         near = np.linalg.norm(p_W[:, :2] - c, axis=1) < np.linalg.norm(s) / 2 + 0.4
-        robot = np.linalg.norm(p_W[:, :2], axis=1) < 0.32
+        robot = np.linalg.norm(p_W[:, :2] - self.ik.base_pose[:2], axis=1) < 0.32
         pts = p_W[off_table & near & ~robot & (p_W[:, 2] > 0.008) & (p_W[:, 2] < 0.2)]
         if len(pts) < 20:
             return []
@@ -318,6 +387,8 @@ class PileWorld:
             return EventStatus.DidNothing()
 
         sim.set_monitor(monitor)
+        if self.viz is not None:
+            self.viz.scan_starting(self, sim)
         wall0 = time.perf_counter()
         t_end = (n + 1) * self.protocol.pose_timeout_s
         try:
@@ -334,6 +405,8 @@ class PileWorld:
             # The pick diagram's state is untouched: the robot still holds the object at the
             # scan's first pose.
             self.scan_sim_total_s += ctx.get_time()
+            if self.viz is not None:
+                self.viz.scan_finished(self, None)
             raise ScanSimulationError(f"the contact solver failed during the scan at "
                                       f"t={ctx.get_time():.3f} s: {str(e).splitlines()[0]}")
         wall = time.perf_counter() - wall0
@@ -341,6 +414,8 @@ class PileWorld:
                        self.scan_q0, self.scan_targets, [])
         result = collect_result(scan, ctx, wall)
         self.scan_sim_total_s += ctx.get_time()
+        if self.viz is not None:
+            self.viz.scan_finished(self, result)
         # Hand the state back to the pick diagram; the hand keeps its command.
         back = self.scan_station.plant.GetPositionsAndVelocities(
             self.scan_station.plant.GetMyContextFromRoot(ctx))
@@ -424,10 +499,13 @@ def _hand_threshold(kin, g) -> float:
 def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | None = None,
                 faults: FaultInjection | None = None, log=sys.stderr,
                 perception: PerceptionConfig | None = None,
-                grasp_config: GraspConfig | None = None, name: str = "") -> EpisodeResult:
+                grasp_config: GraspConfig | None = None, name: str = "",
+                viz=None) -> EpisodeResult:
     """Clears the scenario's pile (``scenario.pile``, a PileConfig) with ``classify``
     (occupancy (30,30,30) uint8 -> (label, confidence, unknown)). Returns the per-object
-    records, the attempts and the events; ``log`` (a stream, or None) gets a line per event."""
+    records, the attempts and the events; ``log`` (a stream, or None) gets a line per event.
+    ``viz`` (optional, e.g. ``viz.episode_meshcat.EpisodeMeshcat``) is shown the episode (see
+    ``PileWorld``)."""
     wall0 = time.perf_counter()
     pile = scenario.pile or PileConfig()
     pile.validate()
@@ -436,7 +514,7 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
     faults.knock_off = dict(faults.knock_off)
     perception = perception or PerceptionConfig()
     grasp_config = grasp_config or GraspConfig()
-    world = PileWorld(scenario, pile, seed=seed, protocol=protocol, log=log)
+    world = PileWorld(scenario, pile, seed=seed, protocol=protocol, log=log, viz=viz)
     events = []
 
     def event(msg):
@@ -495,13 +573,50 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
             event(f"object knocked off the table (seen on the floor at "
                   f"{np.round(p, 3).tolist()} m, checked {why}); it is left there"
                   + (f" (truth: {_name(world, i)})" if i >= 0 else ""))
-            if i >= 0 and records[i].outcome in ("left", "dropped", "given_up"):
+            if i >= 0 and records[i].outcome in ("left", "dropped", "given_up", "misplaced"):
                 records[i].outcome = "knocked_off"
+
+    # What the head camera last saw in each bin (voxel sets, from the home pose): a drop is
+    # verified by looking for new voxels in the bin it was aimed at.
+    bin_seen: dict = {}
+
+    def see_bins(cloud) -> dict:
+        """New voxels in each bin since the last home look; updates the memory."""
+        new = {}
+        for b in pile.bins:
+            v = bin_voxels(cloud, pile, b.label)
+            new[b.label] = new_voxels(bin_seen.get(b.label, set()), v)
+            bin_seen[b.label] = v
+        return new
+
+    def verify_place(label, held_i):
+        """Looks at the bins after a drop (at the home pile view): returns the bin the object
+        was seen to land in, or None (then it is looked for on the floor as well)."""
+        world.advance(0.4)
+        cloud, _ = world.look()
+        new = see_bins(cloud)
+        hits = {k: n for k, n in new.items() if n >= MIN_NEW_BIN_VOXELS}
+        where = label if label in hits else (max(hits, key=hits.get) if hits else None)
+        if where == label:
+            event(f"placement checked: {new[label]} new voxels seen in bin {label!r}")
+        elif where is not None:
+            event(f"placement: the object was aimed at bin {label!r} but is seen in bin "
+                  f"{where!r} ({hits[where]} new voxels)")
+        else:
+            event(f"PLACEMENT FAILED: nothing new seen in bin {label!r} ({new[label]} new "
+                  f"voxels; others: {hits or 'none'}); looking for it on the table and floor")
+        return where
 
     world.play([world.q_perceive])
     looks = 0
+    base_for_target, target_xy = False, None
+    base_moves = []       # where the base went sideways for (top xy of the object)
     while len(attempts) < pile.max_total_attempts and looks < 4 * pile.max_total_attempts:
         looks += 1
+        if not world.base_home and not base_for_target:
+            world.move_base(0.0)
+            event("base back at home")
+        base_for_target = False
         k_next = len(attempts) + 1
         if k_next in faults.knock_off:
             i = faults.knock_off[k_next]
@@ -509,10 +624,15 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
             event(f"(injected) {world.objects[i].name} pushed off the table")
             faults.knock_off = {k: v for k, v in faults.knock_off.items() if k != k_next}
         cloud, X_WC = world.look()
+        if world.base_home:
+            see_bins(cloud)
         check_stability()
         view = perceive(cloud, X_WC, pile, perception, ignore_boxes_W=ignore_boxes,
                         depth=world.last_depth, camera_info=world.station.camera_info)
-        seg = topmost_segment(view, perception)
+        seg = topmost_segment(view, perception, near_xy=target_xy if not world.base_home
+                              else None)
+        if seg is None and not world.base_home:
+            continue        # look again from home
         if seg is None:
             event("nothing left on the table")
             check_floor("at the end")
@@ -524,6 +644,16 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
         cands = grasp_candidates(seg, view, world.ik, q_now, config=grasp_config,
                                  skip=region[2], rejected=rejected)
         if not cands:
+            need = float(np.clip(top_xy[1] - WRIST_PLANE_Y_M, -MAX_BASE_SHIFT_M,
+                                 MAX_BASE_SHIFT_M))
+            moved = sum(np.linalg.norm(m - top_xy) < 0.03 for m in base_moves)
+            if world.base_home and abs(need) > MIN_BASE_SHIFT_M and moved < 2:
+                base_moves.append(np.asarray(top_xy, float))
+                event(f"no grasp on the topmost object at {np.round(top_xy, 3).tolist()} from "
+                      f"here: moving the base {need:+.2f} m sideways (wrist plane over it)")
+                world.move_base(need, look_at=[top_xy[0], top_xy[1], pile.table_height_m])
+                base_for_target, target_xy = True, top_xy
+                continue
             region[1] += 1
             why = "; ".join(sorted({r for _, r in rejected}))[:300] or "no candidate axis"
             event(f"no reachable collision-free grasp on the topmost object at "
@@ -551,6 +681,7 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
             region[1] += 1
             event(f"attempt {att.index} failed: {reason}")
             world.play([_with_hand(world.q_perceive, OPEN_HAND_RAD)])
+            base_for_target = not world.base_home     # retry from where the base is
             check_floor(f"after failed attempt {att.index}")
             if region[1] >= pile.max_attempts_per_object:
                 _give_up(world, seg, ignore_boxes, records, event,
@@ -566,6 +697,10 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
             n_scan = sum(r.scans for r in records) + 1
             q_up = g.q_lift.copy()
             q_up[0] = min(q_up[0] + 0.12, world.ik.q_upper[0])   # straight up, then over
+            if not world.base_home:
+                world.play([q_up])
+                world.move_base(0.0)
+                event("base back at home with the object")
             world.play([q_up, _with_hand(world.scan_raised_q(), g.hand_close_rad),
                         _with_hand(world.scan_q0, g.hand_close_rad)])
             drop_view = faults.drop_scans.get(n_scan)
@@ -605,9 +740,13 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
         check_stability()
         if isinstance(result, str):
             _place(world, pile.bin_for(DISCARD), g)
-            if held >= 0:
-                records[held].bin, records[held].outcome = DISCARD, "unscanned"
             world.play([_with_hand(world.q_perceive, OPEN_HAND_RAD)])
+            where = verify_place(DISCARD, held)
+            if held >= 0:
+                records[held].bin = where or ""
+                records[held].outcome = "unscanned" if where else "misplaced"
+            if where is None:
+                check_floor("after a failed placement")
             continue
         if result is None:
             world.play([_with_hand(world.q_perceive, OPEN_HAND_RAD)])
@@ -620,6 +759,8 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
             use = DISCARD
         event(f"classified as {label!r} (confidence {conf:.2f}{', unknown' if unknown else ''})"
               f" -> bin {use!r}")
+        if viz is not None:
+            viz.classified(world, label, conf, unknown, use)
         try:
             _place(world, pile.bin_for(use), g)
             placed = True
@@ -627,18 +768,23 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
             event(f"cannot place: {e}; letting go here")
             world.play([_with_hand(world.q_measured(), OPEN_HAND_RAD)], dwell_s=[0.5])
             placed = False
+        world.play([_with_hand(world.q_perceive, OPEN_HAND_RAD)])
+        where = verify_place(use, held) if placed else None
         if held >= 0:
             r = records[held]
-            r.predicted, r.confidence, r.unknown, r.bin = label, conf, unknown, use
-            r.outcome = "placed" if placed else "dropped"
-        world.play([_with_hand(world.q_perceive, OPEN_HAND_RAD)])
+            r.predicted, r.confidence, r.unknown, r.bin = label, conf, unknown, where or use
+            r.outcome = "placed" if where else ("misplaced" if placed else "dropped")
+        if where is None:
+            check_floor("after a failed placement" if placed else "after letting go")
         check_stability()
     else:
         event(f"stopping after {len(attempts)} attempts and {looks} looks (limits)")
     world.advance(0.3)
+    final_poses = world.station.object_poses(world.context)
     for r in records:
         r.final_location = pscene.where_is(pile, world.station, world.context, r.index)
-        if r.final_location == "floor" and r.outcome in ("left", "dropped"):
+        r.final_xyz_m = [float(v) for v in final_poses[r.index].translation()]
+        if r.final_location == "floor" and r.outcome in ("left", "dropped", "misplaced"):
             r.outcome = "knocked_off"
     return EpisodeResult(name, seed, records, attempts, events, report.settled, pile_sim_s,
                          world.time_s, time.perf_counter() - wall0,

@@ -14,7 +14,7 @@ import dataclasses as dc
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.math import RigidTransform
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.solvers import Solve
 from pydrake.systems.framework import LeafSystem
@@ -61,9 +61,18 @@ class HsrIk:
         self.q_upper = self.kin.coupling.q_upper
         self.v_upper = self.kin.coupling.v_upper
         self._arm_idx = np.array([self._idx[n] for n in MEASURED_JOINTS[:5]])
+        # The planar base's pose in W (x, y, yaw): the robot's odometry. Every solve and every
+        # X_WG / X_WC holds the base there (W = base_link while it is all zeros).
+        self.base_pose = np.zeros(3)
+
+    def X_WB(self) -> RigidTransform:
+        x, y, yaw = self.base_pose
+        return RigidTransform(RotationMatrix.MakeZRotation(yaw), [x, y, 0.0])
 
     def _full(self, q8):
-        return self.kin.coupling.full_positions(np.clip(q8, self.q_lower, self.q_upper))
+        q = self.kin.coupling.full_positions(np.clip(q8, self.q_lower, self.q_upper))
+        q[self._base] = self.base_pose
+        return q
 
     def solve_grasp(self, p_W, approach_W, closing_W, *, q_seed, point_G=GRASP_CENTER_G,
                     position_tol_m=0.002, angle_tol_rad=0.6, closing_tol_rad=0.35,
@@ -126,11 +135,11 @@ class HsrIk:
 
     def X_WG(self, q8) -> RigidTransform:
         self.kin.set_measured(np.clip(q8, self.q_lower, self.q_upper))
-        return self.kin.X_AB("world", GRIPPER_FRAME)
+        return self.X_WB() @ self.kin.X_AB("world", GRIPPER_FRAME)
 
     def X_WC(self, q8) -> RigidTransform:
         self.kin.set_measured(np.clip(q8, self.q_lower, self.q_upper))
-        return self.kin.X_AB("world", CAMERA_FRAME)
+        return self.X_WB() @ self.kin.X_AB("world", CAMERA_FRAME)
 
     def aim_head_at(self, q8, p_W, *, cone_rad=1e-3) -> np.ndarray:
         """q8 with (head_pan, head_tilt) that put the world point ``p_W`` on the head camera's

@@ -29,7 +29,7 @@ pile:                             # kiip_drake/pile/config.py (PileConfig)
     - {label: lego/ell, center_m: [0.41, 0.245], inner_size_m: [0.066, 0.10]}
     - {label: lego/cross, center_m: [0.485, 0.245], inner_size_m: [0.066, 0.10]}
     - {label: lego/bridge, center_m: [0.56, 0.245], inner_size_m: [0.066, 0.10]}
-    - {label: discard, center_m: [0.32, -0.06], inner_size_m: [0.07, 0.07]}
+    - {label: discard, center_m: [0.335, -0.115], inner_size_m: [0.15, 0.11]}   # room for 5
   min_confidence: 0.5
   max_attempts_per_object: 3
   max_rescans: 1

@@ -1,7 +1,8 @@
 """The pick-observe-classify episode on small piles with a short scan protocol: a forced grasp
 miss is detected and retried, an object dropped during the scan is detected, an object knocked
 off the table is found on the floor, and the JSON report agrees with the simulator's ground
-truth. (The 3-seed, 5-object success-rate check is ``python -m benchmarks.demo --pile``.)"""
+truth; ``kiip run --json`` on a small pile reports per-object outcomes that agree with where the
+simulator has the objects. (The 3-seed, 5-object check is ``python -m benchmarks.pile``.)"""
 
 import json
 
@@ -66,3 +67,55 @@ def test_knocked_off_object_is_found_on_the_floor_and_the_rest_is_cleared():
     assert result.stability["min_bottom_above_floor_m"] > -0.002   # nothing through the floor
     assert result.stability["min_bottom_above_table_m"] > -0.002   # nor through the table
     assert result.stability["max_object_speed_m_s"] < 3.0          # no explosion (a fall is < 3)
+
+
+def location_from_truth(pile, xyz):
+    """Where an object whose origin is at ``xyz`` (the simulator's final pose) is, from the
+    scene's geometry alone: 'bin:<label>', 'table' or 'floor' (independent of the episode's
+    own bookkeeping)."""
+    x, y, z = xyz
+    for b in pile["bins"]:
+        (cx, cy), (sx, sy) = b["center_m"], b["inner_size_m"]
+        if abs(x - cx) <= sx / 2 and abs(y - cy) <= sy / 2 and z < pile["table_height_m"] + 0.1:
+            return f"bin:{b['label']}"
+    (tx, ty), (tsx, tsy) = pile["table_center_m"], pile["table_size_m"]
+    if abs(x - tx) <= tsx / 2 and abs(y - ty) <= tsy / 2 and z > pile["table_height_m"] - 0.01:
+        return "table"
+    return "floor" if z < pile["table_height_m"] - 0.05 else "?"
+
+
+def test_kiip_run_json_outcomes_match_the_ground_truth(tmp_path):
+    """``kiip run SCENARIO --json`` (no classifier: every object to the discard bin) on a
+    2-object version of the LEGO pile with a short scan: the pile is cleared, every grasp
+    lifted what the robot says it did, and every object's reported outcome and bin agree with
+    its final pose in the simulator."""
+    import yaml
+
+    from kiip_drake.cli import main
+    from kiip_drake.scenario import load_scenario
+
+    doc = yaml.safe_load(open("scenarios/lego_clutter.yaml"))
+    doc["pile"]["num_objects"] = 2
+    doc["protocol"] = {"roll_count": 3, "pitch_poses_deg": [[0.0, 40.0]]}
+    scenario_path = tmp_path / "small_pile.yaml"
+    scenario_path.write_text(yaml.safe_dump(doc))
+    report = tmp_path / "run.json"
+    assert main(["run", str(scenario_path), "--seed", "0", "--json", str(report),
+                 "--quiet"]) == 0
+    out = json.loads(report.read_text())
+    pile = doc["pile"]
+    assert len(out["objects"]) == 2
+    for o in out["objects"]:
+        truth = location_from_truth(pile, o["final_xyz_m"])
+        assert o["final_location"] == truth, o
+        assert o["outcome"] in ("placed", "unscanned"), o         # cleared...
+        assert truth == f"bin:{o['bin']}" == "bin:discard", o     # ...into the bin it says
+        assert o["attempts"] >= 1 and o["scans"] >= 1, o
+    assert out["totals"]["cleared"] == 2
+    for a in out["attempts"]:
+        assert a["success"] == (a["held_truth"] >= 0), a
+    assert out["totals"]["grasp_success_rate"] >= 0.5
+    assert any("placement checked" in e for e in out["events"])   # verified by looking
+    # The scenario round-trips through the typed loader (what kiip run read).
+    assert load_scenario(scenario_path).pile.num_objects == 2
+

@@ -8,6 +8,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from kiip_drake.viz import add_meshcat_arguments
+
 ROOT = Path(__file__).resolve().parents[2]
 LEARN = ROOT / "scenarios" / "lego_learn.yaml"
 PILE = ROOT / "scenarios" / "lego_clutter.yaml"
@@ -24,18 +26,29 @@ def register(subparsers):
                         "a temporary folder)")
     p.add_argument("--workers", type=int, default=2, help="parallel training scans")
     p.add_argument("--json", type=Path, default=None, help="write the episode report here")
-    p.add_argument("--meshcat", action="store_true", help="(accepted; visualization to come)")
+    add_meshcat_arguments(p)        # --meshcat, --html: the pile episode in Meshcat
     p.set_defaults(func=run)
+
+
+def fit_classifier(scans):
+    """OL-E2E (kiip_drake.learning; input frame chosen from the scans) trained on labelled
+    scan dicts. Returns (classify callable for the episode, TrainedModel)."""
+    from kiip_drake.learning.datasets import grids_and_labels
+    from kiip_drake.learning.train import train_classifier
+    from kiip_drake.pile.classify import from_trained_model
+
+    grids, labels, names = grids_and_labels(scans)
+    model = train_classifier("ol-e2e", grids, labels, names)
+    return from_trained_model(model), model
 
 
 def learn(learn_scenario_path, data_dir, *, scans_per_object=8, workers=2, log=sys.stderr):
     """Collects ``scans_per_object`` scans of each object of the learning scenario into
-    ``data_dir`` (resumable) and fits the fallback classifier on them. Returns
-    (classifier, info dict)."""
+    ``data_dir`` (resumable; the scenario's grasp selection, spread over each object's grasp
+    axes for the shipped one) and trains OL-E2E on them. Returns (classifier, info dict)."""
     import dataclasses as dc
 
     from kiip_drake.dataset import collect, load_dataset
-    from kiip_drake.pile.classify import PoseNormalizedNearestMean
     from kiip_drake.scenario import load_scenario
 
     scenario = load_scenario(learn_scenario_path)
@@ -44,14 +57,12 @@ def learn(learn_scenario_path, data_dir, *, scans_per_object=8, workers=2, log=s
     t0 = time.perf_counter()
     collect(scenario, data_dir, workers=workers, progress=log is not None)
     t_collect = time.perf_counter() - t0
-    scans = load_dataset(data_dir)
-    grids = [d["occupancy"] for d in scans]
-    labels = [d["manifest"]["label"] for d in scans]
-    t1 = time.perf_counter()
-    clf = PoseNormalizedNearestMean().fit(grids, labels)
-    train_acc = sum(clf(g)[0] == lab for g, lab in zip(grids, labels)) / len(grids)
-    return clf, dict(scans=len(scans), classes=clf.class_names, collect_s=t_collect,
-                     fit_s=time.perf_counter() - t1, train_accuracy=train_acc)
+    scans = [d for d in load_dataset(data_dir) if d["complete"]]
+    clf, model = fit_classifier(scans)
+    return clf, dict(scans=len(scans), classes=model.class_names, collect_s=t_collect,
+                     fit_s=model.metrics["train_seconds"],
+                     train_accuracy=model.metrics["train_accuracy"],
+                     input_frame=model.input_frame)
 
 
 def run(args) -> int:
@@ -60,7 +71,13 @@ def run(args) -> int:
     from kiip_drake.commands.run import print_table
     from kiip_drake.episode import run_episode
     from kiip_drake.scenario import load_scenario
+    from kiip_drake.viz.episode_meshcat import episode_session_from_args
 
+    try:
+        viz = episode_session_from_args(args)   # a no-op session without --meshcat / --html
+    except ValueError as e:
+        print(f"kiip demo: error: {e}", file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
     tmp = None
     data = args.data
@@ -72,18 +89,20 @@ def run(args) -> int:
     clf, info = learn(LEARN, data, scans_per_object=args.scans_per_object,
                       workers=args.workers)
     print(f"   {info['scans']} scans of {len(info['classes'])} classes in "
-          f"{info['collect_s']:.0f} s; fallback classifier (pose-normalized nearest class "
-          f"mean) fitted in {info['fit_s']:.2f} s, training accuracy "
-          f"{info['train_accuracy']:.2f}", file=sys.stderr)
+          f"{info['collect_s']:.0f} s; OL-E2E ({info['input_frame']} frame) trained in "
+          f"{info['fit_s']:.2f} s, training accuracy {info['train_accuracy']:.2f}", file=sys.stderr)
     scenario = load_scenario(PILE)
     print(f"2. clearing the pile of {PILE.name} (seed {args.seed}, dynamic fidelity)",
           file=sys.stderr)
-    result = run_episode(scenario, seed=args.seed, classify=clf, name=PILE.name)
+    with viz.running():
+        result = run_episode(scenario, seed=args.seed, classify=clf, name=PILE.name,
+                             viz=viz.viz)
     print_table(result)
     if args.json:
         args.json.write_text(json.dumps(result.to_json(), indent=1))
     print(f"demo wall time {time.perf_counter() - t0:.0f} s")
     if tmp is not None:
         tmp.cleanup()
+    viz.hold()
     t = result.totals()
     return 0 if t["cleared"] == t["objects"] else 1

@@ -5,6 +5,8 @@ import math
 import sys
 from pathlib import Path
 
+from kiip_drake.viz import add_meshcat_arguments
+
 
 def register(subparsers):
     p = subparsers.add_parser("run", help="clear a scenario's pile: pick, scan, classify, bin")
@@ -12,10 +14,10 @@ def register(subparsers):
     p.add_argument("--seed", type=int, default=None, help="pile seed (default: the "
                    "scenario's seed)")
     p.add_argument("--json", type=Path, default=None, help="write the episode report here")
-    p.add_argument("--meshcat", action="store_true", help="(accepted; visualization to come)")
+    add_meshcat_arguments(p)        # --meshcat, --html: the episode in Meshcat
     g = p.add_mutually_exclusive_group()
     g.add_argument("--train-data", type=Path, default=None,
-                   help="a kiip collect folder: fit the classifier on its scans")
+                   help="a kiip collect folder: train OL-E2E on its scans")
     g.add_argument("--learn", type=Path, default=None,
                    help="a learning scenario: collect its scans first, then fit on them")
     p.add_argument("--scans-per-object", type=int, default=8, help="with --learn")
@@ -54,6 +56,7 @@ def run(args) -> int:
     from kiip_drake.config import ConfigError
     from kiip_drake.episode import run_episode
     from kiip_drake.scenario import load_scenario
+    from kiip_drake.viz.episode_meshcat import episode_session_from_args
 
     try:
         scenario = load_scenario(args.scenario)
@@ -64,15 +67,18 @@ def run(args) -> int:
         print(f"kiip run: error: {args.scenario} has no 'pile:' section (see "
               "kiip_drake/pile/config.py)", file=sys.stderr)
         return 2
+    try:
+        viz = episode_session_from_args(args)   # a no-op session without --meshcat / --html
+    except ValueError as e:
+        print(f"kiip run: error: {e}", file=sys.stderr)
+        return 2
     classify = _all_unknown
     if args.train_data or args.learn:
-        from kiip_drake.commands.demo import learn
+        from kiip_drake.commands.demo import fit_classifier, learn
         from kiip_drake.dataset import load_dataset
-        from kiip_drake.pile.classify import PoseNormalizedNearestMean
         if args.train_data:
-            scans = load_dataset(args.train_data)
-            classify = PoseNormalizedNearestMean().fit(
-                [d["occupancy"] for d in scans], [d["manifest"]["label"] for d in scans])
+            scans = [d for d in load_dataset(args.train_data) if d["complete"]]
+            classify, _ = fit_classifier(scans)
         else:
             with tempfile.TemporaryDirectory(prefix="kiip_learn_") as tmp:
                 classify, _ = learn(args.learn, Path(tmp),
@@ -81,10 +87,12 @@ def run(args) -> int:
         print("kiip run: no classifier given (--learn / --train-data): every object goes to "
               "the discard bin", file=sys.stderr)
     seed = scenario.seed if args.seed is None else args.seed
-    result = run_episode(scenario, seed=seed, classify=classify, name=str(args.scenario),
-                         log=None if args.quiet else sys.stderr)
+    with viz.running():
+        result = run_episode(scenario, seed=seed, classify=classify, name=str(args.scenario),
+                             log=None if args.quiet else sys.stderr, viz=viz.viz)
     print_table(result)
     if args.json:
         args.json.write_text(json.dumps(result.to_json(), indent=1))
         print(f"wrote {args.json}")
+    viz.hold()
     return 0

@@ -37,12 +37,13 @@ class BinConfig:
 
 
 def _default_bins():
-    """The five LEGO classes on the robot's left, the discard bin on its right (all within
-    the arm's reach from the fixed base)."""
+    """The five LEGO classes on the robot's left (each holds two or three of the objects), the
+    discard bin on its right, large enough for a whole pile of unknown objects (all within the
+    arm's reach from the home base pose)."""
     labels = ["lego/tower", "lego/pyramid", "lego/ell", "lego/cross", "lego/bridge"]
     return [BinConfig(label=lab, center_m=[0.26 + 0.075 * i, 0.245],
                       inner_size_m=[0.066, 0.10]) for i, lab in enumerate(labels)] + [
-        BinConfig(label=DISCARD, center_m=[0.32, -0.06], inner_size_m=[0.07, 0.07])]
+        BinConfig(label=DISCARD, center_m=[0.335, -0.115], inner_size_m=[0.15, 0.11])]
 
 
 @dc.dataclass

@@ -103,10 +103,11 @@ def closing_directions(seg: Segment, n: int) -> list[np.ndarray]:
     return [np.array([math.cos(t), math.sin(t), 0.0]) for t in out]
 
 
-def _collisions(kin, q, points_W, margin) -> int:
-    """Number of scene points inside the gripper's boxes (grown by ``margin``) at q."""
-    kin.set_measured(q)
-    X_GW = kin.X_AB("world", "hand_palm_link").inverse()
+def _collisions(ik, q, points_W, margin) -> int:
+    """Number of scene points inside the gripper's boxes (grown by ``margin``) at q (the base
+    at ``ik.base_pose``)."""
+    kin = ik.kin
+    X_GW = ik.X_WG(q).inverse()
     p_G = points_W @ X_GW.rotation().matrix().T + X_GW.translation()
     near = p_G[np.linalg.norm(p_G - [0, 0, 0.05], axis=1) < 0.15]
     if not len(near):
@@ -124,17 +125,17 @@ WRIST_PLANE_Y_M = 0.078
 WRIST_TO_PADS_M = 0.215
 
 
-def expected_approach(p_W) -> np.ndarray:
+def expected_approach(p_W, base_y_m: float = 0.0) -> np.ndarray:
     """The approach direction the IK will need for pads at p_W: tilted sideways so that the
-    wrist stays in its plane."""
-    s = np.clip((p_W[1] - WRIST_PLANE_Y_M) / WRIST_TO_PADS_M, -0.7, 0.7)
+    wrist stays in its plane (y_W = base_y_m + WRIST_PLANE_Y_M: the base is never turned)."""
+    s = np.clip((p_W[1] - base_y_m - WRIST_PLANE_Y_M) / WRIST_TO_PADS_M, -0.7, 0.7)
     return np.array([0.0, s, -np.sqrt(1.0 - s * s)])
 
 
-def _ideal_X_WG(p_W, c_W, point_G) -> RigidTransform:
+def _ideal_X_WG(p_W, c_W, point_G, base_y_m=0.0) -> RigidTransform:
     """The expected grasp frame: z_G along ``expected_approach``, y_G along c_W made
     perpendicular to it, point_G at p_W."""
-    z = expected_approach(p_W)
+    z = expected_approach(p_W, base_y_m)
     y = np.asarray(c_W, float) - (np.asarray(c_W, float) @ z) * z
     y /= np.linalg.norm(y)
     R = RotationMatrix(np.column_stack([np.cross(y, z), y, z]))
@@ -263,7 +264,7 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
                 # The hand is not symmetric under a half turn about its approach axis (the
                 # fingers sit 17 mm off the palm's centre along x_G): try both ways round.
                 for sign in (1.0, -1.0):
-                    X_WG = _ideal_X_WG(p, sign * c, point_G)
+                    X_WG = _ideal_X_WG(p, sign * c, point_G, float(ik.base_pose[1]))
                     n_hit = _box_hits(boxes, X_WG, near, cfg.collision_margin_m)
                     if n_hit > cfg.max_collision_points:
                         continue
@@ -324,7 +325,7 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
         q_grasp[HAND] = q_pre[HAND] = h_open
         hit = None
         for f in np.linspace(0.0, 1.0, 5):
-            n = _collisions(kin, q_grasp + f * (q_pre - q_grasp), near, cfg.collision_margin_m)
+            n = _collisions(ik, q_grasp + f * (q_pre - q_grasp), near, cfg.collision_margin_m)
             if n > cfg.max_collision_points:
                 hit = (f"the open hand (tilted {np.degrees(g.angle_error_rad):.0f} deg by the "
                        f"IK) hits {n} scene points {f * cfg.pregrasp_m * 100:.0f} cm before "

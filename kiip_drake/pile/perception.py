@@ -207,15 +207,25 @@ class Segment:
     mask: np.ndarray | None = None
 
 
-def topmost_segment(view: SceneView, config: PerceptionConfig | None = None) -> Segment | None:
+def topmost_segment(view: SceneView, config: PerceptionConfig | None = None, *,
+                    near_xy=None, near_radius_m: float = 0.04) -> Segment | None:
     """The topmost object: the cluster holding the highest above-table point (its 99th
     percentile, robust to stray points), refined by region growing from that point through
     convex or flat connections only, so that an object lying on another one is separated
-    from it at the concave crease between them. None when nothing is above the table."""
+    from it at the concave crease between them. None when nothing is above the table.
+    With ``near_xy`` only clusters with a point within ``near_radius_m`` of it (in x, y) count
+    (the object the robot came closer to pick)."""
     cfg = config or PerceptionConfig()
     if view.num_clusters == 0:
         return None
     tops = [np.percentile(view.cluster(k)[:, 2], 99) for k in range(view.num_clusters)]
+    if near_xy is not None:
+        for k in range(view.num_clusters):
+            d = np.linalg.norm(view.cluster(k)[:, :2] - np.asarray(near_xy)[:2], axis=1)
+            if d.min() > near_radius_m:
+                tops[k] = -np.inf
+        if not np.isfinite(max(tops)):
+            return None
     k = int(np.argmax(tops))
     mask = view.labels == k
     p, n = view.objects_W[mask], view.normals_W[mask]
@@ -256,3 +266,29 @@ def _grow_convex(p, n, seed, cfg) -> np.ndarray:
         visited[idx[ok]] = True
         stack.extend(idx[ok].tolist())
     return visited
+
+
+def bin_voxels(p_W: np.ndarray, pile: PileConfig, label: str, *, voxel_m: float = 0.005,
+               wall_margin_m: float = 0.004, above_floor_m: float = 0.006) -> set:
+    """The occupied voxels (``voxel_m`` cubes, as integer-triple keys) of the cloud inside bin
+    ``label``: over its inner footprint (shrunk by ``wall_margin_m`` off the walls), from
+    ``above_floor_m`` over the table top (the bin's floor) to 8 cm over its walls. Comparing
+    the sets before and after a drop tells whether something new landed in the bin."""
+    b = pile.bin_for(label)
+    c, s = np.asarray(b.center_m), np.asarray(b.inner_size_m)
+    z0 = pile.table_height_m
+    ok = np.all(np.abs(p_W[:, :2] - c) <= s / 2 - wall_margin_m, axis=1)
+    ok &= (p_W[:, 2] > z0 + above_floor_m) & (p_W[:, 2] < z0 + b.wall_height_m + 0.08)
+    keys = np.floor(p_W[ok] / voxel_m).astype(np.int64)
+    return set(map(tuple, keys.tolist()))
+
+
+def new_voxels(before: set, after: set, *, dilate: int = 1) -> int:
+    """How many voxels of ``after`` are not within ``dilate`` voxels of one of ``before``
+    (depth noise moves a surface's voxels by one)."""
+    if not before:
+        return len(after)
+    offs = [(a, b, c) for a in range(-dilate, dilate + 1) for b in range(-dilate, dilate + 1)
+            for c in range(-dilate, dilate + 1)]
+    grown = {(k[0] + a, k[1] + b, k[2] + c) for k in before for a, b, c in offs}
+    return sum(k not in grown for k in after)

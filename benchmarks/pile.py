@@ -1,0 +1,184 @@
+"""Pile-clearing benchmark: the issue's 3-seed check.
+
+    python -m benchmarks.pile                       # seeds 0 1 2, learned classifier
+    python -m benchmarks.pile --seeds 0 --classifier unknown --jobs 1
+
+Each seed clears ``scenarios/lego_clutter.yaml``'s 5-object pile in dynamic fidelity (full
+20-pose scans) and every per-object outcome of the episode's JSON report is checked against the
+simulator's ground truth (where each object really is at the end, what each grasp really
+lifted). The classifier is ``kiip demo``'s (``commands.demo.learn``: 8 kinematic scans of each
+structure, collected once into a temporary folder and shared by the seeds), or ``unknown``
+(everything to the discard bin), or one fitted on a ``kiip collect`` folder (``--train-data``).
+
+Targets (issue 5): every pile cleared (all objects in bins), >= 90% of grasp attempts lift an
+object, no disagreement with the ground truth. The report (stdout) is also written to
+``benchmarks/results/pile.txt`` (``--out``); progress goes to stderr. With ``--jobs`` > 1 the
+seeds run in parallel processes, so each one's wall time includes the others' load.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PILE = ROOT / "scenarios" / "lego_clutter.yaml"
+LEARN = ROOT / "scenarios" / "lego_learn.yaml"
+RESULTS = ROOT / "benchmarks" / "results" / "pile.txt"
+
+
+def check_against_truth(doc) -> list[str]:
+    """Disagreements between an episode report's outcomes and the simulator's final state."""
+    bad = []
+    for o in doc["objects"]:
+        loc, out = o["final_location"], o["outcome"]
+        if out in ("placed", "unscanned") and loc != f"bin:{o['bin']}":
+            bad.append(f"{o['name']}: reported {out} in bin {o['bin']!r}, truth {loc}")
+        if out == "knocked_off" and loc != "floor":
+            bad.append(f"{o['name']}: reported knocked off, truth {loc}")
+        if out not in ("placed", "unscanned") and loc.startswith("bin:"):
+            bad.append(f"{o['name']}: reported {out}, truth {loc}")
+        if loc == "hand":
+            bad.append(f"{o['name']}: still in the hand at the end")
+    for a in doc["attempts"]:
+        if a["success"] != (a["held_truth"] >= 0):
+            bad.append(f"attempt {a['index']}: reported success={a['success']}, truth "
+                       f"held {a['held_truth']}")
+    return bad
+
+
+def _classifier(spec: str, data_dir: str | None):
+    if spec == "unknown":
+        from kiip_drake.commands.run import _all_unknown
+        return _all_unknown, "unknown (every object to the discard bin)"
+    if spec == "train-data":
+        from kiip_drake.dataset import load_dataset
+        from kiip_drake.pile.classify import PoseNormalizedNearestMean
+        scans = load_dataset(data_dir)
+        clf = PoseNormalizedNearestMean().fit([d["occupancy"] for d in scans],
+                                              [d["manifest"]["label"] for d in scans])
+        return clf, f"PoseNormalizedNearestMean on {len(scans)} scans of {data_dir}"
+    from kiip_drake.commands.demo import learn
+    clf, info = learn(LEARN, Path(data_dir), workers=1, log=None)
+    return clf, (f"kiip demo's learn(): {type(clf).__name__} on {info['scans']} scans of "
+                 f"{len(info['classes'])} classes")
+
+
+def run_seed(seed: int, spec: str, data_dir: str | None, verbose: bool) -> dict:
+    """One episode (in a worker process): the report, the truth check and the times."""
+    from kiip_drake.commands.run import print_table
+    from kiip_drake.episode import run_episode
+    from kiip_drake.scenario import load_scenario
+    import io
+
+    clf, desc = _classifier(spec, data_dir)
+    scenario = load_scenario(PILE)
+    print(f"[pile] seed {seed}: start", file=sys.stderr, flush=True)
+    c0, w0 = time.process_time(), time.perf_counter()
+    r = run_episode(scenario, seed=seed, classify=clf, name=PILE.name,
+                    log=sys.stderr if verbose else None)
+    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    table = io.StringIO()
+    print(f"seed {seed}:", file=table)
+    print_table(r, table)
+    doc = json.loads(json.dumps(r.to_json()))
+    t = doc["totals"]
+    print(f"[pile] seed {seed}: {t['cleared']}/{t['objects']} cleared, "
+          f"{t['successful_attempts']}/{t['attempts']} grasps, {wall:.0f} s wall",
+          file=sys.stderr, flush=True)
+    return dict(seed=seed, doc=doc, bad=check_against_truth(doc), wall_s=wall, cpu_s=cpu,
+                table=table.getvalue(), classifier=desc)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--classifier", choices=["learn", "unknown"], default="learn")
+    p.add_argument("--train-data", type=Path, default=None,
+                   help="a kiip collect folder: fit the fallback classifier on it instead")
+    p.add_argument("--jobs", type=int, default=1, help="seeds run in parallel")
+    p.add_argument("--out", type=Path, default=RESULTS, help="report file ('-': none)")
+    p.add_argument("--json", type=Path, default=None, help="write the episode reports here")
+    p.add_argument("--verbose", action="store_true", help="episode events on stderr")
+    args = p.parse_args(argv)
+    t0 = time.perf_counter()
+    spec = "train-data" if args.train_data else args.classifier
+    tmp = None
+    data_dir = str(args.train_data) if args.train_data else None
+    learn_s = 0.0
+    if spec == "learn":
+        tmp = tempfile.TemporaryDirectory(prefix="kiip_pile_bench_")
+        data_dir = tmp.name
+        from kiip_drake.commands.demo import learn
+        print("[pile] collecting the training scans (kiip demo's learn())", file=sys.stderr,
+              flush=True)
+        w = time.perf_counter()
+        learn(LEARN, Path(data_dir), workers=max(1, min(2, os.cpu_count() or 1)), log=None)
+        learn_s = time.perf_counter() - w
+    if args.jobs > 1:
+        with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as ex:
+            rows = list(ex.map(run_seed, args.seeds, [spec] * len(args.seeds),
+                               [data_dir] * len(args.seeds), [args.verbose] * len(args.seeds)))
+    else:
+        rows = [run_seed(s, spec, data_dir, args.verbose) for s in args.seeds]
+    if tmp is not None:
+        tmp.cleanup()
+    total = time.perf_counter() - t0
+
+    lines = []
+    out = lines.append
+    load = os.getloadavg()
+    out(f"pile benchmark ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+        f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"--jobs {args.jobs}, load avg {load[0]:.2f}/{load[1]:.2f}/{load[2]:.2f} at the end)")
+    out(f"scenario {PILE.relative_to(ROOT)}: 5-object piles, full 20-pose scans, dynamic "
+        "fidelity (SAP, 2 ms)")
+    out(f"classifier: {rows[0]['classifier']}"
+        + (f" (training scans collected in {learn_s:.0f} s)" if learn_s else ""))
+    out("")
+    for r in rows:
+        lines.extend(r["table"].rstrip("\n").split("\n"))
+        out("")
+    out(f"{'seed':>4}  {'cleared':>7}  {'attempts':>8}  {'lifted':>6}  {'success':>7}  "
+        f"{'correct labels':>14}  {'robot s':>7}  {'wall s':>6}  {'cpu s':>6}  truth check")
+    n_att = n_ok = n_corr = n_placed = 0
+    for r in rows:
+        t = r["doc"]["totals"]
+        n_att += t["attempts"]
+        n_ok += t["successful_attempts"]
+        n_corr += t["correct"]
+        n_placed += t["placed"]
+        rate = f"{t['grasp_success_rate']:.0%}" if t["attempts"] else "n/a"
+        out(f"{r['seed']:>4}  {t['cleared']:>5}/{t['objects']}  {t['attempts']:>8}  "
+            f"{t['successful_attempts']:>6}  {rate:>7}  {t['correct']:>11}/{t['placed']:<2}  "
+            f"{t['sim_time_s']:>7.0f}  {r['wall_s']:>6.0f}  {r['cpu_s']:>6.0f}  "
+            f"{'ok' if not r['bad'] else '; '.join(r['bad'])}")
+    rate = n_ok / n_att if n_att else float("nan")
+    cleared = all(r["doc"]["totals"]["cleared"] == r["doc"]["totals"]["objects"] for r in rows)
+    truth_ok = not any(r["bad"] for r in rows)
+    out(f"grasp success over all seeds: {n_ok}/{n_att} = {rate:.0%} (target >= 90%: "
+        f"{'MET' if rate >= 0.9 else 'NOT MET'}); every pile cleared: "
+        f"{'MET' if cleared else 'NOT MET'}; truth checks: {'ok' if truth_ok else 'FAILED'}; "
+        f"labels correct {n_corr}/{n_placed} (not a target here)")
+    out(f"benchmark wall time {total:.0f} s")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if str(args.out) != "-":
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text)
+        print(f"wrote {args.out}", file=sys.stderr)
+    if args.json:
+        args.json.write_text(json.dumps([r["doc"] for r in rows], indent=1))
+    return 0 if rate >= 0.9 and cleared and truth_ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
