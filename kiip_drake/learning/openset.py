@@ -69,6 +69,19 @@ def joint_vectors(grids, features) -> np.ndarray:
     return np.concatenate([np.stack([shape_descriptor(x) for x in g]), f], axis=1)
 
 
+def class_thresholds(nn, labels, num_classes: int, *, quantile: float, margin: float):
+    """Per-class thresholds (K,): ``margin`` times the ``quantile`` of the class's finite
+    leave-one-out nearest-neighbour distances ``nn`` (N,), NaN for a class without any; and
+    the mask (K,) of the classes that got a positive threshold."""
+    y = np.asarray(labels)
+    th = np.full(num_classes, np.nan)
+    for k in range(num_classes):
+        own = nn[(y == k) & np.isfinite(nn)]
+        if len(own):
+            th[k] = margin * np.quantile(own, quantile)
+    return th, np.isfinite(th) & (th > 0)
+
+
 @dc.dataclass
 class OpenSetDetector:
     """Training vectors (N, D) (already scaled), their labels (N,), the per-dimension scale
@@ -114,12 +127,7 @@ class OpenSetDetector:
         dist = np.linalg.norm(z[:, None] - z[None], axis=2)
         np.fill_diagonal(dist, np.inf)
         nn = np.where(y[:, None] == y[None], dist, np.inf).min(axis=1)
-        th = np.full(num_classes, np.nan)
-        for k in range(num_classes):
-            own = nn[(y == k) & np.isfinite(nn)]
-            if len(own):
-                th[k] = margin * np.quantile(own, quantile)
-        ok = np.isfinite(th) & (th > 0)
+        th, ok = class_thresholds(nn, y, num_classes, quantile=quantile, margin=margin)
         fallback = float(np.median(th[ok])) if ok.any() else float(np.median(
             dist[np.isfinite(dist)])) if np.isfinite(dist).any() else 1.0
         return cls(z, y, scale, np.where(ok, th, fallback))

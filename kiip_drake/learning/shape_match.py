@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from kiip_drake.learning.frames import SIGN_FLIPS
+from kiip_drake.learning.openset import class_thresholds
 
 DEFAULT_QUANTILE = 0.95
 DEFAULT_MARGIN = 1.3
@@ -144,12 +145,7 @@ class ShapeMatchDetector:
             d[i] = np.inf
             d[y != y[i]] = np.inf
             nn[i] = d.min()
-        th = np.full(num_classes, np.nan)
-        for k in range(num_classes):
-            own = nn[(y == k) & np.isfinite(nn)]
-            if len(own):
-                th[k] = margin * np.quantile(own, quantile)
-        ok = np.isfinite(th) & (th > 0)
+        th, ok = class_thresholds(nn, y, num_classes, quantile=quantile, margin=margin)
         # A class with a single scan borrows the median of the others (or 1.5 voxels).
         det.thresholds = np.where(ok, th, float(np.median(th[ok])) if ok.any() else 1.5 * margin)
         return det

@@ -43,6 +43,7 @@ from pydrake.geometry import Mesh, Meshcat, MeshcatVisualizer, MeshcatVisualizer
 from pydrake.math import RigidTransform
 
 from kiip_drake.viz.scan_meshcat import (KiipMeshcat, MeshcatScanConfig, MeshcatSession,
+                                         meshcat_from_args,
                                          start_meshcat, write_label_mesh)
 
 PICK_PREFIX = "pile"       # /drake/pile
@@ -270,23 +271,9 @@ def episode_session_from_args(args, out=None) -> MeshcatSession:
     episode: its ``viz`` is an ``EpisodeMeshcat`` (the ``run_episode(viz=...)`` hook) or None
     when neither ``--meshcat`` nor ``--html`` was given. Prints the URL when live. Raises
     ValueError for a bad rate or a port that cannot be bound."""
-    import sys
-    out = out or sys.stdout
-    live = bool(getattr(args, "meshcat", False))
-    html = getattr(args, "html", None)
-    rate = getattr(args, "realtime_rate", None)
-    if rate is not None and rate < 0:
-        raise ValueError(f"--realtime-rate {rate} must be >= 0")
-    if not live and html is None:
-        return MeshcatSession(realtime_rate=rate or 0.0, out=out)
-    try:
-        meshcat = start_meshcat(getattr(args, "meshcat_port", None))
-    except RuntimeError as e:
-        raise ValueError(f"cannot start Meshcat: {e}") from e
-    if live:
-        print(f"Meshcat: {meshcat.web_url()}", file=out, flush=True)
-    if rate is None:
-        rate = 1.0 if live else 0.0
+    meshcat, live, html, rate, out = meshcat_from_args(args, out)
+    if meshcat is None:
+        return MeshcatSession(realtime_rate=rate, out=out)
     config = EpisodeMeshcatConfig()
     if live:
         config.scan.live_depth_period_s = MeshcatScanConfig.live_depth_period_s

@@ -697,9 +697,10 @@ class MeshcatSession:
                 pass
 
 
-def session_from_args(args, out=None) -> MeshcatSession:
-    """The MeshcatSession of ``add_meshcat_arguments``' options; prints the URL when live.
-    Raises ValueError for a bad rate or a port that cannot be bound."""
+def meshcat_from_args(args, out=None):
+    """(meshcat or None, live, html path or None, realtime rate, out stream) from
+    ``add_meshcat_arguments``' options: Meshcat is started (and its URL printed when live) only
+    for --meshcat or --html. Raises ValueError for a bad rate or a port that cannot be bound."""
     import sys
     out = out or sys.stdout
     live = bool(getattr(args, "meshcat", False))
@@ -708,7 +709,7 @@ def session_from_args(args, out=None) -> MeshcatSession:
     if rate is not None and rate < 0:
         raise ValueError(f"--realtime-rate {rate} must be >= 0")
     if not live and html is None:
-        return MeshcatSession(realtime_rate=rate or 0.0, out=out)
+        return None, False, None, rate or 0.0, out
     try:
         meshcat = start_meshcat(getattr(args, "meshcat_port", None))
     except RuntimeError as e:
@@ -717,5 +718,14 @@ def session_from_args(args, out=None) -> MeshcatSession:
         print(f"Meshcat: {meshcat.web_url()}", file=out, flush=True)
     if rate is None:
         rate = 1.0 if live else 0.0
+    return meshcat, live, html, rate, out
+
+
+def session_from_args(args, out=None) -> MeshcatSession:
+    """The MeshcatSession of ``add_meshcat_arguments``' options; prints the URL when live.
+    Raises ValueError for a bad rate or a port that cannot be bound."""
+    meshcat, live, html, rate, out = meshcat_from_args(args, out)
+    if meshcat is None:
+        return MeshcatSession(realtime_rate=rate, out=out)
     return MeshcatSession(KiipMeshcat(meshcat), html=html, realtime_rate=rate,
                           keep_open_s=getattr(args, "keep_open", None), live=live, out=out)
