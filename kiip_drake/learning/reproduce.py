@@ -200,7 +200,7 @@ def write_outputs(result: ReproduceResult, out_dir) -> list[Path]:
     ax.set_xlabel("# grips per object in training")
     ax.set_ylabel("test accuracy (%)")
     ax.set_ylim(0, 105)
-    ax.set_title(result.title or "KIIP classification")
+    ax.set_title(result.title or "KIIP classification", fontsize=9)
     ax.legend()
     ax.grid(alpha=0.3)
     fig.tight_layout()
