@@ -143,12 +143,21 @@ class CanonicalVariation:
                              f"swap ratio {swap_ratio})")
         self.max_tilt, self.max_shift = float(max_tilt_rad), int(max_shift_voxels)
         self.swap_ratio = float(swap_ratio)
+        # Spreads of the grids seen so far: training varies the same few grids thousands of
+        # times, and their eigen-decomposition does not change.
+        self._spreads: dict = {}
+
+    def _spreads_of(self, grid) -> np.ndarray:
+        key = hash(np.ascontiguousarray(grid).tobytes())
+        if key not in self._spreads:
+            self._spreads[key] = spreads(grid)
+        return self._spreads[key]
 
     def __call__(self, grids: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         b, n = len(grids), grids.shape[1]
         rot = []
         for g in grids:
-            s = spreads(g)
+            s = self._spreads_of(g)
             r = np.eye(3)
             if s[1] > self.swap_ratio * s[0] and rng.random() < 0.5:
                 r = SWAP_01 @ r
