@@ -35,26 +35,6 @@ LEARN = ROOT / "scenarios" / "lego_learn.yaml"
 RESULTS = ROOT / "benchmarks" / "results" / "pile.txt"
 
 
-def check_against_truth(doc) -> list[str]:
-    """Disagreements between an episode report's outcomes and the simulator's final state."""
-    bad = []
-    for o in doc["objects"]:
-        loc, out = o["final_location"], o["outcome"]
-        if out in ("placed", "unscanned") and loc != f"bin:{o['bin']}":
-            bad.append(f"{o['name']}: reported {out} in bin {o['bin']!r}, truth {loc}")
-        if out == "knocked_off" and loc != "floor":
-            bad.append(f"{o['name']}: reported knocked off, truth {loc}")
-        if out not in ("placed", "unscanned") and loc.startswith("bin:"):
-            bad.append(f"{o['name']}: reported {out}, truth {loc}")
-        if loc == "hand":
-            bad.append(f"{o['name']}: still in the hand at the end")
-    for a in doc["attempts"]:
-        if a["success"] != (a["held_truth"] >= 0):
-            bad.append(f"attempt {a['index']}: reported success={a['success']}, truth "
-                       f"held {a['held_truth']}")
-    return bad
-
-
 def _classifier(spec: str, data_dir: str | None):
     if spec == "unknown":
         from kiip_drake.commands.run import _all_unknown
@@ -75,7 +55,7 @@ def _classifier(spec: str, data_dir: str | None):
 def run_seed(seed: int, spec: str, data_dir: str | None, verbose: bool) -> dict:
     """One episode (in a worker process): the report, the truth check and the times."""
     from kiip_drake.commands.run import print_table
-    from kiip_drake.episode import run_episode
+    from kiip_drake.episode import run_episode, truth_disagreements
     from kiip_drake.scenario import load_scenario
     import io
 
@@ -94,7 +74,7 @@ def run_seed(seed: int, spec: str, data_dir: str | None, verbose: bool) -> dict:
     print(f"[pile] seed {seed}: {t['cleared']}/{t['objects']} cleared, "
           f"{t['successful_attempts']}/{t['attempts']} grasps, {wall:.0f} s wall",
           file=sys.stderr, flush=True)
-    return dict(seed=seed, doc=doc, bad=check_against_truth(doc), wall_s=wall, cpu_s=cpu,
+    return dict(seed=seed, doc=doc, bad=truth_disagreements(doc), wall_s=wall, cpu_s=cpu,
                 table=table.getvalue(), classifier=desc)
 
 

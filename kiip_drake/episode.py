@@ -25,12 +25,18 @@ Failures are detected from the robot's own signals and handled:
     ("misplaced"), the floor is checked, and an object that bounced onto the table is picked
     again like any other.
 
+  * something else carried along: after every placement the pile seen from home is compared
+    with the look before the pick (``perception.vanished_objects``): an object-sized part of
+    it gone, beyond the picked segment, and seen nowhere else on the table, came up with the
+    pick; it is reported ``carried`` into the bin the held object was seen to land in.
+
 Reach: the arm reaches from the home base pose (the base at the world origin) only objects near
-the wrist's plane (y_B = 0.078 m, tilted grasps within about +-0.1 m of it). When the topmost
-object has no reachable grasp from home, the omni base drives sideways (``PileWorld.move_base``;
-odometry is the commanded base pose) until the wrist plane is over it, the robot looks again and
-picks that object (the cluster near it), and drives back home with it before the scan; scans
-and placements are always made from home.
+the wrist's plane (y_B = 0.078 m, tilted grasps within about +-0.1 m of it) and up to about
+0.5 m in front. When the topmost object has no reachable grasp from home, the omni base drives
+(``PileWorld.move_base``; odometry is the commanded base pose) sideways, or round the table to
+another side (``pile.reach``: the side needing the shortest reach that the IK confirms), until
+the wrist plane is over it; the robot looks again, picks that object (the cluster near it), and
+drives back home with it before the scan; scans and placements are always made from home.
 
 Ground truth (which object was where) comes from the simulator and is recorded next to what
 the robot believed, for the report and the tests; the robot's decisions never read it.
@@ -56,10 +62,11 @@ from kiip_drake.objects.grasp import max_grasp_width_m
 from kiip_drake.pile import scene as pscene
 from kiip_drake.pile.classify import UNKNOWN
 from kiip_drake.pile.config import DISCARD, PileConfig
-from kiip_drake.pile.grasp import WRIST_PLANE_Y_M, GraspConfig, grasp_candidates, pad_center_G
+from kiip_drake.pile import reach
+from kiip_drake.pile.grasp import GraspConfig, expected_approach, grasp_candidates
 from kiip_drake.pile.perception import (DepthToWorldCloud, PerceptionConfig, bin_voxels,
                                         camera_pose_W, median_depth, new_voxels, perceive,
-                                        topmost_segment)
+                                        topmost_segment, vanished_objects)
 from kiip_drake.protocol import KiipProtocol
 from kiip_drake.robot import HsrKinematics
 from kiip_drake.scan import AddKiipSystems, SimScan, collect_result
@@ -75,6 +82,7 @@ SPEED_FRACTION = 0.8
 # Sideways base moves (to reach objects the arm cannot from the home pose): peak speed, m/s
 # (the HSR's odometry limit is 0.2 m/s), and the furthest the base goes from home, m.
 BASE_SPEED_M_S = 0.15
+BASE_YAW_SPEED_RAD_S = 0.5
 MAX_BASE_SHIFT_M = 0.3
 # ... and it moves only when the wrist plane would move by more than this, m.
 MIN_BASE_SHIFT_M = 0.04
@@ -88,11 +96,17 @@ class FaultInjection:
     grasp attempts whose fingers close before reaching the object), ``drop_scans`` ({scan
     index (1-based): view after which the object slips out: the hand lets go for 0.3 s and
     closes again}), ``knock_off`` ({attempt index: object index moved onto the floor beside
-    the table just before that attempt's look})."""
+    the table just before that attempt's look}), ``carry_along`` (attempt indices: when that
+    attempt's object is let go over its bin, another object still on the table falls into
+    the same bin, as if it had come up wedged against it), ``move_to`` ({attempt index:
+    (object index, (x, y)): the object is put on the table top there, as if it had been
+    pushed there, just before that attempt's look})."""
 
     miss_attempts: tuple = ()
     drop_scans: dict = dc.field(default_factory=dict)
     knock_off: dict = dc.field(default_factory=dict)
+    carry_along: tuple = ()
+    move_to: dict = dc.field(default_factory=dict)
 
 
 @dc.dataclass
@@ -120,8 +134,9 @@ class ObjectRecord:
     scan_sim_s: float = 0.0
     scan_wall_s: float = 0.0
     bin: str = ""
-    # placed | unscanned (both: seen in ``bin``) | misplaced (dropped over a bin but not seen
-    # in one) | knocked_off | given_up | dropped | left
+    # placed | unscanned | carried (all three: seen in ``bin``; carried: it left the pile
+    # with another object's pick, unscanned) | misplaced (dropped over a bin but not seen in
+    # one) | knocked_off | given_up | dropped | left
     outcome: str = "left"
     final_location: str = ""   # ground truth at the end: bin:<label> | table | floor | hand
     final_xyz_m: list = dc.field(default_factory=list)   # ground truth: its origin in W at the end
@@ -159,6 +174,33 @@ class EpisodeResult:
                     attempts=[dc.asdict(a) for a in self.attempts], events=self.events,
                     pile=dict(settled=self.pile_settled, sim_s=self.pile_sim_s),
                     stability=self.stability, totals=self.totals())
+
+
+# Outcomes that put the object in the bin the report names.
+IN_BIN_OUTCOMES = ("placed", "unscanned", "carried")
+
+
+def truth_disagreements(doc: dict) -> list[str]:
+    """Where an episode report (``EpisodeResult.to_json()``, or its JSON read back) disagrees
+    with the simulator's ground truth: an object reported in a bin that is elsewhere, one
+    reported knocked off that is not on the floor, one in a bin the report does not know of,
+    one still in the hand, an attempt reported lifted that held nothing (or the reverse)."""
+    bad = []
+    for o in doc["objects"]:
+        loc, out = o["final_location"], o["outcome"]
+        if out in IN_BIN_OUTCOMES and loc != f"bin:{o['bin']}":
+            bad.append(f"{o['name']}: reported {out} in bin {o['bin']!r}, truth {loc}")
+        if out == "knocked_off" and loc != "floor":
+            bad.append(f"{o['name']}: reported knocked off, truth {loc}")
+        if out not in IN_BIN_OUTCOMES and loc.startswith("bin:"):
+            bad.append(f"{o['name']}: reported {out}, truth {loc}")
+        if loc == "hand":
+            bad.append(f"{o['name']}: still in the hand at the end")
+    for a in doc["attempts"]:
+        if a["success"] != (a["held_truth"] >= 0):
+            bad.append(f"attempt {a['index']}: reported success={a['success']}, truth "
+                       f"held {a['held_truth']}")
+    return bad
 
 
 def _log(msg, stream):
@@ -223,6 +265,7 @@ class PileWorld:
         self._hand_source = self.scan_diagram.GetSubsystemByName("hand_command")
         self.to_cloud = DepthToWorldCloud(self.station.camera_info)
         self.scan_sim_total_s = 0.0
+        self.base_travel_m = 0.0
         self.max_w = max_grasp_width_m(self.kin)
 
     # --- time and state -----------------------------------------------------------------
@@ -252,36 +295,96 @@ class PileWorld:
     def base_home(self) -> bool:
         return bool(np.allclose(self.ik.base_pose, 0.0, atol=1e-6))
 
-    def move_base(self, y_m: float, *, look_at=None, speed_m_s: float = BASE_SPEED_M_S):
-        """Drives the omni base sideways (along y_W; x and yaw stay 0) to ``y_m``: the base
-        holder's reference follows a smooth rest-to-rest profile within the base's velocity
-        limit, then the base settles. The robot's odometry (``ik.base_pose``) becomes the
-        commanded pose. With ``look_at`` (a world point) the head is aimed at it from there;
-        at home the head returns to the pile view. The arm holds its command."""
+    def move_base(self, goal, *, look_at=None, holding: bool = False,
+                  speed_m_s: float = BASE_SPEED_M_S):
+        """Drives the omni base to ``goal`` ((x, y, yaw) in W) along ``reach.base_path``
+        (round the table, never closer to it than at the standoff): the base holder's
+        reference follows a smooth rest-to-rest profile on each straight or turning leg,
+        within the base's speed limits, then the base settles. The robot's odometry
+        (``ik.base_pose``) becomes the commanded pose. With ``look_at`` (a world point) the
+        robot takes the look pose for it there (``look_pose``); at home, the pile view. The arm
+        holds its command while driving, and afterwards too when ``holding`` (only the head
+        turns)."""
         start = np.array(self.ik.base_pose, float)
-        goal = np.array([0.0, float(y_m), 0.0])
-        dist = float(np.linalg.norm(goal - start))
-        if dist > 1e-6:
-            T = max(0.5, 1.5 * dist / speed_m_s)
+        goal = np.asarray(goal, float)
+        path = reach.base_path(start, goal, self.pile)
+        for a, b in zip(path[:-1], path[1:]):
+            T = max(0.5, 1.5 * np.linalg.norm(b[:2] - a[:2]) / speed_m_s,
+                    1.5 * abs(b[2] - a[2]) / BASE_YAW_SPEED_RAD_S)
             t0 = self.context.get_time()
             for t in np.arange(0.02, T + 1e-9, 0.02):
                 u = t / T
-                ref = start + (goal - start) * (3 * u * u - 2 * u ** 3)
-                self.station.base_holder.set_reference(self.context, ref)
+                self.station.base_holder.set_reference(self.context,
+                                                       a + (b - a) * (3 * u * u - 2 * u ** 3))
                 self.simulator.AdvanceTo(t0 + t)
-            self.station.base_holder.set_reference(self.context, goal)
-            self.advance(0.3)
+            self.station.base_holder.set_reference(self.context, b)
+            self.advance(0.2)
+        self.advance(0.1)
         self.ik.base_pose = goal
+        self.base_travel_m += reach.path_length(path)
         if self.base_home:
             q = self.q_perceive_home
         else:
-            q = self.ik.aim_head_at(self.q_perceive_home, look_at if look_at is not None
-                                    else [*self.pile.drop_center_m, self.pile.table_height_m])
+            q = self.look_pose(look_at if look_at is not None
+                               else [*self.pile.drop_center_m, self.pile.table_height_m])
         self.q_perceive = q
         cmd = self.source.q(self.source.GetMyContextFromRoot(self.context))
-        head = cmd.copy()
-        head[HEAD_PAN], head[HEAD_TILT] = q[HEAD_PAN], q[HEAD_TILT]
-        self.play([head], settle_s=0.1)
+        if holding:
+            # Only the head turns: the arm holds the object where it is.
+            head = cmd.copy()
+            head[HEAD_PAN], head[HEAD_TILT] = q[HEAD_PAN], q[HEAD_TILT]
+            self.play([head], settle_s=0.1)
+        else:
+            # The look pose (away from home with the torso up to keep the camera's range).
+            self.play([_with_hand(q, cmd[HAND])], settle_s=0.1)
+
+    def look_pose(self, p_W, *, min_range_m: float = 0.65) -> np.ndarray:
+        """The perceive pose (arm up, out of view) with the head aimed at ``p_W``, the torso
+        raised (arm lift in 0.1 m steps) until the camera is at least ``min_range_m`` from the
+        point: the depth camera sees nothing nearer than 0.5 m, and from a side of the table
+        the base stands close to what it looks at."""
+        q = np.array(self.q_perceive_home, float)
+        for lift in np.arange(0.0, self.ik.q_upper[0] + 1e-9, 0.1):
+            q[0] = lift
+            q = self.ik.aim_head_at(q, p_W)
+            if np.linalg.norm(self.ik.X_WC(q).translation() - np.asarray(p_W)) >= min_range_m:
+                break
+        return q
+
+    def base_goal_for(self, seg, tried) -> tuple | None:
+        """Where to drive the base to pick ``seg`` from when nothing reaches it from home:
+        the first of ``reach.reach_poses`` not yet tried for this place (``tried``: (xy,
+        side) pairs; at most two per place) from which the IK reaches its top. Returns
+        (side, pose) or None."""
+        top = seg.p_W[np.argmax(seg.p_W[:, 2])]
+        done = [side for xy, side in tried if np.linalg.norm(xy - top[:2]) < 0.03]
+        if len(done) >= 2:
+            return None
+        for side, pose in reach.reach_poses(top[:2], self.pile, max_shift_m=MAX_BASE_SHIFT_M):
+            if side in done or (side == "near" and abs(pose[1]) <= MIN_BASE_SHIFT_M):
+                continue
+            if self.can_reach_from(pose, top - [0.0, 0.0, 0.01]):
+                return side, pose
+        return None
+
+    def can_reach_from(self, base_pose, p_W) -> bool:
+        """Whether the arm, with the base at ``base_pose``, reaches a top-down grasp at the
+        world point ``p_W`` and a pre-grasp 8 cm over it (IK only, before driving there)."""
+        saved = np.array(self.ik.base_pose, float)
+        self.ik.base_pose = np.asarray(base_pose, float)
+        try:
+            seed = _with_hand(self.q_perceive_home, OPEN_HAND_RAD)
+            a = expected_approach(p_W, self.ik.X_WB())
+            c = self.ik.X_WB().rotation().multiply([1.0, 0.0, 0.0])
+            for dz in (0.0, 0.08):
+                r = self.ik.solve_grasp(np.asarray(p_W) + [0, 0, dz], a, c, q_seed=seed,
+                                        angle_tol_rad=0.35, closing_tol_rad=1.6)
+                if r is None:
+                    return False
+                seed = r.q
+            return True
+        finally:
+            self.ik.base_pose = saved
 
     def ground_truth_held(self) -> int:
         i, _, _ = self.station.truth.held(self.station.truth.GetMyContextFromRoot(self.context))
@@ -512,6 +615,7 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
     protocol = protocol or scenario.protocol
     faults = dc.replace(faults or FaultInjection())
     faults.knock_off = dict(faults.knock_off)
+    faults.move_to = dict(faults.move_to)
     perception = perception or PerceptionConfig()
     grasp_config = grasp_config or GraspConfig()
     world = PileWorld(scenario, pile, seed=seed, protocol=protocol, log=log, viz=viz)
@@ -589,11 +693,44 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
             bin_seen[b.label] = v
         return new
 
+    # The last look at the pile from home (objects' points) and, for the bookkeeping only,
+    # the simulator's object positions at that moment; and what a pick took from it.
+    home_look: dict = {}
+
+    def remember_home_look(view):
+        home_look.update(objects_W=view.objects_W, truth_xyz=np.array(
+            [X.translation() for X in world.station.object_poses(world.context)]))
+
+    def account_for_pile(before, target_W, cloud, X_WC, where, held_i, k_att):
+        """After a placement: what else left the pile with attempt ``k_att`` (carried along
+        with the held object). Each such object is taken to have landed where the held one
+        did (``where``, the bin it was seen in), or, without a bin, is looked for on the
+        floor."""
+        if not before:
+            return
+        after = perceive(cloud, X_WC, pile, perception, ignore_boxes_W=ignore_boxes,
+                         depth=world.last_depth, camera_info=world.station.camera_info)
+        remember_home_look(after)
+        for v in vanished_objects(before["objects_W"], after.objects_W, target_W):
+            # Bookkeeping (ground truth): which object was there before the pick.
+            d = np.linalg.norm(before["truth_xyz"] - v.centroid_W, axis=1)
+            if held_i >= 0:
+                d[held_i] = np.inf
+            i = int(np.argmin(d)) if np.min(d) < 0.06 else -1
+            event(f"{v.voxels} voxels of the pile around {np.round(v.centroid_W, 3).tolist()} "
+                  f"left with attempt {k_att} and are seen nowhere on the table: another "
+                  f"object was carried along" + (f", into bin {where!r}" if where else "")
+                  + f" (truth: {_name(world, i)})")
+            if i >= 0 and records[i].outcome in ("left", "dropped", "given_up", "misplaced"):
+                records[i].outcome = "carried" if where else "misplaced"
+                records[i].bin = where or ""
+
     def verify_place(label, held_i):
         """Looks at the bins after a drop (at the home pile view): returns the bin the object
-        was seen to land in, or None (then it is looked for on the floor as well)."""
+        was seen to land in, or None (then it is looked for on the floor as well), and the
+        look (cloud, X_WC)."""
         world.advance(0.4)
-        cloud, _ = world.look()
+        cloud, X_WC = world.look()
         new = see_bins(cloud)
         hits = {k: n for k, n in new.items() if n >= MIN_NEW_BIN_VOXELS}
         where = label if label in hits else (max(hits, key=hits.get) if hits else None)
@@ -605,16 +742,17 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
         else:
             event(f"PLACEMENT FAILED: nothing new seen in bin {label!r} ({new[label]} new "
                   f"voxels; others: {hits or 'none'}); looking for it on the table and floor")
-        return where
+        return where, (cloud, X_WC)
 
     world.play([world.q_perceive])
     looks = 0
+    target_from_home = np.zeros((0, 3))
     base_for_target, target_xy = False, None
     base_moves = []       # where the base went sideways for (top xy of the object)
     while len(attempts) < pile.max_total_attempts and looks < 4 * pile.max_total_attempts:
         looks += 1
         if not world.base_home and not base_for_target:
-            world.move_base(0.0)
+            world.move_base(np.zeros(3))
             event("base back at home")
         base_for_target = False
         k_next = len(attempts) + 1
@@ -623,12 +761,18 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
             _knock_off(world, i)
             event(f"(injected) {world.objects[i].name} pushed off the table")
             faults.knock_off = {k: v for k, v in faults.knock_off.items() if k != k_next}
+        if k_next in faults.move_to:
+            i, xy = faults.move_to.pop(k_next)
+            _move_onto_table(world, i, xy)
+            event(f"(injected) {world.objects[i].name} pushed to {list(xy)} on the table")
         cloud, X_WC = world.look()
         if world.base_home:
             see_bins(cloud)
         check_stability()
         view = perceive(cloud, X_WC, pile, perception, ignore_boxes_W=ignore_boxes,
                         depth=world.last_depth, camera_info=world.station.camera_info)
+        if world.base_home:
+            remember_home_look(view)
         seg = topmost_segment(view, perception, near_xy=target_xy if not world.base_home
                               else None)
         if seg is None and not world.base_home:
@@ -644,15 +788,16 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
         cands = grasp_candidates(seg, view, world.ik, q_now, config=grasp_config,
                                  skip=region[2], rejected=rejected)
         if not cands:
-            need = float(np.clip(top_xy[1] - WRIST_PLANE_Y_M, -MAX_BASE_SHIFT_M,
-                                 MAX_BASE_SHIFT_M))
-            moved = sum(np.linalg.norm(m - top_xy) < 0.03 for m in base_moves)
-            if world.base_home and abs(need) > MIN_BASE_SHIFT_M and moved < 2:
-                base_moves.append(np.asarray(top_xy, float))
+            goal = world.base_goal_for(seg, base_moves) if world.base_home else None
+            if goal is not None:
+                side, pose = goal
+                base_moves.append((np.asarray(top_xy, float), side))
                 event(f"no grasp on the topmost object at {np.round(top_xy, 3).tolist()} from "
-                      f"here: moving the base {need:+.2f} m sideways (wrist plane over it)")
-                world.move_base(need, look_at=[top_xy[0], top_xy[1], pile.table_height_m])
+                      f"here: driving the base to {np.round(pose, 2).tolist()} (the table's "
+                      f"{side} side, wrist plane over it)")
+                world.move_base(pose, look_at=[top_xy[0], top_xy[1], pile.table_height_m])
                 base_for_target, target_xy = True, top_xy
+                target_from_home = seg.p_W
                 continue
             region[1] += 1
             why = "; ".join(sorted({r for _, r in rejected}))[:300] or "no candidate axis"
@@ -662,6 +807,7 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
                 _give_up(world, seg, ignore_boxes, records, event, "no grasp")
             continue
         g = cands[0]
+        X_WG_grasp = world.ik.X_WG(g.q_grasp)
         target = world.nearest_object(g.p_W)
         att = Attempt(len(attempts) + 1, target, -1, False, "", g.describe(), 0.0, 0.0)
         attempts.append(att)
@@ -689,6 +835,12 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
             continue
         regions[:] = [r for r in regions if r is not region]
         held = att.held_truth
+        # The pile as seen from home before this pick, to account for it after the placement.
+        before_pick = dict(home_look)
+        # What of it is the picked object: its segment (seen from home and, when the base
+        # moved for it, from there), and after the scan the scanned object itself, put where
+        # the gripper was at the grasp.
+        picked_W = [seg.p_W] + ([target_from_home] if not world.base_home else [])
         # Scan (rescan if the scan came out incomplete but the object is still held).
         scans_here = 0
         result = None
@@ -697,12 +849,16 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
             n_scan = sum(r.scans for r in records) + 1
             q_up = g.q_lift.copy()
             q_up[0] = min(q_up[0] + 0.12, world.ik.q_upper[0])   # straight up, then over
+            raised = _with_hand(world.scan_raised_q(), g.hand_close_rad)
+            first = _with_hand(world.scan_q0, g.hand_close_rad)
             if not world.base_home:
-                world.play([q_up])
-                world.move_base(0.0)
+                # Up and in, clear of the table, then home with it.
+                world.play([q_up, raised])
+                world.move_base(np.zeros(3), holding=True)
                 event("base back at home with the object")
-            world.play([q_up, _with_hand(world.scan_raised_q(), g.hand_close_rad),
-                        _with_hand(world.scan_q0, g.hand_close_rad)])
+                world.play([first])
+            else:
+                world.play(([q_up] if scans_here == 1 else []) + [raised, first])
             drop_view = faults.drop_scans.get(n_scan)
             try:
                 result, hand_end = world.scan(g.hand_close_rad, drop_after_view=drop_view)
@@ -740,8 +896,12 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
         check_stability()
         if isinstance(result, str):
             _place(world, pile.bin_for(DISCARD), g)
+            if att.index in faults.carry_along:
+                _carry_along(world, pile.bin_for(DISCARD), event)
             world.play([_with_hand(world.q_perceive, OPEN_HAND_RAD)])
-            where = verify_place(DISCARD, held)
+            where, look = verify_place(DISCARD, held)
+            account_for_pile(before_pick, np.concatenate(picked_W), *look, where, held,
+                             att.index)
             if held >= 0:
                 records[held].bin = where or ""
                 records[held].outcome = "unscanned" if where else "misplaced"
@@ -754,6 +914,7 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
             check_floor("after the drop")
             continue
         label, conf, unknown = classify(result.occupancy)
+        picked_W.append(occupied_points_W(protocol, result.occupancy, X_WG_grasp))
         use = DISCARD if (unknown or conf < pile.min_confidence or label == UNKNOWN) else label
         if pile.bin_for(use).label != use:
             use = DISCARD
@@ -764,12 +925,17 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
         try:
             _place(world, pile.bin_for(use), g)
             placed = True
+            if att.index in faults.carry_along:
+                _carry_along(world, pile.bin_for(use), event)
         except MotionError as e:
             event(f"cannot place: {e}; letting go here")
             world.play([_with_hand(world.q_measured(), OPEN_HAND_RAD)], dwell_s=[0.5])
             placed = False
         world.play([_with_hand(world.q_perceive, OPEN_HAND_RAD)])
-        where = verify_place(use, held) if placed else None
+        where, look = verify_place(use, held) if placed else (None, None)
+        if look is not None:
+            account_for_pile(before_pick, np.concatenate(picked_W), *look, where, held,
+                             att.index)
         if held >= 0:
             r = records[held]
             r.predicted, r.confidence, r.unknown, r.bin = label, conf, unknown, where or use
@@ -789,6 +955,13 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
     return EpisodeResult(name, seed, records, attempts, events, report.settled, pile_sim_s,
                          world.time_s, time.perf_counter() - wall0,
                          {k: float(v) for k, v in stability.items()})
+
+
+def occupied_points_W(protocol: KiipProtocol, occupancy, X_WG: RigidTransform) -> np.ndarray:
+    """The centres of a scan's occupied voxels (gripper frame G) put in W by X_WG."""
+    idx = np.argwhere(np.asarray(occupancy) > 0)
+    p_G = protocol.grid_origin_G + (idx + 0.5) * protocol.voxel_size_m
+    return X_WG.multiply(p_G.T).T if len(p_G) else np.zeros((0, 3))
 
 
 def _name(world, i):
@@ -868,6 +1041,39 @@ def _place(world: PileWorld, b, g):
     world.play([q_raised, carry, release, _with_hand(release, OPEN_HAND_RAD)],
                dwell_s=[0, 0, 0, 0.5])
     world.play([_with_hand(carry, OPEN_HAND_RAD)])
+
+
+def _carry_along(world: PileWorld, b, event):
+    """Fault injection: the first object (ground truth) still on the table and not in the
+    hand is dropped into bin ``b`` from just over its walls."""
+    pile = world.pile
+    held = world.ground_truth_held()
+    for i in range(len(world.objects)):
+        if i != held and pscene.where_is(pile, world.station, world.context, i) == "table":
+            break
+    else:
+        return
+    plant = world.station.plant
+    ctx = plant.GetMyMutableContextFromRoot(world.context)
+    m = world.objects[i].model
+    z = pile.table_height_m + b.wall_height_m + 0.02 - pscene.lowest_z_O(
+        m, RigidTransform().rotation())
+    plant.SetFreeBodyPose(ctx, world.station.object_bodies[i],
+                          RigidTransform([b.center_m[0] + 0.01, b.center_m[1], z]))
+    plant.SetFreeBodySpatialVelocity(ctx, world.station.object_bodies[i], _ZERO_V)
+    event(f"(injected) {world.objects[i].name} came along and falls into bin {b.label!r}")
+
+
+def _move_onto_table(world: PileWorld, i: int, xy):
+    """Fault injection: object i is set down on the table top at ``xy`` and left to settle."""
+    plant = world.station.plant
+    ctx = plant.GetMyMutableContextFromRoot(world.context)
+    m = world.objects[i].model
+    z = world.pile.table_height_m + 0.002 - pscene.lowest_z_O(m, RigidTransform().rotation())
+    plant.SetFreeBodyPose(ctx, world.station.object_bodies[i],
+                          RigidTransform([float(xy[0]), float(xy[1]), z]))
+    plant.SetFreeBodySpatialVelocity(ctx, world.station.object_bodies[i], _ZERO_V)
+    world.advance(0.5)
 
 
 def _knock_off(world: PileWorld, i: int):

@@ -58,3 +58,40 @@ def test_topmost_object_is_the_one_segmented(seed):
     assert owners(world, g.p_W[None])[0][0] == top
     for q in (g.q_pregrasp, g.q_grasp, g.q_lift):
         assert np.all(q >= world.ik.q_lower - 1e-6) and np.all(q <= world.ik.q_upper + 1e-6)
+
+
+def top_face(center, size, z, step=0.0025):
+    """Points on a horizontal face (what the head camera sees of a box from above)."""
+    xs = np.arange(-size[0] / 2, size[0] / 2 + 1e-9, step) + center[0]
+    ys = np.arange(-size[1] / 2, size[1] / 2 + 1e-9, step) + center[1]
+    g = np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2)
+    return np.c_[g, np.full(len(g), z)]
+
+
+# Three 48 x 16 mm brick tops 2 cm over the table (z 0.42): A is picked; B lies beside it.
+A = top_face((0.40, 0.05), (0.048, 0.016), 0.42)
+B = top_face((0.45, 0.09), (0.048, 0.016), 0.42)
+
+
+def test_an_object_carried_along_with_the_pick_is_found_missing():
+    from kiip_drake.pile.perception import vanished_objects
+    none = np.zeros((0, 3))
+    before = np.r_[A, B]
+    # B left with A: one vanished cluster, at B's top face.
+    (v,) = vanished_objects(before, none, A)
+    assert np.allclose(v.centroid_W[:2], (0.45, 0.09), atol=0.004)
+    assert v.voxels >= 15
+    # Only A left: nothing else is missing (depth noise of a voxel is tolerated).
+    assert vanished_objects(before, B + [0.003, -0.002, 0.001], A) == []
+    # B pushed 10 cm aside by the fingers: it is still on the table, not carried.
+    assert vanished_objects(before, B + [0.0, 0.10, 0.0], A) == []
+    # B fell on the far side of the table on the way: not carried either.
+    assert vanished_objects(before, B + [0.15, -0.2, -0.01], A) == []
+    # B lay on a larger brick C: the surface of C uncovered under B explains nothing.
+    C = top_face((0.45, 0.09), (0.064, 0.032), 0.40)
+    c_visible = C[np.any(np.abs(C[:, :2] - (0.45, 0.09)) > (0.026, 0.010), axis=1)]
+    (v,) = vanished_objects(np.r_[A, B, c_visible], C, A)
+    assert np.allclose(v.centroid_W[:2], (0.45, 0.09), atol=0.004)
+    # A speck (fewer voxels than an object shows) is noise, not an object.
+    speck = top_face((0.30, 0.0), (0.008, 0.008), 0.42)
+    assert vanished_objects(np.r_[A, B, speck], B, A) == []

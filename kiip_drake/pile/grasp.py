@@ -125,17 +125,20 @@ WRIST_PLANE_Y_M = 0.078
 WRIST_TO_PADS_M = 0.215
 
 
-def expected_approach(p_W, base_y_m: float = 0.0) -> np.ndarray:
+def expected_approach(p_W, X_WB: RigidTransform | None = None) -> np.ndarray:
     """The approach direction the IK will need for pads at p_W: tilted sideways so that the
-    wrist stays in its plane (y_W = base_y_m + WRIST_PLANE_Y_M: the base is never turned)."""
-    s = np.clip((p_W[1] - base_y_m - WRIST_PLANE_Y_M) / WRIST_TO_PADS_M, -0.7, 0.7)
-    return np.array([0.0, s, -np.sqrt(1.0 - s * s)])
+    wrist stays in its plane (y_B = WRIST_PLANE_Y_M in the base frame; X_WB: the base's pose,
+    default the world origin)."""
+    X_WB = X_WB or RigidTransform()
+    p_B = X_WB.inverse().multiply(np.asarray(p_W, float))
+    s = np.clip((p_B[1] - WRIST_PLANE_Y_M) / WRIST_TO_PADS_M, -0.7, 0.7)
+    return X_WB.rotation().multiply(np.array([0.0, s, -np.sqrt(1.0 - s * s)]))
 
 
-def _ideal_X_WG(p_W, c_W, point_G, base_y_m=0.0) -> RigidTransform:
+def _ideal_X_WG(p_W, c_W, point_G, X_WB: RigidTransform | None = None) -> RigidTransform:
     """The expected grasp frame: z_G along ``expected_approach``, y_G along c_W made
     perpendicular to it, point_G at p_W."""
-    z = expected_approach(p_W, base_y_m)
+    z = expected_approach(p_W, X_WB)
     y = np.asarray(c_W, float) - (np.asarray(c_W, float) @ z) * z
     y /= np.linalg.norm(y)
     R = RotationMatrix(np.column_stack([np.cross(y, z), y, z]))
@@ -264,7 +267,7 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
                 # The hand is not symmetric under a half turn about its approach axis (the
                 # fingers sit 17 mm off the palm's centre along x_G): try both ways round.
                 for sign in (1.0, -1.0):
-                    X_WG = _ideal_X_WG(p, sign * c, point_G, float(ik.base_pose[1]))
+                    X_WG = _ideal_X_WG(p, sign * c, point_G, ik.X_WB())
                     n_hit = _box_hits(boxes, X_WG, near, cfg.collision_margin_m)
                     if n_hit > cfg.max_collision_points:
                         continue

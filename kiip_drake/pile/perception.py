@@ -288,7 +288,94 @@ def new_voxels(before: set, after: set, *, dilate: int = 1) -> int:
     (depth noise moves a surface's voxels by one)."""
     if not before:
         return len(after)
-    offs = [(a, b, c) for a in range(-dilate, dilate + 1) for b in range(-dilate, dilate + 1)
-            for c in range(-dilate, dilate + 1)]
-    grown = {(k[0] + a, k[1] + b, k[2] + c) for k in before for a, b, c in offs}
+    grown = _dilate(before, dilate)
     return sum(k not in grown for k in after)
+
+
+# --- Pile accounting: what left the pile with a pick ---------------------------------------
+# Two objects can come up together (one wedged against or lying on the one between the
+# fingers) and land in the bin with it. Comparing what the head camera sees on the table
+# before the pick and after the placement tells this apart: besides the picked object's own
+# segment, an object-sized cluster of the pile's surface is gone, and no new surface of that
+# size has appeared on the table (an object pushed aside or uncovered shows up somewhere).
+
+
+def voxel_keys(p_W: np.ndarray, voxel_m: float = 0.005) -> set:
+    """Occupied ``voxel_m`` voxels of a cloud (integer-triple keys, as ``bin_voxels``)."""
+    return set(map(tuple, np.floor(np.asarray(p_W) / voxel_m).astype(np.int64).tolist()))
+
+
+def _dilate(keys: set, r: int = 1) -> set:
+    offs = [(a, b, c) for a in range(-r, r + 1) for b in range(-r, r + 1)
+            for c in range(-r, r + 1)]
+    return {(k[0] + a, k[1] + b, k[2] + c) for k in keys for a, b, c in offs}
+
+
+def voxel_components(keys: set, *, gap: int = 1) -> list[set]:
+    """Connected components of a voxel set (neighbours within ``gap`` voxels in each axis)."""
+    left = set(keys)
+    offs = [(a, b, c) for a in range(-gap, gap + 1) for b in range(-gap, gap + 1)
+            for c in range(-gap, gap + 1) if (a, b, c) != (0, 0, 0)]
+    out = []
+    while left:
+        seed = left.pop()
+        comp, stack = {seed}, [seed]
+        while stack:
+            k = stack.pop()
+            for a, b, c in offs:
+                n = (k[0] + a, k[1] + b, k[2] + c)
+                if n in left:
+                    left.remove(n)
+                    comp.add(n)
+                    stack.append(n)
+        out.append(comp)
+    return out
+
+
+@dc.dataclass
+class VanishedCluster:
+    """Part of the pile's surface gone after a pick, beyond the picked object's segment:
+    its centroid (W, m, at the time of the look before the pick) and its size in voxels."""
+
+    centroid_W: np.ndarray
+    voxels: int
+
+
+def _xy_footprint(keys, grow: int) -> set:
+    return {(k[0] + a, k[1] + b) for k in keys for a in range(-grow, grow + 1)
+            for b in range(-grow, grow + 1)}
+
+
+def vanished_objects(before_W: np.ndarray, after_W: np.ndarray, target_W: np.ndarray, *,
+                     voxel_m: float = 0.005, min_voxels: int = 15,
+                     reappear_fraction: float = 0.5) -> list[VanishedCluster]:
+    """Objects that left the table with a pick (carried along with the target).
+
+    ``before_W``: the above-table object points of the look before the pick (a SceneView's
+    ``objects_W``); ``after_W``: those of the look after the placement (same base pose);
+    ``target_W``: the picked segment's points. Voxels seen before and not after (a voxel of
+    slack for depth noise), and not within two voxels of the target's, are grouped into
+    connected components; a component of at least ``min_voxels`` is an object that left,
+    unless a new surface of at least ``reappear_fraction`` of its size appeared elsewhere on
+    the table (the object was pushed there, or fell there on the way). New surface under the
+    target's or a gone component's footprint (in x, y, with a margin) was uncovered, not
+    moved, and explains nothing."""
+    before, after = voxel_keys(before_W, voxel_m), voxel_keys(after_W, voxel_m)
+    target = voxel_keys(target_W, voxel_m)
+    gone = before - _dilate(after, 1) - _dilate(target, 2)
+    comps = sorted((c for c in voxel_components(gone) if len(c) >= min_voxels), key=len,
+                   reverse=True)
+    if not comps:
+        return []
+    covered = _xy_footprint(target, 3).union(*(_xy_footprint(c, 2) for c in comps))
+    moved = voxel_components({k for k in after - _dilate(before, 1) if k[:2] not in covered})
+    sizes = sorted((len(m) for m in moved), reverse=True)
+    out = []
+    for comp in comps:
+        # The largest new surface elsewhere explains the largest gone cluster, and so on.
+        if sizes and sizes[0] >= reappear_fraction * len(comp):
+            sizes.pop(0)
+            continue
+        c = (np.array(sorted(comp), float) + 0.5).mean(axis=0) * voxel_m
+        out.append(VanishedCluster(c, len(comp)))
+    return out
