@@ -41,6 +41,9 @@ def _safe(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_")
 
 
+_SELECTION_TAGS = {"random": "", "spread": "s", "top-down": "t"}
+
+
 def plan(scenario) -> list[ScanItem]:
     """Every scan of the scenario, in a fixed order."""
     from kiip_drake.scenario import scan_seeds
@@ -49,9 +52,9 @@ def plan(scenario) -> list[ScanItem]:
         label = scenario.label_of(entry)
         for k in range(scenario.grasps_of(entry)):
             grasp_seed, noise_seed = scan_seeds(scenario.seed, entry.name, k)
-            # Spread grasps are other scans than random ones: their own file names, so that a
-            # folder collected one way is never taken as done the other way.
-            tag = "s" if scenario.grasp_selection == "spread" else ""
+            # Spread (or top-down) grasps are other scans than random ones: their own file
+            # names, so that a folder collected one way is never taken as done another way.
+            tag = _SELECTION_TAGS[scenario.grasp_selection]
             items.append(ScanItem(entry.name, label, k, grasp_seed, noise_seed,
                                   f"{_safe(label)}/{_safe(Path(entry.name).name)}"
                                   f"__g{k:03d}{tag}.npz"))
@@ -68,16 +71,24 @@ def _scenario_from_yaml(text: str):
 def scan_item(item: ScanItem, scenario_yaml: str, out_dir: str) -> str:
     """Runs one scan and writes its file; returns the file's relative path. Runs in workers,
     which get the scenario as YAML text (Drake's config structs do not pickle)."""
+    import numpy as np
+
     from kiip_drake.objects.catalogue import get_object
+    from kiip_drake.objects.grasp import sample_top_down_grasp
+    from kiip_drake.robot import HsrKinematics
     from kiip_drake.scan import build_sim_scan, run_scan
+    from kiip_drake.scenario import grasp_kind
 
     scenario = _scenario_from_yaml(scenario_yaml)
     station = dc.replace(scenario.station, noise=dc.replace(scenario.station.noise,
                                                             seed=item.noise_seed))
-    family = item.grasp_index if scenario.grasp_selection == "spread" else None
-    scan = build_sim_scan(object_model=get_object(item.name), grasp_seed=item.grasp_seed,
+    kind, family = grasp_kind(scenario.grasp_selection, item.grasp_index)
+    obj = get_object(item.name)
+    grasp = (sample_top_down_grasp(obj, HsrKinematics(), np.random.default_rng(item.grasp_seed))
+             if kind == "top-down" else None)
+    scan = build_sim_scan(object_model=obj, grasp_seed=item.grasp_seed,
                           protocol=scenario.protocol, station_config=station,
-                          grasp_axis_family=family)
+                          grasp_axis_family=family, grasp=grasp)
     result = run_scan(scan)
     result.label = item.label
     save_scan(Path(out_dir) / item.relpath, result)

@@ -6,6 +6,7 @@ description: five LEGO structures, 16 grasps each
 seed: 0                     # every grasp and noise seed derives from this
 grasps_per_object: 16       # default for objects that do not say
 grasp_selection: spread     # random (default) | spread: grasp k by the k-th grasp-axis family
+                            # | top-down: picked from above off a table, as a pile pick
 objects:
   - name: lego/tower        # catalogue name, primitive spec, or YAML object file
   - name: lego/ell
@@ -57,7 +58,17 @@ class ScenarioObject:
     grasps: int = 0   # 0: the scenario's grasps_per_object
 
 
-GRASP_SELECTIONS = ("random", "spread")
+GRASP_SELECTIONS = ("random", "spread", "top-down")
+
+
+def grasp_kind(selection: str, grasp_index: int) -> tuple[str, int | None]:
+    """(kind, axis family or None) of grasp ``grasp_index`` under a scenario's
+    ``grasp_selection``: "random" or "spread" (objects/grasp.py sample_grasp; spread grasp k
+    uses axis family k) or "top-down" (objects/grasp.py sample_top_down_grasp: picked from
+    above off a table, as the pile episode picks)."""
+    if selection not in GRASP_SELECTIONS:
+        raise ValueError(f"grasp selection {selection!r}: expected one of {GRASP_SELECTIONS}")
+    return selection, (grasp_index if selection == "spread" else None)
 
 
 @dc.dataclass
@@ -66,9 +77,10 @@ class Scenario:
     seed: int = 0
     grasps_per_object: int = 8
     # How an object's grasps are drawn: "random" (each grasp any antipodal pair: the test
-    # condition, objects picked up where they lie) or "spread" (grasp k uses the object's k-th
+    # condition, objects picked up where they lie), "spread" (grasp k uses the object's k-th
     # grasp-axis family, see objects/grasp.py sample_grasp: how a learner takes its few
-    # training grasps).
+    # training grasps), "top-down" (picked from above off a table in a resting pose, as the
+    # pile episode picks: objects/grasp.py sample_top_down_grasp; kiip demo learns from these).
     grasp_selection: str = "random"
     objects: list[ScenarioObject] = dc.field(default_factory=list)
     protocol: KiipProtocol = dc.field(default_factory=KiipProtocol)

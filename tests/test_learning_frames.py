@@ -76,6 +76,16 @@ def test_auto_frame_follows_whether_objects_fit_the_crop():
     assert frames.choose_frame(small) == "canonical"
     assert frames.choose_frame(cut) == "gripper"
     assert frames.choose_frame(small + cut + cut[:1]) == "gripper"
+    # A stray voxel on a side, or a flat object held at the fingertips reaching the far end
+    # with a sliver, is not cut by the crop; a large cut face on the far end is.
+    stray = block((10, 10, 10), (20, 20, 20))
+    stray[0, 0, 0] = stray[29, 5, 3] = 1
+    tip = block((10, 10, 25), (20, 20, 30))
+    tip[:, 12:, 29] = 0                          # 10 x 2 voxels on the far end
+    deep = block((8, 8, 20), (22, 22, 30))      # 14 x 14 on the far end
+    assert not frames.touches_crop_border(stray) and not frames.touches_crop_border(tip)
+    assert frames.touches_crop_border(deep) and frames.touches_crop_border(cut[0])
+    assert frames.choose_frame([stray, tip, stray]) == "canonical"
     with pytest.raises(ValueError, match="'sideways'"):
         frames.InputFrame("sideways")
     with pytest.raises(ValueError, match="'sideways'"):

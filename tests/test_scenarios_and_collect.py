@@ -149,3 +149,127 @@ def test_long_collect_replaces_its_worker_processes_without_stalling(tmp_path):
                    check=True, timeout=300, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
     assert len(manifest["scans"]) == n and all(r["complete"] for r in manifest["scans"])
+
+
+# --- top-down grasps (objects picked off a table, as the pile episode holds them) -----------
+
+def test_resting_poses_of_a_box_and_a_flat_cross():
+    import numpy as np
+
+    from kiip_drake.objects.catalogue import get_object
+    from kiip_drake.objects.grasp import resting_poses
+    from kiip_drake.objects.spec import parse_object_spec
+
+    poses = resting_poses(parse_object_spec("box:0.05,0.03,0.07"))
+    downs = np.array([d for d, _ in poses])
+    weights = np.array([w for _, w in poses])
+    assert len(poses) == 6 and np.isclose(weights.sum(), 1.0)
+    # Six face normals; the broadest faces (5 x 7 cm, normal +-y) are the likeliest.
+    assert np.allclose(np.sort(np.abs(downs).max(axis=1)), 1.0, atol=1e-6)
+    assert np.allclose(np.abs(downs[:2]), [0, 1, 0], atol=1e-6)
+    assert weights[0] > 2 * weights[2]
+    # A LEGO cross (48 x 48 x 21 mm) lies flat, hardly ever on the tips of its arms.
+    cross = resting_poses(get_object("lego/cross"))
+    flat = sum(w for d, w in cross if abs(d[2]) > 0.99)
+    assert flat > 0.9
+
+
+def test_top_down_grasp_holds_a_resting_object_from_above_at_the_fingertips():
+    import numpy as np
+
+    from kiip_drake.objects.catalogue import get_object
+    from kiip_drake.objects.grasp import (TopDownSettings, fingertip_z_G, resting_poses,
+                                          sample_top_down_grasp)
+    from kiip_drake.robot import HsrKinematics
+
+    kin = HsrKinematics()
+    s = TopDownSettings.from_pile()
+    for name in ("lego/cross", "lego/tower", "box:0.05,0.03,0.07"):
+        obj = get_object(name)
+        downs = [d for d, _ in resting_poses(obj)]
+        P = obj.sample_surface_O(0.002)
+        for seed in range(4):
+            g = sample_top_down_grasp(obj, kin, np.random.default_rng(seed))
+            X = g.X_GO.GetAsMatrix4()
+            p_G = P @ X[:3, :3].T + X[:3, 3]
+            # The object rests on one of its resting faces, approached from above (+z_G is
+            # down, so the face's outward normal points along +z_G), tilted by <= max tilt.
+            down_G = X[:3, :3] @ np.array(downs).T
+            assert np.degrees(np.arccos(np.max(down_G[2]))) <= s.max_tilt_deg + 1.5
+            # The fingertips stay above the table (its plane: the object's far side in G).
+            table_z = p_G[:, 2].max()
+            tip = fingertip_z_G(kin, g.hand_motor_rad)
+            assert table_z - tip > s.tip_above_table_m - 0.006, (name, seed)
+            # Nothing of the object is behind the palm, and the pads close on its width.
+            assert p_G[:, 2].min() > 0.02
+            slab = p_G[np.abs(p_G[:, 0]) <= s.slab_half_width_m, 1]
+            assert abs(g.width_m - np.ptp(slab)) < 0.003, (name, seed)
+
+
+def test_grasp_selection_modes_plan_their_own_files():
+    import dataclasses as dc
+
+    from kiip_drake.scenario import GRASP_SELECTIONS, grasp_kind
+
+    assert grasp_kind("top-down", 3) == ("top-down", None)
+    assert grasp_kind("random", 3) == ("random", None)
+    assert grasp_kind("spread", 3) == ("spread", 3)
+    scenario = load_scenario(ROOT / "scenarios" / "lego_learn.yaml")
+    paths = {sel: [it.relpath for it in plan(dc.replace(scenario, grasp_selection=sel))]
+             for sel in GRASP_SELECTIONS}
+    flat = [p for v in paths.values() for p in v]
+    assert len(set(flat)) == len(flat)       # no folder mixes up two selections
+    assert paths["top-down"][0].endswith("__g000t.npz")
+
+
+def test_top_down_scan_item_runs(tmp_path):
+    """A top-down training scan, end to end (short protocol): the LEGO cross held at the
+    fingertips sits at the crop's far end, as in the pile episode's scans."""
+    import numpy as np
+
+    (tmp_path / "td.yaml").write_text(
+        "seed: 2\ngrasps_per_object: 1\ngrasp_selection: top-down\n"
+        "objects:\n  - name: lego/cross\nprotocol: {roll_count: 4, pitch_poses_deg: []}\n")
+    scenario = load_scenario(tmp_path / "td.yaml")
+    item = plan(scenario)[0]
+    d = load_scan(tmp_path / scan_item(item, _yaml(scenario), str(tmp_path)))
+    occ = np.argwhere(d["occupancy"])
+    assert len(occ) > 50
+    assert np.median(occ[:, 2]) > 20      # k: the far third of the 30-voxel crop
+
+
+def test_demo_learns_from_top_down_grasps_and_keeps_scans_hidden_behind_the_fingers(
+        monkeypatch, tmp_path):
+    """kiip demo trains on grasps like the pile's (top-down), and keeps a scan that a fault
+    marked incomplete when it still holds an object (a small structure at the fingertips
+    hides behind the fingers in some views; the pile episode classifies such scans)."""
+    import numpy as np
+
+    import kiip_drake.dataset as dataset
+    from kiip_drake.commands import demo
+
+    seen = {}
+
+    def fake_collect(scenario, out_dir, **kw):
+        seen["scenario"] = scenario
+
+    def scan(complete, voxels):
+        occ = np.zeros((30, 30, 30), np.uint8)
+        occ.reshape(-1)[:voxels] = 1
+        return dict(complete=complete, occupancy=occ, label="x")
+
+    scans = [scan(True, 200), scan(False, 80), scan(False, 3)]
+    monkeypatch.setattr(dataset, "collect", fake_collect)
+    monkeypatch.setattr(dataset, "load_dataset", lambda path: scans)
+
+    class Model:
+        class_names, input_frame = ["x"], "canonical"
+        metrics = dict(train_seconds=0.0, train_accuracy=1.0)
+
+    monkeypatch.setattr(demo, "fit_classifier", lambda s: (seen.setdefault("fit", s), Model()))
+    _, info = demo.learn(demo.LEARN, tmp_path, scans_per_object=3, log=None)
+    assert seen["scenario"].grasp_selection == "top-down" == info["grasp_selection"]
+    assert seen["scenario"].grasps_per_object == 3
+    assert [int(d["occupancy"].sum()) for d in seen["fit"]] == [200, 80]
+    _, info = demo.learn(demo.LEARN, tmp_path, log=None, grasp_selection=None)
+    assert info["grasp_selection"] == "spread"          # the scenario's own

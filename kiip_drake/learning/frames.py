@@ -18,7 +18,8 @@ input frames handle that variation, each with the augmentation that matches it:
   shift, and a prediction averages the four flips. Only right for objects that fit in the crop:
   a truncated object's principal axes are the crop window's.
 * ``auto`` (the default for training) picks ``canonical`` when fewer than half of the training
-  grids touch the crop's sides or far end (``touches_crop_border``), else ``gripper``.
+  grids are cut by the crop's sides or far end (``touches_crop_border``: more than a few
+  voxels on them), else ``gripper``.
 
 Resampling uses torch's ``affine_grid`` + ``grid_sample`` (nearest neighbour, from the output
 side so that thin walls stay closed; a batch at once) rather than a hand-written loop.
@@ -41,11 +42,24 @@ SIGN_FLIPS = np.array([np.diag(d) for d in ((1, 1, 1), (1, -1, -1), (-1, 1, -1),
 _REVERSE = np.eye(3)[::-1]  # grid index order (i, j, k) <-> grid_sample's (x=k, y=j, z=i)
 
 
-def touches_crop_border(grid) -> bool:
-    """True when an occupied voxel lies on the grid's x or y sides or its far z end (the palm
-    end, k = 0, is where an object never is), i.e. the object was cut by the crop."""
+# How much of a grid on the crop's border makes it "cut by the crop" (``touches_crop_border``).
+MIN_SIDE_VOXELS = 8
+MIN_FAR_END_VOXELS = 30
+
+
+def touches_crop_border(grid, *, min_side_voxels: int = MIN_SIDE_VOXELS,
+                        min_far_end_voxels: int = MIN_FAR_END_VOXELS) -> bool:
+    """True when the object was cut by the crop: at least ``min_side_voxels`` occupied voxels
+    on the grid's x or y sides, or ``min_far_end_voxels`` on its far z end (the palm end,
+    k = 0, is where an object never is). A few voxels there do not count: depth speckle and a
+    stud grazing a side give 1-3 (LEGO scans: 90% have <= 1 on the sides), and an object held
+    at the fingertips -- as a pick from a table holds a flat one -- reaches the far end with
+    a sliver (LEGO top-down scans: median 13, at most 55 voxels there; its canonical frame is
+    still right: 0.95 vs 0.50 accuracy on such scans), while a household object cut by the
+    crop has ~80 voxels on the sides (82-88% of the scans >= 8)."""
     g = np.asarray(grid) > 0
-    return bool(g[[0, -1]].any() or g[:, [0, -1]].any() or g[:, :, -1].any())
+    side = int(g[[0, -1]].sum() + g[:, [0, -1]].sum())
+    return bool(side >= min_side_voxels or int(g[:, :, -1].sum()) >= min_far_end_voxels)
 
 
 def choose_frame(grids) -> str:
