@@ -86,6 +86,9 @@ BASE_YAW_SPEED_RAD_S = 0.5
 MAX_BASE_SHIFT_M = 0.3
 # ... and it moves only when the wrist plane would move by more than this, m.
 MIN_BASE_SHIFT_M = 0.04
+# During a scan, objects this far from the gripper (origin to origin) are parked (see
+# PileWorld._park_others), m: the held object and anything that came up with it stay.
+PARK_CLEARANCE_M = 0.15
 # A drop is seen to land in a bin when the bin shows at least this many new 5 mm voxels.
 MIN_NEW_BIN_VOXELS = 6
 
@@ -556,16 +559,18 @@ class PileWorld:
         plant.SetFreeBodySpatialVelocity(pctx, body, _ZERO_V)
 
     def _park_others(self, scan_ctx) -> dict:
-        """Simulation shortcut (PileConfig.park_pile_during_scan): every object but the one
-        in the hand (ground truth) leaves the scan's simulation, in free fall far away;
-        returns {index: pose} to put them back exactly after the scan."""
+        """Simulation shortcut (PileConfig.park_pile_during_scan): every object away from
+        the hand (ground truth: its origin more than PARK_CLEARANCE_M from the gripper's, so
+        not the held one nor one that came up with it) leaves the scan's simulation, in free
+        fall far away; returns {index: pose} to put them back exactly after the scan."""
         held = self.ground_truth_held()
         plant = self.scan_station.plant
         pctx = plant.GetMyMutableContextFromRoot(scan_ctx)
+        p_WG = self.ik.X_WG(self.q_measured()).translation()
         saved = {}
         for i, (body, X) in enumerate(zip(self.scan_station.object_bodies,
                                           self.station.object_poses(self.context))):
-            if i == held:
+            if i == held or np.linalg.norm(X.translation() - p_WG) < PARK_CLEARANCE_M:
                 continue
             saved[i] = X
             plant.SetFreeBodyPose(pctx, body, RigidTransform([50.0 + 2.0 * i, 50.0, 500.0]))

@@ -375,22 +375,37 @@ class HeldObjectTruth(LeafSystem):
         name: HeldObjectTruth
         input_ports:
         - body_poses
+        - contact_results (optional)
         output_ports:
         - X_GO
         - object_label
 
-    The held object is the one whose origin is nearest to the grasp centre (GRASP_CENTER_G)
-    and within HELD_RADIUS_M of it; with none, X_GO is all-NaN-free identity and the label "".
+    The held object is the one squeezed between the fingers: in contact (the plant's contact
+    results) with a link of each finger; of several, and when no object touches both fingers
+    (or the contact results are not connected), the one whose origin is nearest to the grasp
+    centre (GRASP_CENTER_G) within HELD_RADIUS_M of it. (Nearest origin alone can name the
+    wrong one when two objects come up together, or when a long object is held at one end
+    next to another's centre.) With none, X_GO is identity and the label "".
     Simulation only: perception never reads these ports.
     """
 
-    def __init__(self, plant, gripper_body, object_bodies, labels):
+    def __init__(self, plant, gripper_body, object_bodies, labels, *, finger_bodies=(),
+                 geometry_bodies=None):
+        """``finger_bodies``: (left links, right links) of the hand; ``geometry_bodies``:
+        {collision GeometryId: body index} for hydroelastic contacts."""
         super().__init__()
         self._G = gripper_body.index()
         self._bodies = [b.index() for b in object_bodies]
         self._labels = list(labels)
+        self._side = {}
+        for side, links in zip("lr", finger_bodies):
+            for b in links:
+                self._side[int(b.index())] = side
+        self._geometry_bodies = dict(geometry_bodies or {})
         self.body_poses_input = self.DeclareAbstractInputPort(
             "body_poses", plant.get_body_poses_output_port().Allocate())
+        self.contact_results_input = self.DeclareAbstractInputPort(
+            "contact_results", plant.get_contact_results_output_port().Allocate())
         self.X_GO_output = self.DeclareAbstractOutputPort(
             "X_GO", lambda: AbstractValue.Make(RigidTransform()),
             lambda c, o: o.set_value(self.held(c)[1]))
@@ -398,13 +413,40 @@ class HeldObjectTruth(LeafSystem):
             "object_label", lambda: AbstractValue.Make(""),
             lambda c, o: o.set_value(self.held(c)[2]))
 
+    def squeezed(self, context) -> set:
+        """Indices of the objects in contact with a link of each finger."""
+        if not self._side or not self.contact_results_input.HasValue(context):
+            return set()
+        cr = self.contact_results_input.Eval(context)
+        index = {int(b): i for i, b in enumerate(self._bodies)}
+        sides: dict = {}
+
+        def note(a, b):
+            if a is None or b is None:
+                return
+            for x, y in ((int(a), int(b)), (int(b), int(a))):
+                if x in index and y in self._side:
+                    sides.setdefault(index[x], set()).add(self._side[y])
+
+        for k in range(cr.num_point_pair_contacts()):
+            info = cr.point_pair_contact_info(k)
+            note(info.bodyA_index(), info.bodyB_index())
+        for k in range(cr.num_hydroelastic_contacts()):
+            surface = cr.hydroelastic_contact_info(k).contact_surface()
+            note(self._geometry_bodies.get(surface.id_M()),
+                 self._geometry_bodies.get(surface.id_N()))
+        return {i for i, s in sides.items() if s == {"l", "r"}}
+
     def held(self, context):
         """(index into the objects or -1, X_GO, label)."""
         poses = self.body_poses_input.Eval(context)
         X_WG = poses[int(self._G)]
         X_GW = X_WG.inverse()
-        best, best_d = -1, HELD_RADIUS_M
+        candidates = self.squeezed(context)
+        best, best_d = -1, (np.inf if candidates else HELD_RADIUS_M)
         for i, b in enumerate(self._bodies):
+            if candidates and i not in candidates:
+                continue
             d = np.linalg.norm(X_GW.multiply(poses[int(b)].translation()) - GRASP_CENTER_G)
             if d < best_d:
                 best, best_d = i, d
@@ -623,10 +665,18 @@ def MakeDynamicStation(*, scene: DynamicScene, config: DynamicStationConfig | No
     noise = builder.AddNamedSystem("depth_noise", DepthNoise(noise_config, info))
     builder.Connect(sensor.depth_image_32F_output_port(), noise.get_input_port(0))
     clock = builder.AddNamedSystem("depth_clock", ClockStamp())
+    fingers = tuple([plant.GetBodyByName(f"hand_{side}_{part}_link", hsr) for part in
+                     ("proximal", "spring_proximal", "mimic_distal", "distal")
+                     if plant.HasBodyNamed(f"hand_{side}_{part}_link", hsr)]
+                    for side in ("l", "r"))
+    geometry_bodies = {gid: int(b.index()) for b in list(bodies) + fingers[0] + fingers[1]
+                       for gid in plant.GetCollisionGeometriesForBody(b)}
     truth = builder.AddNamedSystem("held_object_truth", HeldObjectTruth(
         plant, plant.GetBodyByName(GRIPPER_FRAME, hsr), bodies,
-        [o.label for o in scene.objects]))
+        [o.label for o in scene.objects], finger_bodies=fingers,
+        geometry_bodies=geometry_bodies))
     builder.Connect(plant.get_body_poses_output_port(), truth.body_poses_input)
+    builder.Connect(plant.get_contact_results_output_port(), truth.contact_results_input)
 
     builder.ExportInput(interpolator.body_command_input, ports.ARM_POSITION_COMMANDED)
     builder.ExportInput(interpolator.hand_command_input, ports.HAND_POSITION_COMMANDED)
