@@ -24,6 +24,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from kiip_drake.episode import truth_disagreements
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -78,9 +80,8 @@ def bench_demo(args) -> int:
              f"  peak memory {peak / 2**30:7.2f} GB  (process tree RSS, sampled every 0.2 s; "
              f"target <= 2 GB: {'MET' if peak <= 2 * 2**30 else 'NOT MET'})"]
     if doc:
-        from benchmarks.pile import check_against_truth
         t = doc["totals"]
-        bad = check_against_truth(doc)
+        bad = truth_disagreements(doc)
         lines.append(f"  pile: {t['cleared']}/{t['objects']} in bins, {t['correct']}/"
                      f"{t['placed']} correct, grasp success {t['successful_attempts']}/"
                      f"{t['attempts']}; truth check {'ok' if not bad else '; '.join(bad)}")
