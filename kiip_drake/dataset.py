@@ -132,8 +132,9 @@ class Progress:
 
 
 # pydrake never frees a Diagram that holds Python systems (~19 MB per scan), so long runs go
-# through worker processes that are replaced after this many scans.
-SCANS_PER_WORKER_PROCESS = 16
+# through worker processes that are replaced after this many scans (with 16, kiip demo's two
+# collection workers reached 1.7 GB together; with 10, 1.4 GB in the same 50 s).
+SCANS_PER_WORKER_PROCESS = 10
 
 
 def _scan_item_args(args):
