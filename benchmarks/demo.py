@@ -26,6 +26,8 @@ from pathlib import Path
 
 from kiip_drake.episode import truth_disagreements
 
+from benchmarks._report import write_report
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -85,12 +87,7 @@ def bench_demo(args) -> int:
         lines.append(f"  pile: {t['cleared']}/{t['objects']} in bins, {t['correct']}/"
                      f"{t['placed']} correct, grasp success {t['successful_attempts']}/"
                      f"{t['attempts']}; truth check {'ok' if not bad else '; '.join(bad)}")
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if str(args.out) != "-":
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text)
-        print(f"wrote {args.out}", file=sys.stderr)
+    write_report("\n".join(lines) + "\n", args.out)
     return 0 if proc.returncode == 0 else 1
 
 

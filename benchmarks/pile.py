@@ -29,6 +29,8 @@ from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from pathlib import Path
 
+from benchmarks._report import write_report
+
 ROOT = Path(__file__).resolve().parent.parent
 PILE = ROOT / "scenarios" / "lego_clutter.yaml"
 LEARN = ROOT / "scenarios" / "lego_learn.yaml"
@@ -149,12 +151,7 @@ def main(argv=None) -> int:
         f"{'MET' if cleared else 'NOT MET'}; truth checks: {'ok' if truth_ok else 'FAILED'}; "
         f"labels correct {n_corr}/{n_placed} (not a target here)")
     out(f"benchmark wall time {total:.0f} s")
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if str(args.out) != "-":
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text)
-        print(f"wrote {args.out}", file=sys.stderr)
+    write_report("\n".join(lines) + "\n", args.out)
     if args.json:
         args.json.write_text(json.dumps([r["doc"] for r in rows], indent=1))
     return 0 if rate >= 0.9 and cleared and truth_ok else 1

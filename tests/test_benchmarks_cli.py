@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 MODULES = sorted(p.stem for p in (Path(__file__).resolve().parent.parent / "benchmarks")
-                 .glob("*.py") if p.stem != "__init__")
+                 .glob("*.py") if not p.stem.startswith("_"))
 
 
 def test_every_benchmark_is_listed():
