@@ -49,17 +49,22 @@ class KiipSystems:
 
 
 def AddKiipSystems(*, builder, station, camera_info, protocol: KiipProtocol, body_targets,
-                   hand_command_rad, kinematics_factory=HsrKinematics, classifier=None):
+                   hand_command_rad=None, kinematics_factory=HsrKinematics, classifier=None,
+                   triggered: bool = False):
     """Adds the KIIP perception and sequencing systems to ``builder`` and wires them to
     ``station`` (any backend exporting ``station.STATION_PORTS``). Returns their handles (the
-    ``diagram`` field is filled in by the caller after Build)."""
+    ``diagram`` field is filled in by the caller after Build).
+
+    With ``triggered`` (the task Diagram) the WristSequencer waits for its ``scan_command``
+    input and its arm and head commands are left unconnected: the task planner routes them to
+    the station through its port switches and holds the hand itself (``hand_command_rad`` is
+    then unused); each new scan id also restarts the VoxelAccumulator's grid."""
     p = protocol
     period = 1.0 / 30.0
     sequencer = builder.AddNamedSystem("wrist_sequencer", WristSequencer(
         body_targets, settle_position_tol_rad=p.settle_position_tol_rad,
         settle_velocity_tol_rad_s=p.settle_velocity_tol_rad_s, settle_time_s=p.settle_time_s,
-        pose_timeout_s=p.pose_timeout_s, joint_names=list(BODY_JOINTS)))
-    hand = builder.AddNamedSystem("hand_command", ConstantVectorSource([hand_command_rad]))
+        pose_timeout_s=p.pose_timeout_s, joint_names=list(BODY_JOINTS), triggered=triggered))
     crop_window = builder.AddNamedSystem("crop_window", CropWindow(
         kinematics_factory(), camera_info, crop_min_G=p.crop_min_G, crop_max_G=p.crop_max_G))
     median = builder.AddNamedSystem("depth_median_filter", DepthMedianFilter(
@@ -76,8 +81,13 @@ def AddKiipSystems(*, builder, station, camera_info, protocol: KiipProtocol, bod
         min_points=p.occupancy_min_points, period_s=period, min_view_points=p.min_view_points))
 
     state = station.GetOutputPort(ports.ARM_STATE_MEASURED)
-    builder.Connect(sequencer.command_output, station.GetInputPort(ports.ARM_POSITION_COMMANDED))
-    builder.Connect(hand.get_output_port(), station.GetInputPort(ports.HAND_POSITION_COMMANDED))
+    if triggered:
+        builder.Connect(sequencer.scan_id_output, accumulator.scan_id_input)
+    else:
+        hand = builder.AddNamedSystem("hand_command", ConstantVectorSource([hand_command_rad]))
+        ports.connect_body_command(builder, sequencer.command_output, station)
+        builder.Connect(hand.get_output_port(),
+                        station.GetInputPort(ports.HAND_POSITION_COMMANDED))
     builder.Connect(state, sequencer.state_input)
     builder.Connect(median.views_completed_output, sequencer.views_input)
     builder.Connect(state, crop_window.state_input)

@@ -26,7 +26,8 @@ def make_station(noise=False, spec="box:0.05,0.03,0.07", X_GO=None):
 def test_station_exports_the_common_ports_with_their_types():
     st = make_station().diagram
     vec, abstract = PortDataType.kVectorValued, PortDataType.kAbstractValued
-    expected_in = {ports.ARM_POSITION_COMMANDED: (vec, 7), ports.HAND_POSITION_COMMANDED: (vec, 1)}
+    expected_in = {ports.ARM_POSITION_COMMANDED: (vec, 5), ports.HEAD_POSITION_COMMANDED: (vec, 2),
+                   ports.HAND_POSITION_COMMANDED: (vec, 1)}
     expected_out = {ports.ARM_STATE_MEASURED: (vec, 17), ports.DEPTH_STAMP: (vec, 1),
                     ports.DEPTH_IMAGE: (abstract, 0), ports.CHEAT_X_GO: (abstract, 0),
                     ports.CHEAT_LABEL: (abstract, 0)}
@@ -42,11 +43,13 @@ def test_station_exports_the_common_ports_with_their_types():
 def run_station(station, body_cmd, hand_cmd, until_s):
     b = DiagramBuilder()
     b.AddSystem(station.diagram)
-    b.ExportInput(station.diagram.GetInputPort(ports.ARM_POSITION_COMMANDED), "body")
+    b.ExportInput(station.diagram.GetInputPort(ports.ARM_POSITION_COMMANDED), "arm")
+    b.ExportInput(station.diagram.GetInputPort(ports.HEAD_POSITION_COMMANDED), "head")
     b.ExportInput(station.diagram.GetInputPort(ports.HAND_POSITION_COMMANDED), "hand")
     d = b.Build()
     sim = Simulator(d)
-    d.GetInputPort("body").FixValue(sim.get_mutable_context(), body_cmd)
+    d.GetInputPort("arm").FixValue(sim.get_mutable_context(), np.asarray(body_cmd)[:5])
+    d.GetInputPort("head").FixValue(sim.get_mutable_context(), np.asarray(body_cmd)[5:7])
     d.GetInputPort("hand").FixValue(sim.get_mutable_context(), [hand_cmd])
     sim.AdvanceTo(until_s)
     return station.diagram.GetMyContextFromRoot(sim.get_context())

@@ -224,7 +224,7 @@ def add_sim_robot(builder, *, transport, object_model, grasp_seed=0, grasp=None,
     builder.Connect(d.GetOutputPort(ports.ARM_STATE_MEASURED), bridge.state_input)
     builder.Connect(d.GetOutputPort(ports.DEPTH_IMAGE), bridge.depth_input)
     builder.Connect(d.GetOutputPort(ports.DEPTH_STAMP), bridge.stamp_input)
-    builder.Connect(bridge.body_output, d.GetInputPort(ports.ARM_POSITION_COMMANDED))
+    ports.connect_body_command(builder, bridge.body_output, d)
     builder.Connect(bridge.hand_output, d.GetInputPort(ports.HAND_POSITION_COMMANDED))
     return SimRobot(station, bridge, wire, grasp, q0)
 

@@ -1,7 +1,9 @@
 # No `from __future__ import annotations`: Drake's yaml_load_typed needs real types.
 """The simulated HSR station in DYNAMIC fidelity: MultibodyPlant contact simulation of the robot,
 a table, bins and free objects, behind the same ports as the kinematic station
-(``station.STATION_PORTS`` plus the cheat ports), so ``scan.AddKiipSystems`` runs on it unchanged.
+(``station.STATION_PORTS``), plus the task's ports (``station.TASK_PORTS``: base, grasp effort,
+hand state) and the ground-truth ports (``station.SIM_ONLY_PORTS``), so ``scan.AddKiipSystems``
+and the task planner run on it unchanged.
 
 Physics (see the note on <mimic> in kiip_drake/robot.py):
   * A discrete plant (``time_step_s``, default 2 ms) with a SAP-family contact approximation
@@ -13,12 +15,15 @@ Physics (see the note on <mimic> in kiip_drake/robot.py):
     faster than the joint velocity limits (the same semantics as the kinematic station's
     driver). The robot's own weight is switched off (``GravityField.set_enabled``): it stands
     for the real HSR's gravity compensation; the objects keep their weight.
-  * The grip is a force, not a weld: the hand is commanded to close past the object's width
-    and its PD torque, clipped to ``hand_effort_limit_Nm``, squeezes it; friction holds it.
-  * Kinematic shortcuts: the planar base is held at a reference pose by ``BaseHolder`` (a
+  * The grip is a force, not a weld: the HSR's grasp action is ``hand.effort_commanded``
+    (N*m): while it is positive the hand's PD set-point stays effort / kp closed of the measured
+    angle, so the motor squeezes whatever is between the fingers with that torque (clipped to
+    ``hand_effort_limit_Nm``); friction holds the object. ``hand.position_commanded`` opens it.
+  * The omni base follows ``base.pose_commanded`` (x, y, yaw) through ``BaseHolder`` (a
     stiff spring applied as generalized forces, with heavy joint damping, which SAP treats
-    implicitly); the two unactuated finger spring joints get the position limits [0, 0]
-    (rigid fingers, as in the kinematics model). Drake 1.51.1 segfaults when a plant with the
+    implicitly), and ``base.odometry`` is sampled from the plant at 50 Hz. Kinematic
+    shortcut: the two unactuated finger spring joints get the position limits [0, 0] (rigid
+    fingers, as in the kinematics model). Drake 1.51.1 segfaults when a plant with the
     HSR's coupler constraints has a ``Joint.Lock``-ed joint and any contact (checked with
     lagged, sap and similar), so joint locking is not used.
   * Contact: hydroelastic with point-contact fallback. Objects are compliant-hydroelastic
@@ -45,7 +50,7 @@ from pydrake.multibody.plant import (AddMultibodyPlant, CoulombFriction,
                                      MultibodyPlant, MultibodyPlantConfig)
 from pydrake.multibody.tree import PdControllerGains, SpatialInertia, UnitInertia
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import Adder, ConstantVectorSource, MatrixGain
+from pydrake.systems.primitives import Adder, MatrixGain, Multiplexer
 from pydrake.systems.sensors import CameraConfig, RgbdSensor
 
 from kiip_drake import station as ports
@@ -94,6 +99,8 @@ class DynamicStationConfig:
     state_period_s: float = 0.01
     # Update period of the controllers' set-point (JointCommandInterpolator), s.
     command_period_s: float = 0.004
+    # Update period of base.odometry (the HSR's /hsrb/odom runs at 50 Hz), s.
+    odometry_period_s: float = 0.02
     gains: dict[str, JointGains] = dc.field(default_factory=_default_gains)
     # The gripper: a soft PD on hand_motor_joint whose torque is clipped, so a close command
     # past the object squeezes it with at most hand_effort_limit_Nm.
@@ -286,11 +293,22 @@ class JointCommandInterpolator(LeafSystem):
     actuators (``actuator_order``: index into MEASURED_JOINTS for each actuator), as
     ``MultibodyPlant.get_desired_state_input_port`` wants; ``setpoint`` is [q_s (8), v_s (8)]
     over MEASURED_JOINTS. A NaN command raises ValueError naming the joint.
+
+    The hand has a second mode, the HSR's grasp action: while ``hand_effort_commanded`` (N*m,
+    optional, 0 when unconnected) is positive, the hand's set-point is held
+    ``effort / hand_kp`` closed of its measured angle (from ``plant_state`` at
+    ``hand_q_index``), so that the hand's PD applies that closing torque, whatever the fingers
+    meet; the position command is ignored until the effort returns to 0.
     """
 
     def __init__(self, *, lower, upper, velocity_limits, actuator_order, period_s,
-                 initial_q=None):
+                 initial_q=None, num_plant_states=0, hand_q_index=-1, hand_kp=1.0):
         super().__init__()
+        self._hand_q_index = int(hand_q_index)
+        self._hand_kp = float(hand_kp)
+        self.hand_effort_input = self.DeclareVectorInputPort("hand_effort_commanded", 1)
+        self.plant_state_input = self.DeclareVectorInputPort("plant_state",
+                                                             max(1, num_plant_states))
         self._lower, self._upper = np.asarray(lower, float), np.asarray(upper, float)
         self._vmax = np.asarray(velocity_limits, float)
         self._order = np.asarray(actuator_order, int)
@@ -324,8 +342,18 @@ class JointCommandInterpolator(LeafSystem):
                              f"is {cmd[bad][0]}")
         cmd = np.clip(cmd, self._lower, self._upper)
         step = np.clip(cmd - q, -self._vmax * self._period, self._vmax * self._period)
-        discrete_state.get_mutable_vector(self._xd).SetFromVector(
-            np.concatenate([q + step, step / self._period]))
+        x = np.concatenate([q + step, step / self._period])
+        effort = (float(self.hand_effort_input.Eval(context)[0])
+                  if self.hand_effort_input.HasValue(context) else 0.0)
+        if not np.isfinite(effort) or effort < 0:
+            raise ValueError(f"hand_effort_commanded is {effort}, expected a closing effort "
+                             ">= 0 N*m (0: position control)")
+        if effort > 0 and self._hand_q_index >= 0:
+            hand = NUM_MEASURED - 1
+            q_hand = float(self.plant_state_input.Eval(context)[self._hand_q_index])
+            x[hand] = max(q_hand - effort / self._hand_kp, self._lower[hand] - 1.0)
+            x[NUM_MEASURED + hand] = 0.0
+        discrete_state.get_mutable_vector(self._xd).SetFromVector(x)
 
     def _calc_desired(self, context, output):
         x = context.get_discrete_state(self._xd).get_value()
@@ -367,6 +395,42 @@ class MeasuredStateSampler(LeafSystem):
             np.concatenate([x[self._qi], x[self._vi], [context.get_time()]]))
 
 
+class SignalSampler(LeafSystem):
+    """Samples chosen entries of a vector input every ``period_s`` and holds them with the
+    sample time as the stamp: ``[u[indices], stamp]`` (base odometry and the gripper's
+    measured state of the dynamic station, as the robot's drivers publish them).
+
+    .. pydrake_system::
+
+        name: SignalSampler
+        input_ports:
+        - u
+        output_ports:
+        - y
+    """
+
+    def __init__(self, *, input_size, indices, period_s, initial=None, names=("u", "y")):
+        super().__init__()
+        self._idx = np.asarray(indices, int)
+        self.signal_input = self.DeclareVectorInputPort(names[0], int(input_size))
+        x0 = np.zeros(len(self._idx) + 1)
+        if initial is not None:
+            x0[:len(self._idx)] = initial
+        self._xd = self.DeclareDiscreteState(BasicVector(x0))
+        self.sample_output = self.DeclareStateOutputPort(names[1], self._xd)
+        self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self._update)
+        self.DeclareForcedDiscreteUpdateEvent(self._update)
+
+    def _update(self, context, discrete_state):
+        u = self.signal_input.Eval(context)
+        discrete_state.get_mutable_vector(self._xd).SetFromVector(
+            np.concatenate([u[self._idx], [context.get_time()]]))
+
+    def set_initial(self, context, values, stamp_s: float) -> None:
+        context.get_mutable_discrete_state(self._xd).SetFromVector(
+            np.concatenate([np.asarray(values, float), [float(stamp_s)]]))
+
+
 class HeldObjectTruth(LeafSystem):
     """Ground truth for the cheat ports: which object is in the hand, and its pose in G.
 
@@ -379,6 +443,7 @@ class HeldObjectTruth(LeafSystem):
         output_ports:
         - X_GO
         - object_label
+        - held_index
 
     The held object is the one squeezed between the fingers: in contact (the plant's contact
     results) with a link of each finger; of several, and when no object touches both fingers
@@ -412,6 +477,8 @@ class HeldObjectTruth(LeafSystem):
         self.label_output = self.DeclareAbstractOutputPort(
             "object_label", lambda: AbstractValue.Make(""),
             lambda c, o: o.set_value(self.held(c)[2]))
+        self.held_index_output = self.DeclareVectorOutputPort(
+            "held_index", 1, lambda c, o: o.SetAtIndex(0, self.held(c)[0]))
 
     def squeezed(self, context) -> set:
         """Indices of the objects in contact with a link of each finger."""
@@ -456,14 +523,15 @@ class HeldObjectTruth(LeafSystem):
 
 
 class BaseHolder:
-    """Holds the planar base (x, y, yaw) at a reference pose: the base's drive, as a linear
+    """The omni base's drive: holds the planar base (x, y, yaw) at the commanded pose (the
+    station's ``base.pose_commanded`` input, the HSR's omni_base_controller) as a linear
     spring-damper applied through the plant's generalized-force input, built from Drake's C++
     systems (it is evaluated at every time step):
 
         generalized_force = -K_p (q_b - q_ref) - K_d v_b   on the base's three coordinates,
 
     i.e. MatrixGain(-[K_p, K_d] selection) on the plant state plus MatrixGain(K_p) on the
-    reference, a ConstantVectorSource whose value ``set_reference`` changes in a context."""
+    reference (``reference_input``)."""
 
     def __init__(self, builder, *, num_plant_states, num_velocities, q_indices, v_indices,
                  kp=(2e4, 2e4, 2e3), kd=(500.0, 500.0, 50.0)):
@@ -477,19 +545,13 @@ class BaseHolder:
             K[self.v_indices[k], nq + self.v_indices[k]] = -kd[k]
             R[self.v_indices[k], k] = kp[k]
         self.state_gain = builder.AddNamedSystem("base_holder_state_gain", MatrixGain(K))
-        self.reference = builder.AddNamedSystem("base_holder_reference",
-                                                ConstantVectorSource(np.zeros(3)))
         ref_gain = builder.AddNamedSystem("base_holder_reference_gain", MatrixGain(R))
         self.adder = builder.AddNamedSystem("base_holder_sum", Adder(2, num_velocities))
-        builder.Connect(self.reference.get_output_port(), ref_gain.get_input_port())
         builder.Connect(self.state_gain.get_output_port(), self.adder.get_input_port(0))
         builder.Connect(ref_gain.get_output_port(), self.adder.get_input_port(1))
+        self.reference_input = ref_gain.get_input_port()
         self.plant_state_input = self.state_gain.get_input_port()
         self.force_output = self.adder.get_output_port()
-
-    def set_reference(self, root_context, base_pose) -> None:
-        ctx = self.reference.GetMyMutableContextFromRoot(root_context)
-        self.reference.get_mutable_source_value(ctx).SetFromVector(np.asarray(base_pose, float))
 
 
 # ------------------------------------------------------------------------------------------
@@ -513,6 +575,8 @@ class DynamicStation:
     noise: DepthNoise
     truth: HeldObjectTruth
     base_holder: BaseHolder
+    odometry: SignalSampler
+    hand_sampler: SignalSampler
     camera_info: object
     coupling: HsrCoupling
     config: DynamicStationConfig
@@ -523,8 +587,9 @@ class DynamicStation:
         robot at ``q_measured`` (8,) with the couplings applied and at rest, the base at
         ``base_pose`` (x, y, yaw), the objects at ``object_poses`` (list of RigidTransform);
         or the whole plant state ``plant_state`` [q; v] copied from another context of an
-        identical station. The controller's set-point, the base holder's reference and the
-        measured state start at the robot's joints (the set-point at ``setpoint_q`` when
+        identical station. The controller's set-point and the measured states (joints,
+        odometry, hand) start at the robot's joints (connect ``base.pose_commanded`` to a
+        source that starts at ``base_pose``) (the set-point at ``setpoint_q`` when
         given: e.g. a hand command that keeps squeezing a held object)."""
         plant_ctx = self.plant.GetMyMutableContextFromRoot(root_context)
         if plant_state is not None:
@@ -540,8 +605,12 @@ class DynamicStation:
             self.plant.SetVelocities(plant_ctx, np.zeros(self.plant.num_velocities()))
             for body, X in zip(self.object_bodies, object_poses or []):
                 self.plant.SetFreeBodyPose(plant_ctx, body, X)
-        self.base_holder.set_reference(root_context, base_pose)
         q_measured = np.clip(q_measured, self.coupling.q_lower, self.coupling.q_upper)
+        t = root_context.get_time()
+        self.odometry.set_initial(self.odometry.GetMyMutableContextFromRoot(root_context),
+                                  np.r_[base_pose, np.zeros(3)], t)
+        self.hand_sampler.set_initial(self.hand_sampler.GetMyMutableContextFromRoot(
+            root_context), [q_measured[-1], 0.0, 0.0], t)
         self.interpolator.set_setpoint(self.interpolator.GetMyMutableContextFromRoot(
             root_context), q_measured if setpoint_q is None else setpoint_q)
         sampler_ctx = self.sampler.GetMyMutableContextFromRoot(root_context)
@@ -633,12 +702,16 @@ def MakeDynamicStation(*, scene: DynamicScene, config: DynamicStationConfig | No
     order = [MEASURED_JOINTS.index(plant.get_joint_actuator(i).joint().name())
              for i in plant.GetJointActuatorIndices(hsr)]
     q0 = np.zeros(NUM_MEASURED) if initial_q is None else np.asarray(initial_q, float)
+    nq = plant.num_positions()
+    nx = nq + plant.num_velocities()
+    hand_q = plant.GetJointByName("hand_motor_joint", hsr).position_start()
     interpolator = builder.AddNamedSystem("joint_command_interpolator", JointCommandInterpolator(
         lower=lower, upper=upper, velocity_limits=vmax, actuator_order=order,
-        period_s=config.command_period_s, initial_q=q0))
+        period_s=config.command_period_s, initial_q=q0, num_plant_states=nx,
+        hand_q_index=hand_q, hand_kp=config.hand_kp_Nm_per_rad))
     builder.Connect(interpolator.desired_state_output, plant.get_desired_state_input_port(hsr))
+    builder.Connect(plant.get_state_output_port(), interpolator.plant_state_input)
 
-    nq = plant.num_positions()
     q_idx = [plant.GetJointByName(n, hsr).position_start() for n in MEASURED_JOINTS]
     v_idx = [nq + plant.GetJointByName(n, hsr).velocity_start() for n in MEASURED_JOINTS]
     sampler = builder.AddNamedSystem("measured_state_sampler", MeasuredStateSampler(
@@ -653,6 +726,22 @@ def MakeDynamicStation(*, scene: DynamicScene, config: DynamicStationConfig | No
         v_indices=np.arange(base_joint.velocity_start(), base_joint.velocity_start() + 3))
     builder.Connect(plant.get_state_output_port(), base_holder.plant_state_input)
     builder.Connect(base_holder.force_output, plant.get_applied_generalized_force_input_port())
+    bq, bv = base_joint.position_start(), nq + base_joint.velocity_start()
+    odometry = builder.AddNamedSystem("base_odometry", SignalSampler(
+        input_size=nx, indices=[bq, bq + 1, bq + 2, bv, bv + 1, bv + 2],
+        period_s=config.odometry_period_s, names=("plant_state", "odometry")))
+    builder.Connect(plant.get_state_output_port(), odometry.signal_input)
+    # The hand's measured angle, speed and the effort its motor applies (joint_states).
+    hand_actuator = order.index(NUM_MEASURED - 1)
+    n_act = len(order)
+    hand_mux = builder.AddNamedSystem("hand_signals", Multiplexer([nx, n_act]))
+    builder.Connect(plant.get_state_output_port(), hand_mux.get_input_port(0))
+    builder.Connect(plant.get_net_actuation_output_port(hsr), hand_mux.get_input_port(1))
+    hand_sampler = builder.AddNamedSystem("hand_state_sampler", SignalSampler(
+        input_size=nx + n_act, indices=[hand_q, nq + plant.GetJointByName(
+            "hand_motor_joint", hsr).velocity_start(), nx + hand_actuator],
+        period_s=config.state_period_s, names=("signals", "hand_state")))
+    builder.Connect(hand_mux.get_output_port(0), hand_sampler.signal_input)
 
     color_camera, depth_camera = cam.MakeCameras()
     camera_body = plant.GetBodyByName(CAMERA_FRAME, hsr)
@@ -678,18 +767,26 @@ def MakeDynamicStation(*, scene: DynamicScene, config: DynamicStationConfig | No
     builder.Connect(plant.get_body_poses_output_port(), truth.body_poses_input)
     builder.Connect(plant.get_contact_results_output_port(), truth.contact_results_input)
 
-    builder.ExportInput(interpolator.body_command_input, ports.ARM_POSITION_COMMANDED)
+    ports.export_body_command_inputs(builder, interpolator.body_command_input)
     builder.ExportInput(interpolator.hand_command_input, ports.HAND_POSITION_COMMANDED)
+    builder.ExportInput(interpolator.hand_effort_input, ports.HAND_EFFORT_COMMANDED)
+    builder.ExportInput(base_holder.reference_input, ports.BASE_POSE_COMMANDED)
     builder.ExportOutput(sampler.state_output, ports.ARM_STATE_MEASURED)
     builder.ExportOutput(noise.get_output_port(0), ports.DEPTH_IMAGE)
     builder.ExportOutput(clock.get_output_port(0), ports.DEPTH_STAMP)
+    builder.ExportOutput(odometry.sample_output, ports.BASE_ODOMETRY)
+    builder.ExportOutput(hand_sampler.sample_output, ports.HAND_STATE_MEASURED)
+    # Ground truth (simulation only; see station.SIM_ONLY_PORTS).
     builder.ExportOutput(truth.X_GO_output, ports.CHEAT_X_GO)
     builder.ExportOutput(truth.label_output, ports.CHEAT_LABEL)
-    builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
-    builder.ExportOutput(plant.get_state_output_port(), "plant_state")
-    builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
+    builder.ExportOutput(truth.held_index_output, ports.TRUTH_HELD_OBJECT)
+    builder.ExportOutput(plant.get_body_poses_output_port(), ports.TRUTH_BODY_POSES)
+    builder.ExportOutput(plant.get_body_spatial_velocities_output_port(),
+                         ports.TRUTH_BODY_VELOCITIES)
+    builder.ExportOutput(plant.get_state_output_port(), ports.TRUTH_PLANT_STATE)
+    builder.ExportOutput(scene_graph.get_query_output_port(), ports.QUERY_OBJECT)
     diagram = builder.Build()
     diagram.set_name(name)
     return DynamicStation(diagram, plant, scene_graph, hsr, bodies, scene, interpolator,
-                          sampler, sensor, noise, truth, base_holder, info, coupling,
-                          config)
+                          sampler, sensor, noise, truth, base_holder, odometry, hand_sampler,
+                          info, coupling, config)

@@ -137,7 +137,7 @@ def MakeSimStation(*, object_model, grasp, config: SimStationConfig, initial_q,
     builder.Connect(sensor.depth_image_32F_output_port(), noise.get_input_port(0))
     clock = builder.AddSystem(ClockStamp())
 
-    builder.ExportInput(driver.body_command_input, ports.ARM_POSITION_COMMANDED)
+    ports.export_body_command_inputs(builder, driver.body_command_input)
     builder.ExportInput(driver.hand_command_input, ports.HAND_POSITION_COMMANDED)
     builder.ExportOutput(driver.state_output, ports.ARM_STATE_MEASURED)
     builder.ExportOutput(noise.get_output_port(0), ports.DEPTH_IMAGE)

@@ -548,7 +548,7 @@ class HardwareStation:
 def export_station_ports(builder, matcher, arm_input, hand_input):
     """Exports a hardware station's ports: the commands into ``arm_input`` / ``hand_input``,
     ``station.STATION_PORTS`` from the matcher, and the hardware diagnostics."""
-    builder.ExportInput(arm_input, ports.ARM_POSITION_COMMANDED)
+    ports.export_body_command_inputs(builder, arm_input)
     builder.ExportInput(hand_input, ports.HAND_POSITION_COMMANDED)
     builder.ExportOutput(matcher.state_output, ports.ARM_STATE_MEASURED)
     builder.ExportOutput(matcher.depth_output, ports.DEPTH_IMAGE)

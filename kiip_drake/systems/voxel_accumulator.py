@@ -33,11 +33,12 @@ class _GridState:
     counts: np.ndarray
     last_trigger: int = 0
     views: list = dc.field(default_factory=list)
+    scan_id: int = 0
 
     def __deepcopy__(self, memo):
         # ``counts`` is never modified in place (updates add into a copy), so Drake's copy of
         # the state on every event need not copy it.
-        return _GridState(self.counts, self.last_trigger, list(self.views))
+        return _GridState(self.counts, self.last_trigger, list(self.views), self.scan_id)
 
 
 class VoxelAccumulator(LeafSystem):
@@ -52,6 +53,7 @@ class VoxelAccumulator(LeafSystem):
         - views_completed
         - joint_positions
         - view_stamp
+        - scan_id (optional)
         output_ports:
         - counts
         - occupancy
@@ -62,7 +64,8 @@ class VoxelAccumulator(LeafSystem):
     Every ``period_s`` the accumulator compares ``views_completed`` (from DepthMedianFilter)
     with the last value it saw: when it has grown, the current ``point_cloud_G`` is added and a
     ViewRecord (stamp, joint positions, point count) is appended to ``view_log``; when it has
-    gone down (a new scan started) the grid is reset first. A view with fewer than
+    gone down (a new scan started) the grid is reset first; so it is when ``scan_id`` (optional:
+    the WristSequencer's) changes, the next view then starting the new scan's grid. A view with fewer than
     ``min_view_points`` points is still integrated and counted in ``empty_views`` (the object
     is missing from the crop: dropped, never grasped, or out of sight). ``counts`` is int32 and ``occupancy`` uint8, both
     (grid_size,)*3 indexed [i, j, k] along x_G, y_G, z_G with voxel (0, 0, 0) at
@@ -82,6 +85,7 @@ class VoxelAccumulator(LeafSystem):
         self.views_input = self.DeclareVectorInputPort("views_completed", 1)
         self.joint_positions_input = self.DeclareVectorInputPort("joint_positions", NUM_MEASURED)
         self.view_stamp_input = self.DeclareVectorInputPort("view_stamp", 1)
+        self.scan_id_input = self.DeclareVectorInputPort("scan_id", 1)
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(self._empty()))
         ticket = {self.abstract_state_ticket(self._state_index)}
         zeros = np.zeros((self._n,) * 3)
@@ -121,10 +125,18 @@ class VoxelAccumulator(LeafSystem):
     def _update(self, context, state):
         old = self._get(context)
         trigger = int(self.views_input.Eval(context)[0])
+        if self.scan_id_input.HasValue(context):
+            scan_id = int(round(self.scan_id_input.Eval(context)[0]))
+            if scan_id != old.scan_id:
+                fresh = self._empty()
+                fresh.last_trigger, fresh.scan_id = trigger, scan_id
+                state.get_mutable_abstract_state(self._state_index).set_value(fresh)
+                return
         if trigger == old.last_trigger:
             return
         s = self._empty() if trigger < old.last_trigger else _GridState(
-            old.counts.copy(), old.last_trigger, list(old.views))
+            old.counts.copy(), old.last_trigger, list(old.views), old.scan_id)
+        s.scan_id = old.scan_id
         if trigger > s.last_trigger:
             p_G = self.cloud_input.Eval(context).xyzs().T
             s.counts += voxel_counts(p_G, self._origin, self._voxel, self._n)

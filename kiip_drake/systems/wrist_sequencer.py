@@ -8,8 +8,9 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from kiip_drake.systems.joint_state import NUM_BODY, STATE_SIZE, split_state
 
-MOVING, CAPTURING, DONE, FAULT = range(4)
-_PHASE_NAMES = {MOVING: "moving", CAPTURING: "capturing", DONE: "done", FAULT: "fault"}
+MOVING, CAPTURING, DONE, FAULT, IDLE = range(5)
+_PHASE_NAMES = {MOVING: "moving", CAPTURING: "capturing", DONE: "done", FAULT: "fault",
+                IDLE: "idle"}
 
 
 @dc.dataclass(frozen=True)
@@ -20,6 +21,7 @@ class _SequencerState:
     settled_since_s: float | None = None
     views_at_capture_start: int = 0
     fault: str = ""
+    scan_id: int = 0
 
 
 class WristSequencer(LeafSystem):
@@ -32,12 +34,14 @@ class WristSequencer(LeafSystem):
         input_ports:
         - state_measured
         - views_completed
+        - scan_command (triggered only)
         output_ports:
         - body_position_commanded
         - capture_enabled
         - pose_index
         - done
         - fault
+        - scan_id
 
     ``body_targets`` is a (num_poses, 7) array of BODY_JOINTS positions (m / rad), one row per
     pose (see ``KiipProtocol.body_targets``). The arm counts as settled once every body joint is
@@ -50,12 +54,19 @@ class WristSequencer(LeafSystem):
     error and that error, and ``done`` stays 0. ``done`` is 1 once every pose has its view.
     All state lives in one abstract state updated by a periodic unrestricted update every
     ``update_period_s``; the outputs depend on state only (no direct feedthrough).
+
+    With ``triggered=True`` (the task Diagram, where the planner hands the arm over for each
+    scan) the sequencer starts idle and runs one scan each time ``scan_command`` takes a new
+    positive value (the scan's id): it restarts at pose 0 and ``scan_id`` reports the id; a
+    ``scan_command`` of 0 stops it (idle: no capture windows). Without it, the one scan runs
+    from t = 0 and ``scan_id`` is 1.
     """
 
     def __init__(self, body_targets, *, settle_position_tol_rad=0.005,
                  settle_velocity_tol_rad_s=0.01, settle_time_s=0.1, pose_timeout_s=10.0,
-                 update_period_s=0.01, joint_names=None):
+                 update_period_s=0.01, joint_names=None, triggered=False):
         super().__init__()
+        self._triggered = bool(triggered)
         targets = np.asarray(body_targets, float)
         if targets.ndim != 2 or targets.shape[1] != NUM_BODY or len(targets) == 0:
             raise ValueError(f"body_targets has shape {targets.shape}, expected "
@@ -71,7 +82,10 @@ class WristSequencer(LeafSystem):
 
         self.state_input = self.DeclareVectorInputPort("state_measured", STATE_SIZE)
         self.views_input = self.DeclareVectorInputPort("views_completed", 1)
-        self._state_index = self.DeclareAbstractState(AbstractValue.Make(_SequencerState()))
+        if self._triggered:
+            self.scan_command_input = self.DeclareVectorInputPort("scan_command", 1)
+        initial = _SequencerState(phase=IDLE) if self._triggered else _SequencerState(scan_id=1)
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(initial))
         ticket = {self.abstract_state_ticket(self._state_index)}
         self.command_output = self.DeclareVectorOutputPort(
             "body_position_commanded", NUM_BODY, self._calc_command, prerequisites_of_calc=ticket)
@@ -83,6 +97,9 @@ class WristSequencer(LeafSystem):
             "done", 1, self._calc_done, prerequisites_of_calc=ticket)
         self.fault_output = self.DeclareAbstractOutputPort(
             "fault", lambda: AbstractValue.Make(""), self._calc_fault,
+            prerequisites_of_calc=ticket)
+        self.scan_id_output = self.DeclareVectorOutputPort(
+            "scan_id", 1, lambda c, o: o.SetAtIndex(0, self._get(c).scan_id),
             prerequisites_of_calc=ticket)
         self.DeclarePeriodicUnrestrictedUpdateEvent(update_period_s, 0.0, self._update)
 
@@ -99,7 +116,17 @@ class WristSequencer(LeafSystem):
     def _update(self, context, state):
         s = self._get(context)
         t = context.get_time()
-        if s.phase in (DONE, FAULT):
+        if self._triggered:
+            command = int(round(self.scan_command_input.Eval(context)[0]))
+            if command <= 0 and s.phase != IDLE:
+                new = dc.replace(s, phase=IDLE, phase_start_s=t)
+                state.get_mutable_abstract_state(self._state_index).set_value(new)
+                return
+            if command > 0 and command != s.scan_id:
+                state.get_mutable_abstract_state(self._state_index).set_value(
+                    _SequencerState(phase=MOVING, phase_start_s=t, scan_id=command))
+                return
+        if s.phase in (DONE, FAULT, IDLE):
             return
         views = int(self.views_input.Eval(context)[0])
         q, v, _ = split_state(self.state_input.Eval(context))
@@ -129,7 +156,8 @@ class WristSequencer(LeafSystem):
                 if nxt == self.num_poses:
                     new = dc.replace(s, phase=DONE, phase_start_s=t)
                 else:
-                    new = _SequencerState(pose_index=nxt, phase=MOVING, phase_start_s=t)
+                    new = _SequencerState(pose_index=nxt, phase=MOVING, phase_start_s=t,
+                                          scan_id=s.scan_id)
             elif t - s.phase_start_s > self._timeout:
                 new = dc.replace(s, phase=FAULT, fault=(
                     f"no depth view was completed at wrist pose {s.pose_index} within "
