@@ -24,7 +24,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from kiip_drake.episode import truth_disagreements
+from kiip_drake.task.report import truth_disagreements
 
 from benchmarks._report import write_report
 

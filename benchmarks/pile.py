@@ -57,7 +57,8 @@ def _classifier(spec: str, data_dir: str | None):
 def run_seed(seed: int, spec: str, data_dir: str | None, verbose: bool) -> dict:
     """One episode (in a worker process): the report, the truth check and the times."""
     from kiip_drake.commands.run import print_table
-    from kiip_drake.episode import run_episode, truth_disagreements
+    from kiip_drake.task.episode import run_episode
+from kiip_drake.task.report import truth_disagreements
     from kiip_drake.scenario import load_scenario
     import io
 

@@ -15,7 +15,7 @@ objects:
   - name: lego/bridge@rebuilt
 protocol: {}
 station:
-  fidelity: kinematic
+  fidelity: dynamic               # contact physics: the pile, grasps by friction
 pile:                             # kiip_drake/pile/config.py (PileConfig)
   num_objects: 5                  # one of each
   table_center_m: [0.45, 0.06]    # the table top in the robot's base frame

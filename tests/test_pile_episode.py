@@ -9,7 +9,8 @@ import json
 import numpy as np
 import pytest
 
-from kiip_drake.episode import FaultInjection, run_episode, truth_disagreements
+from kiip_drake.task.episode import FaultInjection, run_episode
+from kiip_drake.task.report import truth_disagreements
 from tests.test_pile_physics import SHORT, lego_scenario
 
 

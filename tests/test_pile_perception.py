@@ -8,7 +8,7 @@ import pytest
 from kiip_drake.pile import scene as pscene
 from kiip_drake.pile.grasp import grasp_candidates
 from kiip_drake.pile.perception import perceive, topmost_segment
-from tests.test_pile_physics import SHORT, lego_scenario
+from tests.test_pile_physics import SHORT, lego_scenario, tower
 
 
 def owners(world, points):
@@ -24,9 +24,9 @@ def owners(world, points):
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_topmost_object_is_the_one_segmented(seed):
-    from kiip_drake.episode import PileWorld
+    from kiip_drake.task.episode import TaskWorld
     sc = lego_scenario(5)
-    world = PileWorld(sc, sc.pile, seed=seed, protocol=SHORT, log=None)
+    world = TaskWorld(sc, sc.pile, seed=seed, protocol=SHORT, classify=tower)
     pscene.build_pile(world.simulator, world.station, sc.pile,
                       np.random.default_rng([seed, 11]))
     cloud, X_WC = world.look()

@@ -9,7 +9,7 @@ from kiip_drake.objects.catalogue import get_object
 from kiip_drake.pile import scene as pscene
 from kiip_drake.pile.config import PileConfig
 from kiip_drake.protocol import KiipProtocol
-from kiip_drake.scenario import Scenario, ScenarioObject
+from kiip_drake.scenario import Scenario, ScenarioObject, Sim
 from kiip_drake.station.dynamic import coarse_collision_parts
 
 LEGO = ["lego/tower@rebuilt", "lego/pyramid@rebuilt", "lego/ell@rebuilt",
@@ -19,7 +19,11 @@ SHORT = KiipProtocol(roll_count=3, pitch_poses_deg=[[0.0, 40.0]])
 
 def lego_scenario(n, **pile):
     return Scenario(objects=[ScenarioObject(name=x) for x in LEGO],
-                    pile=PileConfig(num_objects=n, **pile))
+                    station=Sim(fidelity="dynamic"), pile=PileConfig(num_objects=n, **pile))
+
+
+def tower(occupancy):
+    return "lego/tower", 0.9, False
 
 
 def test_coarse_collision_drops_studs_and_merges_bricks():
@@ -38,9 +42,9 @@ def test_coarse_collision_drops_studs_and_merges_bricks():
 
 @pytest.fixture(scope="module")
 def settled_world():
-    from kiip_drake.episode import PileWorld
+    from kiip_drake.task.episode import TaskWorld
     sc = lego_scenario(5)
-    world = PileWorld(sc, sc.pile, seed=0, protocol=SHORT, log=None)
+    world = TaskWorld(sc, sc.pile, seed=0, protocol=SHORT, classify=tower)
     report = pscene.build_pile(world.simulator, world.station, sc.pile,
                                np.random.default_rng([0, 11]))
     return world, sc.pile, report

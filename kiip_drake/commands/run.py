@@ -54,7 +54,7 @@ def run(args) -> int:
     import tempfile
 
     from kiip_drake.config import ConfigError
-    from kiip_drake.episode import run_episode
+    from kiip_drake.task.episode import run_episode
     from kiip_drake.scenario import load_scenario
     from kiip_drake.viz.episode_meshcat import episode_session_from_args
 

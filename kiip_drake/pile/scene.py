@@ -66,15 +66,27 @@ def make_scene(pile: PileConfig, objects: list[SceneObject]) -> DynamicScene:
     return DynamicScene(boxes, objects)
 
 
+def _coarse_parts(model) -> list:
+    """The model's coarse collision parts, computed once per model object (kept alive with
+    it in the cache, so an id is never reused while cached)."""
+    hit = _COARSE_CACHE.get(id(model))
+    if hit is None or hit[0] is not model:
+        hit = _COARSE_CACHE[id(model)] = (model, coarse_collision_parts(model))
+    return hit[1]
+
+
+_COARSE_CACHE: dict = {}
+
+
 def lowest_z_O(model, R_WO: RotationMatrix) -> float:
     """min over the object's collision parts of z_W - z_WO (the support in -z)."""
     return -max(_support(p, R_WO.inverse().multiply(np.array([0, 0, -1.0])))
-                for p in coarse_collision_parts(model))
+                for p in _coarse_parts(model))
 
 
 def highest_z_O(model, R_WO: RotationMatrix) -> float:
     return max(_support(p, R_WO.inverse().multiply(np.array([0, 0, 1.0])))
-               for p in coarse_collision_parts(model))
+               for p in _coarse_parts(model))
 
 
 def _support(part, d_O):

@@ -53,9 +53,9 @@ class SimStationConfig:
     driver_period_s: float = 0.01
 
     def validate(self):
-        if self.fidelity != "kinematic":
-            raise ValueError(f"station fidelity {self.fidelity!r} is not available yet; "
-                             "expected 'kinematic'")
+        if self.fidelity not in ("kinematic", "dynamic"):
+            raise ValueError(f"station fidelity {self.fidelity!r}: expected 'kinematic' (a held "
+                             "object, for scans) or 'dynamic' (contact physics, for piles)")
         if not 1e-4 <= self.driver_period_s <= 0.1:
             raise ValueError(f"driver_period_s={self.driver_period_s} must be in [1e-4, 0.1] s")
         self.noise.validate()
@@ -96,6 +96,9 @@ def MakeSimStation(*, object_model, grasp, config: SimStationConfig, initial_q,
     at ``initial_q`` (8 MEASURED_JOINTS positions). Exports the ports of ``station.STATION_PORTS``
     plus the cheat ports ``X_GO`` and ``object_label``."""
     config.validate()
+    if config.fidelity != "kinematic":
+        raise ValueError(f"a scan of a held object needs station fidelity 'kinematic', not "
+                         f"{config.fidelity!r} (the dynamic station serves pile episodes)")
     builder = DiagramBuilder()
     scene_graph = builder.AddSystem(SceneGraph())
     scene_graph.set_name("scene_graph")

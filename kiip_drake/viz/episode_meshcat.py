@@ -13,19 +13,15 @@ serves the whole episode; an HTML recording of the episode replays without a ser
     viz.stop_recording()
     viz.save_html("episode.html")
 
-The episode runs two Diagrams (``episode.PileWorld``): the *pick* Diagram (a dynamic station
-and the trajectory source) and the *scan* Diagram (an identical dynamic station with the KIIP
-systems), whose simulations take turns; the scan's clock starts at 0 each time. The episode's
-clock (``PileWorld.time_s``) is their sum, and the recording follows it: before each part runs,
-the recording's start time is moved so that the part's own times land at episode time.
+The episode is one Diagram on one clock (``task.diagram``): Drake's MeshcatVisualizer draws
+its station, and the KIIP view (``scan_meshcat.KiipScanVisualizer``) its scans; ``on_step``
+(called by the episode's Simulator monitor) follows the planner's status to put each scan
+under a path of its own and to show the classifier's answer.
 
 Meshcat scene paths:
 
-* ``/drake/pile``: Drake's MeshcatVisualizer of the pick Diagram's SceneGraph (the robot
+* ``/drake/pile``: Drake's MeshcatVisualizer of the task Diagram's SceneGraph (the robot
   ``/drake/pile/hsrb``, the objects ``/drake/pile/objN``, the table and bins);
-* ``/drake/scan``: the same of the scan Diagram, shown only while a scan runs (the pick
-  Diagram's robot and held object are hidden meanwhile; the scan station's other objects are
-  out of the simulation during the scan, far away, and hidden);
 * ``/kiip/scans/NN``: scan NN's KIIP content (``KiipScanVisualizer``'s paths), shown from the
   start of scan NN to the start of the next (``camera`` and ``gripper`` only while it runs),
   and ``/kiip/scans/NN/inspect/label/answer``: the classifier's answer, from the moment it is
@@ -47,7 +43,6 @@ from kiip_drake.viz.scan_meshcat import (KiipMeshcat, MeshcatScanConfig, Meshcat
                                          start_meshcat, write_label_mesh)
 
 PICK_PREFIX = "pile"       # /drake/pile
-SCAN_PREFIX = "scan"       # /drake/scan
 SCANS_ROOT = "/kiip/scans"
 ROBOT_INSTANCE = "hsrb"    # the HSR's model instance in the dynamic station
 
@@ -84,7 +79,6 @@ class ScanRecord:
     root: str                    # its Meshcat path
     start_s: float               # episode time, s
     end_s: float = math.nan
-    held_truth: int = -1         # ground truth: the object in the hand (only to hide it)
     views: int = 0
     view_times_s: list = dc.field(default_factory=list)   # episode time of each view, s
     label: str = ""
@@ -94,10 +88,11 @@ class ScanRecord:
 
 
 class EpisodeMeshcat:
-    """The Meshcat view of a pile episode: the hooks ``PileWorld`` calls (``add_pick_systems``,
-    ``add_scan_systems``, ``scan_starting``, ``scan_finished``, ``classified``), and an optional
-    HTML recording (``start_recording``, ``stop_recording``, ``save_html``). See the module
-    docstring. ``realtime_rate`` paces both simulations (0: as fast as possible)."""
+    """The Meshcat view of a pile episode: the hooks ``task.episode.run_episode`` calls
+    (``add_systems`` before the Diagram is built, ``episode_starting``, ``on_step`` after every
+    simulator step, ``episode_finished``), and an optional HTML recording
+    (``start_recording``, ``stop_recording``, ``save_html``). See the module docstring.
+    ``realtime_rate`` paces the simulation (0: as fast as possible)."""
 
     def __init__(self, meshcat: Meshcat | None = None,
                  config: EpisodeMeshcatConfig | None = None, *, realtime_rate: float = 0.0):
@@ -111,92 +106,81 @@ class EpisodeMeshcat:
         self.scans: list[ScanRecord] = []
         self._recording = False
         self._fps = 1.0 / self.config.scan.publish_period_s
-        self._object_names: list[str] = []
         self._keyed: set[str] = set()       # paths whose visibility the recording animates
+        self._protocol = None
         self._tmp = tempfile.TemporaryDirectory(prefix="kiip_episode_meshcat_")
 
     @property
     def url(self) -> str:
         return self.meshcat.web_url()
 
-    # --- the hooks PileWorld calls ----------------------------------------------------------
-    def add_pick_systems(self, builder, world):
-        """Before the pick Diagram is built: Drake's MeshcatVisualizer of its station."""
-        self._object_names = [o.name for o in world.objects]
+    # --- the hooks run_episode calls -------------------------------------------------------
+    def add_systems(self, builder, *, station, kiip, planner, protocol, objects):
+        """Before the task Diagram is built: Drake's MeshcatVisualizer of its station and the
+        KIIP view of its scans."""
         c = self.config.scan
+        self._protocol = protocol
         MeshcatVisualizer.AddToBuilder(
-            builder, world.station.diagram.GetOutputPort("query_object"), self.meshcat,
+            builder, station.diagram.GetOutputPort("query_object"), self.meshcat,
             MeshcatVisualizerParams(publish_period=c.publish_period_s, prefix=PICK_PREFIX))
         if c.hide_grid_and_axes:
             self.meshcat.SetProperty("/Grid", "visible", False)
             self.meshcat.SetProperty("/Axes", "visible", False)
         self.meshcat.SetCameraPose(c.viewer_position_W, c.viewer_target_W)
+        self.kiip = KiipMeshcat(self.meshcat, c, show_robot=False)
+        self.kiip.visualizer = None
+        self.kiip.add_to_builder(builder, kiip, protocol=protocol,
+                                 camera_info=station.camera_info)
+        self.kiip.visualizer.root = f"{SCANS_ROOT}/00"
 
-    def add_scan_systems(self, builder, world):
-        """Before the scan Diagram is built (``world.kiip`` holds its KIIP systems): the KIIP
-        view and a MeshcatVisualizer of the scan station. The pick simulator exists by now; it
-        is paced at ``realtime_rate``."""
-        self.kiip = KiipMeshcat(self.meshcat, self.config.scan, show_robot=False)
-        self.kiip.add_to_builder(builder, world.kiip, protocol=world.protocol,
-                                 camera_info=world.scan_station.camera_info)
-        MeshcatVisualizer.AddToBuilder(
-            builder, world.scan_station.diagram.GetOutputPort("query_object"), self.meshcat,
-            MeshcatVisualizerParams(publish_period=self.config.scan.publish_period_s,
-                                    prefix=SCAN_PREFIX))
+    def episode_starting(self, world):
         world.simulator.set_target_realtime_rate(self.realtime_rate)
 
-    def scan_starting(self, world, simulator):
-        """Before a scan's simulation runs (its clock at 0): the scan's own Meshcat path, the
-        recording's clock moved to the episode's, the pick Diagram's robot and held object
-        hidden, the scan Diagram's shown."""
-        t0 = world.time_s
-        k = len(self.scans) + 1
+    def on_step(self, world):
+        """After a simulator step: a new scan gets its own path; a finished one hides its
+        camera and hand content; the classifier's answer is shown."""
+        st = world.status()
+        t = world.time_s
+        if st.scanning and st.scan_index > len(self.scans):
+            self._scan_starting(world, st.scan_index, t)
+        elif self.scans and not st.scanning and math.isnan(self.scans[-1].end_s):
+            self._scan_finished(t)
+        if st.classified and self.scans and st.classified[0] == self.scans[-1].index \
+                and not self.scans[-1].label:
+            self._classified(t, *st.classified[1:])
+
+    def episode_finished(self, world):
+        if self.scans and math.isnan(self.scans[-1].end_s):
+            self._scan_finished(world.time_s)
+
+    def _scan_starting(self, world, k, t0):
         root = f"{SCANS_ROOT}/{k:02d}"
-        held = world.ground_truth_held()
         if self.scans:
             self._visible(self.scans[-1].root, False, t0)
-        self.scans.append(ScanRecord(k, root, t0, held_truth=held))
-        self.kiip.visualizer.root = root
+        self.scans.append(ScanRecord(k, root, t0))
+        v = self.kiip.visualizer
+        v.root = root
+        v._initialize(v.GetMyContextFromRoot(world.context))   # its static content there
         self._visible(root, True, t0, before=False)
         self._visible(f"{root}/camera/live_depth", False, 0.0, live=False)   # live page only
         for sub in ("camera", "gripper"):
             self._visible(f"{root}/{sub}", True, t0)
-        self._visible(f"/drake/{SCAN_PREFIX}", True, t0, before=False)
-        for i, name in enumerate(self._object_names):
-            self._visible(f"/drake/{SCAN_PREFIX}/{name}", i == held, t0)
-        self._visible(f"/drake/{PICK_PREFIX}/{ROBOT_INSTANCE}", False, t0, before=True)
-        if held >= 0:
-            self._visible(f"/drake/{PICK_PREFIX}/{self._object_names[held]}", False, t0,
-                          before=True)
-        self._set_clock_offset(t0)
-        simulator.set_target_realtime_rate(self.realtime_rate)
 
-    def scan_finished(self, world, result):
-        """After a scan (``result`` None when its simulation failed): the pick Diagram's robot
-        and object shown again, the recording's clock moved back to the pick Diagram's."""
-        t1 = world.time_s
+    def _scan_finished(self, t1):
         s = self.scans[-1]
         s.end_s = t1
         s.views = self.kiip.visualizer.views_drawn
-        s.view_times_s = [s.start_s + t for t in self.kiip.visualizer.view_times]
-        self._visible(f"/drake/{SCAN_PREFIX}", False, t1)
+        s.view_times_s = list(self.kiip.visualizer.view_times)
         # The camera and hand content goes with the scan; the grid and answer stay until the
         # next scan.
         self._visible(f"{s.root}/camera", False, t1)
         self._visible(f"{s.root}/gripper", False, t1)
-        self._visible(f"/drake/{PICK_PREFIX}/{ROBOT_INSTANCE}", True, t1)
-        if s.held_truth >= 0:
-            self._visible(f"/drake/{PICK_PREFIX}/{self._object_names[s.held_truth]}", True, t1)
-        self._set_clock_offset(world.scan_sim_total_s)
 
-    def classified(self, world, label: str, confidence: float, unknown: bool, bin_label: str):
+    def _classified(self, t, label: str, confidence: float, unknown: bool, bin_label: str):
         """The classifier's answer for the last scan, as a billboard over its grid."""
-        if not self.scans:
-            return
-        t = world.time_s
         s = self.scans[-1]
-        s.label, s.confidence, s.unknown, s.bin = label, float(confidence), bool(unknown), \
-            bin_label
+        s.label, s.confidence, s.unknown, s.bin = label or "-", float(confidence), \
+            bool(unknown), bin_label
         answer = ("unknown" + (f" (nearest: {label})" if label and label != "unknown" else "")
                   if unknown else f"{label}  {100 * confidence:.0f}%")
         scale = self.config.scan.inspect_scale
@@ -205,7 +189,7 @@ class EpisodeMeshcat:
                                height_m=self.config.label_height_m * scale)
         path = f"{s.root}/inspect/label/answer"
         self.meshcat.SetObject(path, Mesh(str(obj)), Rgba(1, 1, 1, 1))
-        crop_top_m = float(world.protocol.crop_max_G[2])
+        crop_top_m = float(self._protocol.crop_max_G[2])
         self.meshcat.SetTransform(path, RigidTransform([0.0, 0.0, (crop_top_m + 0.02) * scale]))
         self._visible(path, True, t, before=False)
 
@@ -242,12 +226,6 @@ class EpisodeMeshcat:
         return path
 
     # --- helpers ------------------------------------------------------------------------------
-    def _set_clock_offset(self, offset_s: float):
-        """From now on, time t of the running Diagram is episode time ``offset_s + t`` in the
-        recording."""
-        if self._recording:
-            self.meshcat.get_mutable_recording().set_start_time(-float(offset_s))
-
     def _visible(self, path: str, visible: bool, episode_time_s: float, *, live: bool = True,
                  before: bool | None = None):
         """Sets ``path``'s visibility now (``live``) and, when recording, from episode time

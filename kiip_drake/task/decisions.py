@@ -1,0 +1,137 @@
+"""The task planner's decisions, each a small pure function of measured values (no physics, no
+Drake context), so that each can be tested on hand-made inputs (tests/test_task_decisions.py).
+
+Hand angles are hand_motor_joint positions (rad; larger is wider open), widths in m.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import math
+
+from kiip_drake.pile.classify import UNKNOWN
+from kiip_drake.pile.config import DISCARD
+
+# With nothing between them the fingers close (under the grasp effort) to at most this above
+# the angle of a fully closed hand; with anything between them they stop wider.
+MISS_MARGIN_RAD = 0.04
+# ... and pads closer than this hold nothing (nothing in the catalogue is this thin).
+MIN_HELD_WIDTH_M = 0.005
+# Fingers that stay wider than the object plus this after closing were blocked (they came
+# down on something).
+BLOCKED_MARGIN_M = 0.012
+# A drop is seen to land in a bin when the bin shows at least this many new 5 mm voxels.
+MIN_NEW_BIN_VOXELS = 6
+# A drop aimed at one bin is reported in another only with this many times the evidence.
+OTHER_BIN_EVIDENCE = 2.0
+# The fingers holding nothing for this long during a scan: the object slipped out, s.
+DROP_CONFIRM_S = 0.2
+
+
+@dc.dataclass(frozen=True)
+class HandThresholds:
+    """Measured hand angles that tell a grasp's outcome: below ``empty_rad`` the fingers hold
+    nothing; above ``blocked_rad`` they stopped on something wider than the object."""
+
+    empty_rad: float
+    blocked_rad: float
+
+
+def hand_thresholds(*, closed_rad: float, angle_for_width, width_m: float,
+                    max_width_m: float) -> HandThresholds:
+    """The thresholds of a grasp on an object ``width_m`` wide (``angle_for_width``: the
+    hand's width -> angle map; ``closed_rad``: the angle of a fully closed hand)."""
+    empty = max(closed_rad + MISS_MARGIN_RAD, angle_for_width(MIN_HELD_WIDTH_M))
+    blocked = angle_for_width(min(width_m + BLOCKED_MARGIN_M, max_width_m))
+    return HandThresholds(float(empty), float(blocked))
+
+
+def after_close(hand_rad: float, t: HandThresholds, width_m: float) -> tuple[str, str]:
+    """("lifted" to go on lifting | "blocked" | "missed", reason) after the fingers closed."""
+    if hand_rad > t.blocked_rad:
+        return "blocked", (f"blocked: the fingers stopped at {hand_rad:.3f} rad, wider than "
+                           f"the {width_m * 1000:.0f} mm object ({t.blocked_rad:.3f} rad): "
+                           "they came down on something")
+    if hand_rad < t.empty_rad:
+        return "missed", (f"missed: fingers closed to {hand_rad:.3f} rad, below "
+                          f"{t.empty_rad:.3f} rad (nothing between them; expected a "
+                          f"{width_m * 1000:.0f} mm object)")
+    return "lifted", "closed on the object"
+
+
+def after_lift(hand_rad: float, t: HandThresholds) -> tuple[bool, str]:
+    """(still held, reason) after lifting."""
+    if hand_rad < t.empty_rad:
+        return False, f"slipped out while lifting: fingers at {hand_rad:.3f} rad (< " \
+                      f"{t.empty_rad:.3f})"
+    return True, "lifted"
+
+
+def after_failed_attempt(failures_here: int, max_attempts_per_object: int) -> str:
+    """"retry" (the next candidate at this place) or "give_up" (ignore this place)."""
+    return "give_up" if failures_here >= max_attempts_per_object else "retry"
+
+
+def when_no_grasp(*, base_home: bool, base_goal, failures_here: int,
+                  max_attempts_per_object: int) -> str:
+    """What to do when the topmost object has no reachable collision-free grasp:
+    "move_base" (a base pose reaches it), "give_up", or "look_again"."""
+    if base_home and base_goal is not None:
+        return "move_base"
+    return "give_up" if failures_here + 1 >= max_attempts_per_object else "look_again"
+
+
+def held_during_scan(hand_rad: float, t: HandThresholds) -> bool:
+    return hand_rad >= t.empty_rad
+
+
+def scan_outcome(*, finished: bool, complete: bool, still_held: bool, empty_views: int,
+                 num_poses: int, scans_here: int, max_rescans: int) -> str:
+    """After a scan: "dropped" (the hand holds nothing), "classify", or "rescan" (more than
+    half the views empty with the object still in hand, and rescans left). ``finished``: the
+    sequencer ended (done or fault); a scan cut short by a drop is not."""
+    if not still_held:
+        return "dropped"
+    if finished and complete:
+        return "classify"
+    if scans_here > max_rescans or empty_views <= num_poses // 2:
+        return "classify"
+    return "rescan"
+
+
+def choose_bin(label: str, confidence: float, unknown: bool, *, min_confidence: float,
+               bin_labels) -> str:
+    """The bin an object goes to: its class's when the classifier is sure and the class has a
+    bin, else the discard bin."""
+    if unknown or label in ("", UNKNOWN) or confidence < min_confidence:
+        return DISCARD
+    return label if label in bin_labels else DISCARD
+
+
+def placement_seen(new_voxels_by_bin: dict, aimed: str) -> str | None:
+    """The bin a drop is seen to have landed in, from the new voxels the look after it found in
+    each bin: the aimed bin if it shows at least MIN_NEW_BIN_VOXELS, unless another bin shows
+    OTHER_BIN_EVIDENCE times as many (the object bounced over); another bin only with that much
+    evidence; None when nothing new is seen anywhere (the placement failed)."""
+    hits = {k: n for k, n in new_voxels_by_bin.items() if n >= MIN_NEW_BIN_VOXELS}
+    if not hits:
+        return None
+    best = max(hits, key=hits.get)
+    aimed_n = new_voxels_by_bin.get(aimed, 0)
+    if best != aimed and hits[best] >= max(OTHER_BIN_EVIDENCE * aimed_n,
+                                           OTHER_BIN_EVIDENCE * MIN_NEW_BIN_VOXELS):
+        return best
+    if aimed in hits:
+        return aimed
+    # Some evidence elsewhere, not enough to overrule: the aimed bin, if anything was seen
+    # in it at all (an object landing on others in a full bin adds few new voxels).
+    return aimed if aimed_n > 0 else best
+
+
+def base_arrived(odometry_xyt, goal_xyt, *, position_tol_m: float = 0.02,
+                 yaw_tol_rad: float = 0.03) -> bool:
+    """Whether the measured base pose is at the goal."""
+    dx = odometry_xyt[0] - goal_xyt[0]
+    dy = odometry_xyt[1] - goal_xyt[1]
+    dyaw = (odometry_xyt[2] - goal_xyt[2] + math.pi) % (2 * math.pi) - math.pi
+    return math.hypot(dx, dy) <= position_tol_m and abs(dyaw) <= yaw_tol_rad

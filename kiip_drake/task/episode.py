@@ -1,0 +1,290 @@
+"""Runs a pile episode: builds the task Diagram (``task.diagram``), drops the pile, starts the
+planner and advances the one Simulator until the planner is done; then joins what the robot
+did with the ground truth into the report (``task.report``).
+
+Fault injection (tests, demonstrations) acts on the simulated world from outside the robot,
+as a disturbance would: the Simulator's monitor stops the run when the planner's status
+reaches the moment, the world is changed (an object pushed, knocked off, slipping from the
+hand), and the same Simulator goes on. ``miss_attempts`` is the one robot-side fault (the
+planner closes the hand too early).
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import sys
+import time
+
+import numpy as np
+from pydrake.math import RigidTransform
+from pydrake.multibody.math import SpatialVelocity
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import EventStatus
+
+from kiip_drake import station as ports
+from kiip_drake.pile import scene as pscene
+from kiip_drake.pile.perception import camera_pose_W, median_depth
+from kiip_drake.pile.config import PileConfig
+from kiip_drake.protocol import KiipProtocol
+from kiip_drake.systems.joint_state import split_state
+from kiip_drake.task.diagram import build_task_diagram
+from kiip_drake.task.motion_plan import floor_views
+from kiip_drake.task.report import EpisodeResult, join_report
+
+# The longest an episode may take, s of robot time.
+MAX_EPISODE_S = 3600.0
+_ZERO_V = SpatialVelocity(np.zeros(3), np.zeros(3))
+
+
+@dc.dataclass
+class FaultInjection:
+    """Forced failures, for tests and demonstrations: ``miss_attempts`` (1-based indices of
+    grasp attempts whose fingers close before reaching the object), ``drop_scans`` ({scan
+    index (1-based): view after which the object slips out: it is moved 7 cm down, out of the
+    fingers}), ``knock_off`` ({attempt index: object index moved onto the floor beside the
+    table just before that attempt's look}), ``carry_along`` (attempt indices: when that
+    attempt's object is let go over its bin, another object still on the table falls into
+    the same bin, as if it had come up wedged against it), ``move_to`` ({attempt index:
+    (object index, (x, y)): the object is put on the table top there, as if it had been
+    pushed there, just before that attempt's look})."""
+
+    miss_attempts: tuple = ()
+    drop_scans: dict = dc.field(default_factory=dict)
+    knock_off: dict = dc.field(default_factory=dict)
+    carry_along: tuple = ()
+    move_to: dict = dc.field(default_factory=dict)
+
+
+class TaskWorld:
+    """A built task Diagram with its Simulator (and the ground-truth accessors of its
+    simulated station, for the report and the tests)."""
+
+    def __init__(self, scenario, pile: PileConfig, *, seed: int, protocol: KiipProtocol,
+                 classify, perception=None, grasp_config=None, faults=None, log=None,
+                 viz=None):
+        self.pile, self.protocol, self.seed = pile, protocol, seed
+        faults = faults or FaultInjection()
+        self.systems = build_task_diagram(
+            scenario=scenario, pile=pile, seed=seed, protocol=protocol, classify=classify,
+            perception=perception, grasp_config=grasp_config,
+            forced_miss_attempts=faults.miss_attempts, log=log, viz=viz)
+        s = self.systems
+        self.station, self.planner, self.objects = s.station, s.planner, s.objects
+        self.diagram = s.diagram
+        self.simulator = Simulator(self.diagram)
+        self.context = self.simulator.get_mutable_context()
+        self.station.initialize(self.context, q_measured=s.q_home, object_poses=[
+            pscene.park_pose(o.model, i) for i, o in enumerate(self.objects)])
+        self.planner.set_hold(self.planner.GetMyMutableContextFromRoot(self.context), s.q_home)
+        self.simulator.Initialize()
+
+    @property
+    def time_s(self) -> float:
+        return self.context.get_time()
+
+    def status(self):
+        return self.planner.status(self.planner.GetMyContextFromRoot(self.context))
+
+    def memory(self):
+        return self.planner.memory(self.planner.GetMyContextFromRoot(self.context))
+
+    def truth(self):
+        obs = self.systems.observer
+        return obs.records(obs.GetMyContextFromRoot(self.context))
+
+    def held_truth(self) -> int:
+        i, _, _ = self.station.truth.held(self.station.truth.GetMyContextFromRoot(self.context))
+        return i
+
+    # --- for tests and tools: the simulation driven by hand --------------------------------
+    @property
+    def ik(self):
+        return self.planner.ik
+
+    def advance(self, dt_s: float) -> None:
+        self.simulator.AdvanceTo(self.time_s + dt_s)
+
+    def q_measured(self) -> np.ndarray:
+        sd = self.station.diagram
+        q, _, _ = split_state(sd.GetOutputPort(ports.ARM_STATE_MEASURED).Eval(
+            sd.GetMyContextFromRoot(self.context)))
+        return q
+
+    def look(self, frames: int = 5):
+        """Head-camera frames at rest, their median, and the world cloud from the measured
+        joints (as the planner's look makes it): (cloud (N, 3), X_WC); ``last_depth`` keeps
+        the median image."""
+        sd = self.station.diagram
+        port = sd.GetOutputPort(ports.DEPTH_IMAGE)
+        imgs = []
+        for _ in range(frames):
+            self.advance(1.0 / 30.0)
+            imgs.append(np.array(port.Eval(sd.GetMyContextFromRoot(self.context)).data[:, :, 0]))
+        X_WC = camera_pose_W(self.planner.kin, self.q_measured(), self.ik.X_WB())
+        self.last_depth = median_depth(imgs)
+        return self.planner.to_cloud(self.last_depth, X_WC), X_WC
+
+    def put_object(self, i: int, X_WO: RigidTransform) -> None:
+        """Simulation side: sets object i at X_WO, at rest."""
+        plant = self.station.plant
+        ctx = plant.GetMyMutableContextFromRoot(self.context)
+        plant.SetFreeBodyPose(ctx, self.station.object_bodies[i], X_WO)
+        plant.SetFreeBodySpatialVelocity(ctx, self.station.object_bodies[i], _ZERO_V)
+
+
+class Disturbances:
+    """Applies a FaultInjection's world changes when the planner's status reaches them (see
+    the module docstring). ``due(world)`` is cheap (the Simulator's monitor calls it after
+    every step); ``apply(world, event)`` changes the world."""
+
+    def __init__(self, faults: FaultInjection, world: TaskWorld):
+        self.knock_off = dict(faults.knock_off)
+        self.move_to = dict(faults.move_to)
+        self.carry_along = set(faults.carry_along)
+        self.drop_scans = dict(faults.drop_scans)
+        self._acc = world.systems.kiip.accumulator
+        self._looks_seen = 0
+
+    def due(self, world: TaskWorld) -> bool:
+        st = world.status()
+        k_next = len(st.attempts) + 1
+        if st.mode == "look" and st.looks > self._looks_seen and (
+                k_next in self.knock_off or k_next in self.move_to):
+            return True
+        if st.released and st.released[0] in self.carry_along:
+            return True
+        if st.scanning and st.scan_index in self.drop_scans:
+            views = self._acc.views_integrated_output.Eval(
+                self._acc.GetMyContextFromRoot(world.context))[0]
+            return views >= self.drop_scans[st.scan_index]
+        return False
+
+    def apply(self, world: TaskWorld, event) -> None:
+        st = world.status()
+        k_next = len(st.attempts) + 1
+        self._looks_seen = st.looks
+        if k_next in self.knock_off:
+            i = self.knock_off.pop(k_next)
+            m = world.objects[i].model
+            p = floor_views(world.pile)[0] + [0.03, 0.02, 0.0]
+            world.put_object(i, RigidTransform([p[0], p[1], 0.001 - pscene.lowest_z_O(
+                m, RigidTransform().rotation())]))
+            event(f"(injected) {world.objects[i].name} pushed off the table")
+        if k_next in self.move_to and st.mode == "look":
+            i, xy = self.move_to.pop(k_next)
+            m = world.objects[i].model
+            z = world.pile.table_height_m + 0.002 - pscene.lowest_z_O(
+                m, RigidTransform().rotation())
+            world.put_object(i, RigidTransform([float(xy[0]), float(xy[1]), z]))
+            event(f"(injected) {world.objects[i].name} pushed to {list(xy)} on the table")
+        if st.released and st.released[0] in self.carry_along:
+            self.carry_along.discard(st.released[0])
+            self._carry_along(world, world.pile.bin_for(st.released[1]), event)
+        if st.scanning and st.scan_index in self.drop_scans:
+            view = self.drop_scans.pop(st.scan_index)
+            i = world.held_truth()
+            if i >= 0:
+                X = world.station.object_poses(world.context)[i]
+                world.put_object(i, RigidTransform(X.rotation(),
+                                                   X.translation() + [0.0, 0.0, -0.07]))
+            event(f"(injected drop after view {view})")
+
+    @staticmethod
+    def _carry_along(world: TaskWorld, b, event):
+        held = world.held_truth()
+        for i in range(len(world.objects)):
+            if i != held and pscene.where_is(world.pile, world.station, world.context,
+                                             i) == "table":
+                break
+        else:
+            return
+        m = world.objects[i].model
+        z = world.pile.table_height_m + b.wall_height_m + 0.02 - pscene.lowest_z_O(
+            m, RigidTransform().rotation())
+        world.put_object(i, RigidTransform([b.center_m[0] + 0.01, b.center_m[1], z]))
+        event(f"(injected) {world.objects[i].name} came along and falls into bin {b.label!r}")
+
+
+def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | None = None,
+                faults: FaultInjection | None = None, log=sys.stderr, perception=None,
+                grasp_config=None, name: str = "", viz=None) -> EpisodeResult:
+    """Clears the scenario's pile (``scenario.pile``, a PileConfig) with ``classify``
+    (occupancy (30,30,30) uint8 -> (label, confidence, unknown)) on the station the scenario
+    names, in one Simulator. Returns the per-object records, the attempts and the events;
+    ``log`` (a stream, or None) gets a line per event. ``viz`` (optional,
+    ``viz.episode_meshcat.EpisodeMeshcat``) shows the episode."""
+    wall0 = time.perf_counter()
+    pile = scenario.pile or PileConfig()
+    pile.validate()
+    protocol = protocol or scenario.protocol
+    faults = faults or FaultInjection()
+    world = TaskWorld(scenario, pile, seed=seed, protocol=protocol, classify=classify,
+                      perception=perception, grasp_config=grasp_config, faults=faults,
+                      log=log, viz=viz)
+    sim_events = []
+
+    def event(msg):
+        line = f"[t={world.time_s:7.2f} s] {msg}"
+        sim_events.append(line)
+        if log is not None:
+            print(line, file=log, flush=True)
+
+    w_pile = time.perf_counter()
+    report = pscene.build_pile(world.simulator, world.station, pile,
+                               np.random.default_rng([seed, 11]))
+    event(f"pile of {len(world.objects)} built in {report.sim_time_s:.2f} s "
+          f"({'settled' if report.settled else 'NOT fully settled'}): "
+          + ", ".join(f"{o.name}={o.label}" for o in world.objects))
+    w_pile = time.perf_counter() - w_pile
+    if viz is not None:
+        viz.episode_starting(world)
+    world.planner.begin(world.planner.GetMyMutableContextFromRoot(world.context))
+    disturb = Disturbances(faults, world)
+
+    def monitor(root):
+        if viz is not None:
+            viz.on_step(world)
+        if world.status().done:
+            return EventStatus.ReachedTermination(world.planner, "task done")
+        if disturb.due(world):
+            return EventStatus.ReachedTermination(world.planner, "disturbance")
+        return EventStatus.DidNothing()
+
+    world.simulator.set_monitor(monitor)
+    t_end = world.time_s + MAX_EPISODE_S
+    w_task = time.perf_counter()
+    while world.time_s < t_end - 1e-9 and not world.status().done:
+        world.simulator.AdvanceTo(t_end)
+        if disturb.due(world):
+            disturb.apply(world, event)
+    world.simulator.clear_monitor()
+    world.simulator.AdvanceTo(world.time_s + 0.3)
+    w_task = time.perf_counter() - w_task
+    if viz is not None:
+        viz.episode_finished(world)
+    return _result(world, name, seed, report, sim_events, wall0,
+                   dict(pile_build_s=w_pile, task_s=w_task))
+
+
+def _result(world: TaskWorld, name, seed, report, sim_events, wall0, profile) -> EpisodeResult:
+    mem, truth = world.memory(), world.truth()
+    final = world.station.object_poses(world.context)
+    locations = [pscene.where_is(world.pile, world.station, world.context, i)
+                 for i in range(len(world.objects))]
+    records, attempts = join_report(mem, truth, world.objects, final_locations=locations,
+                                    final_xyz=np.array([X.translation() for X in final]))
+    events = sorted(sim_events + list(mem.events), key=_event_time)
+    planner_wall = world.planner.wall_times()
+    profile = dict(profile, planner_handlers_s=float(sum(planner_wall.values())),
+                   **{f"planner.{k}_s": float(v) for k, v in sorted(planner_wall.items())})
+    return EpisodeResult(name, seed, records, attempts, events, report.settled,
+                         report.sim_time_s, world.time_s,
+                         time.perf_counter() - wall0,
+                         {k: float(v) for k, v in truth.stability.items()}, profile)
+
+
+def _event_time(line: str) -> float:
+    try:
+        return float(line.split("t=", 1)[1].split("s]", 1)[0])
+    except (IndexError, ValueError):
+        return 0.0

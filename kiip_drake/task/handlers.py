@@ -1,0 +1,462 @@
+"""The TaskPlanner's handlers: one per step of the loop, each deciding (with ``task.decisions``)
+and putting the next plan steps in front of the plan. A mixin of ``planner.TaskPlanner``; each
+handler reads only the planner's state ``s`` and the measured values ``m``.
+
+Modes (``s.mode``): look, segment, choose_grasp, approach, close, lift, scan, classify, carry,
+drop, verify, recover, move_base, look_floor, done, fault.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numpy as np
+
+from kiip_drake.motion import HAND, HEAD_PAN, HEAD_TILT, MotionError
+from kiip_drake.pile import reach
+from kiip_drake.pile.config import DISCARD
+from kiip_drake.pile.grasp import expected_approach, grasp_candidates
+from kiip_drake.pile.perception import (bin_voxels, new_voxels, perceive, topmost_segment,
+                                        vanished_objects)
+from kiip_drake.task import decisions as dec
+from kiip_drake.task.actions import (AwaitScan, CloseHand, Look, MoveBase, OpenHand, PlayArm,
+                                     Then, Wait)
+from kiip_drake.task.memory import (AttemptRecord, CarriedReport, FloorSighting, GiveUp, Item,
+                                    Region)
+from kiip_drake.task.motion_plan import (floor_clusters, floor_views, look_pose,
+                                         occupied_points_W,
+                                         place_poses, scan_raised_q, with_hand)
+
+OPEN_HAND_RAD = 1.0
+GRASP_EFFORT_NM = 1.2
+# The base moves for a target only when the wrist plane would move by more than this, m, and
+# at most this far on the home side.
+MIN_BASE_SHIFT_M = 0.04
+MAX_BASE_SHIFT_M = 0.3
+
+
+class LoopHandlers:
+    """The handlers (``_h_<name>``) of TaskPlanner's ``Then`` steps."""
+
+    # --- looking at the pile ----------------------------------------------------------------
+    def _h_start(self, s, m):
+        self._push(s, PlayArm((s.q_perceive,)), Then("look"))
+
+    def _h_look(self, s, m):
+        s.mode = "look"
+        limit = self.pile.max_total_attempts
+        if len(s.mem.attempts) >= limit or s.looks >= 4 * limit:
+            self._event(s, m, f"stopping after {len(s.mem.attempts)} attempts and {s.looks} "
+                        "looks (limits)")
+            self._push(s, Then("finish"))
+            return
+        if not self.base_home and not s.base_for_target:
+            self._push(s, *self._base_steps(s, np.zeros(3)),
+                       Then("event", ("base back at home",)), Then("look"))
+            return
+        # After a base move for a target (or a failed attempt away from home) the look is
+        # from there, at the object near the target.
+        s.near_target = s.base_for_target and not self.base_home
+        s.base_for_target = False
+        s.looks += 1
+        self._push(s, Look(self.perception.frames, "pile", delay_s=0.2), Then("segment"))
+
+    def _h_event(self, s, m, msg):
+        self._event(s, m, msg)
+
+    def _h_segment(self, s, m):
+        s.mode = "segment"
+        home = self.base_home
+        look = s.last_look
+        cloud, X_WC = look["cloud"], look["X_WC"]
+        if home:
+            self._see_bins(s, cloud)
+        view = perceive(cloud, X_WC, self.pile, self.perception,
+                        ignore_boxes_W=s.mem.ignore_boxes, depth=look["depth"],
+                        camera_info=self.camera_info)
+        if home:
+            s.home_looks += 1
+            s.mem.home_look = dict(objects_W=view.objects_W, look=s.home_looks)
+        seg = topmost_segment(view, self.perception,
+                              near_xy=None if home else s.target_xy)
+        if seg is None and not home:
+            self._push(s, Then("look"))
+            return
+        if seg is None:
+            self._event(s, m, "nothing left on the table")
+            self._push(s, *self._floor_check_from(s, self._open_q(s.q_perceive), "at the end"),
+                       Then("finish"))
+            return
+        s.cur = dict(seg=seg, view=view, from_home=home,
+                     target_from_home=s.cur.get("target_from_home") if not home else None)
+        self._push(s, Then("choose_grasp"))
+
+    def _h_finish(self, s, m):
+        s.mode = "done"
+        s.status = dc.replace(s.status, done=True)
+
+    # --- choosing a grasp -------------------------------------------------------------------
+    def _h_choose_grasp(self, s, m):
+        s.mode = "choose_grasp"
+        seg, view = s.cur["seg"], s.cur["view"]
+        top_xy = seg.p_W[np.argmax(seg.p_W[:, 2]), :2]
+        k = s.mem.region_of(top_xy)
+        region = s.mem.regions[k]
+        rejected = []
+        cands = grasp_candidates(seg, view, self.ik, m.q, config=self.grasp_config,
+                                 skip=list(region.tried), rejected=rejected)
+        if cands:
+            self._begin_attempt(s, m, cands[0], k)
+            return
+        goal = self._base_goal_for(seg, s.mem.base_moves) if self.base_home else None
+        what = dec.when_no_grasp(base_home=self.base_home, base_goal=goal,
+                                 failures_here=region.failures,
+                                 max_attempts_per_object=self.pile.max_attempts_per_object)
+        if what == "move_base":
+            side, pose = goal
+            s.mem.base_moves.append((np.asarray(top_xy, float), side))
+            self._event(s, m, f"no grasp on the topmost object at "
+                        f"{np.round(top_xy, 3).tolist()} from here: driving to the table's "
+                        f"{side} side, wrist plane over it)")
+            s.base_for_target, s.target_xy = True, np.asarray(top_xy, float)
+            s.cur["target_from_home"] = seg.p_W
+            look_at = [top_xy[0], top_xy[1], self.pile.table_height_m]
+            self._push(s, *self._base_steps(s, pose, look_at=look_at), Then("look"))
+            return
+        s.mem.regions[k] = dc.replace(region, failures=region.failures + 1)
+        why = "; ".join(sorted({r for _, r in rejected}))[:300] or "no candidate axis"
+        self._event(s, m, f"no reachable collision-free grasp on the topmost object at "
+                    f"{np.round(top_xy, 3).tolist()} ({len(seg.p_W)} points): {why}")
+        if what == "give_up":
+            self._give_up(s, m, seg, "no grasp")
+        self._push(s, Then("look"))
+
+    def _begin_attempt(self, s, m, g, region_k):
+        s.mode = "approach"
+        index = len(s.mem.attempts) + 1
+        region = s.mem.regions[region_k]
+        s.mem.regions[region_k] = dc.replace(region, tried=region.tried + ((g.p_W, g.closing_W),))
+        s.mem.attempts.append(AttemptRecord(index, tuple(np.round(g.p_W, 5)), g.describe()))
+        forced = index in self.forced_miss
+        self._event(s, m, f"attempt {index}: grasp {g.describe()}"
+                    + (" (forced miss)" if forced else ""))
+        th = dec.hand_thresholds(closed_rad=max(self.kin.coupling.q_lower[HAND],
+                                                g.hand_close_rad),
+                                 angle_for_width=self.kin.hand_motor_for_width,
+                                 width_m=g.width_m, max_width_m=self.max_w)
+        s.cur.update(grasp=g, attempt=index, region=region_k, thresholds=th,
+                     X_WG=self.ik.X_WG(g.q_grasp), base_home_at_pick=self.base_home,
+                     scans_here=0)
+        above = with_hand(g.q_lift, g.hand_open_rad)
+        if forced:
+            # The fingers close at the pre-grasp, 8 cm above the object: on nothing.
+            steps = [PlayArm((above, g.q_pregrasp))]
+        else:
+            steps = [PlayArm((above, g.q_pregrasp, g.q_grasp))]
+        self._push(s, *steps, CloseHand(GRASP_EFFORT_NM), Then("closed"))
+
+    # --- closing and lifting ----------------------------------------------------------------
+    def _h_closed(self, s, m):
+        s.mode = "close"
+        g, th, k = s.cur["grasp"], s.cur["thresholds"], s.cur["attempt"]
+        h = float(m.hand[0])
+        s.mem.update_attempt(k, hand_after_close_rad=h)
+        what, reason = dec.after_close(h, th, g.width_m)
+        if what == "blocked":
+            self._push(s, OpenHand(g.hand_open_rad),
+                       PlayArm((with_hand(g.q_grasp, g.hand_open_rad),
+                                with_hand(g.q_lift, g.hand_open_rad))),
+                       Then("attempt_failed", (reason,)))
+        elif what == "missed":
+            self._push(s, Then("attempt_failed", (reason,)))
+        else:
+            s.mode = "lift"
+            self._push(s, PlayArm((g.q_lift,)), Then("lifted"))
+
+    def _h_lifted(self, s, m):
+        th, k = s.cur["thresholds"], s.cur["attempt"]
+        h = float(m.hand[0])
+        ok, reason = dec.after_lift(h, th)
+        s.mem.update_attempt(k, hand_after_lift_rad=h)
+        if not ok:
+            self._push(s, Then("attempt_failed", (reason,)))
+            return
+        s.mem.update_attempt(k, success=True, reason=reason, checked=True)
+        self._event(s, m, f"attempt {k}: lifted; hand {s.mem.attempt(k).hand_after_close_rad:.3f}"
+                    f" rad after closing, {h:.3f} after lifting")
+        s.mem.regions.pop(s.cur["region"])
+        s.mem.items.append(Item(attempt=k))
+        # The pile as seen from home before this pick, and what of it is the picked object:
+        # its segment (seen from home and, when the base moved for it, from there).
+        s.cur["before_pick"] = dict(s.mem.home_look)
+        picked = [s.cur["seg"].p_W]
+        if not s.cur["from_home"] and s.cur.get("target_from_home") is not None:
+            picked.append(s.cur["target_from_home"])
+        s.cur["picked_W"] = picked
+        self._push(s, Then("to_scan"))
+
+    def _h_attempt_failed(self, s, m, reason):
+        s.mode = "recover"
+        k, rk = s.cur["attempt"], s.cur["region"]
+        s.mem.update_attempt(k, success=False, reason=reason, checked=True)
+        region = s.mem.regions[rk]
+        s.mem.regions[rk] = region = dc.replace(region, failures=region.failures + 1)
+        self._event(s, m, f"attempt {k} failed: {reason}")
+        s.base_for_target = not self.base_home
+        if s.base_for_target and s.target_xy is None:
+            s.target_xy = s.cur["seg"].p_W[np.argmax(s.cur["seg"].p_W[:, 2]), :2]
+        steps = [OpenHand(OPEN_HAND_RAD), PlayArm((self._open_q(s.q_perceive),))]
+        steps += self._floor_check_from(s, with_hand(s.q_perceive, OPEN_HAND_RAD),
+                                        f"after failed attempt {k}")
+        if dec.after_failed_attempt(region.failures, self.pile.max_attempts_per_object) \
+                == "give_up":
+            steps.append(Then("give_up_here", (f"{region.failures} failed attempts",)))
+        self._push(s, *steps, Then("look"))
+
+    def _h_give_up_here(self, s, m, why):
+        self._give_up(s, m, s.cur["seg"], why, attempt=s.cur.get("attempt", -1))
+
+    def _give_up(self, s, m, seg, why, attempt=-1):
+        lo = seg.p_W.min(axis=0) - [0.03, 0.03, 0.01]
+        hi = seg.p_W.max(axis=0) + [0.03, 0.03, 0.06]
+        s.mem.ignore_boxes.append((lo, hi))
+        p = seg.p_W.mean(axis=0)
+        s.mem.given_up.append(GiveUp(p, s.home_looks, attempt))
+        self._event(s, m, f"giving up on the object at {np.round(p, 3).tolist()} ({why})")
+
+    # --- the scan ---------------------------------------------------------------------------
+    def _h_to_scan(self, s, m):
+        s.mode = "scan"
+        g = s.cur["grasp"]
+        q_up = g.q_lift.copy()
+        q_up[0] = min(q_up[0] + 0.12, self.ik.q_upper[0])      # straight up, then over
+        raised = scan_raised_q(self.ik, self.scan_q0)
+        first = self.scan_q0
+        hand = g.hand_close_rad
+        first_scan = s.cur["scans_here"] == 0
+        if not self.base_home:
+            # Up and in, clear of the table, then home with it.
+            steps = [PlayArm((with_hand(q_up, hand), with_hand(raised, hand))),
+                     *self._base_steps(s, np.zeros(3), holding=True),
+                     Then("event", ("base back at home with the object",)),
+                     PlayArm((with_hand(first, hand),))]
+        else:
+            way = ([with_hand(q_up, hand)] if first_scan else []) + [with_hand(raised, hand),
+                                                                     with_hand(first, hand)]
+            steps = [PlayArm(tuple(way))]
+        self._push(s, *steps, Then("scan"))
+
+    def _h_scan(self, s, m):
+        s.scan_id += 1
+        s.cur["scans_here"] += 1
+        timeout = (self.protocol.num_poses + 1) * self.protocol.pose_timeout_s
+        self._push(s, AwaitScan(s.scan_id, timeout), Then("scanned"))
+
+    def _h_scanned(self, s, m):
+        r, k = s.cur["scan"], s.cur["attempt"]
+        it = s.mem.items[s.mem.item_index(k)]
+        s.mem.update_item(k, scans=it.scans + 1, scan_sim_s=it.scan_sim_s + r["sim_s"])
+        s.mem.scan_sim_total_s += r["sim_s"]
+        vox = 0 if r["occupancy"] is None else int(r["occupancy"].sum())
+        self._event(s, m, f"scan {s.scan_id}: {'complete' if r['complete'] else 'INCOMPLETE'} "
+                    f"in {r['sim_s']:.1f} s robot time, {vox} voxels")
+        what = dec.scan_outcome(finished=r["finished"], complete=r["complete"],
+                                still_held=r["held"] and not r["dropped"],
+                                empty_views=r["empty"], num_poses=self.protocol.num_poses,
+                                scans_here=s.cur["scans_here"],
+                                max_rescans=self.pile.max_rescans)
+        if what == "dropped":
+            self._event(s, m, f"object dropped during the scan (hand at {m.hand[0]:.3f} rad, "
+                        f"{r['views']} views)")
+            s.mem.update_item(k, outcome="dropped")
+            q = self._open_q(s.q_perceive)
+            self._push(s, OpenHand(OPEN_HAND_RAD), PlayArm((q,)), Wait(0.5),
+                       *self._floor_check_from(s, q, "after the drop"), Then("look"))
+        elif what == "rescan":
+            self._event(s, m, f"rescanning ({'; '.join(r['faults'])[:200]})")
+            self._push(s, Then("to_scan"))
+        else:
+            if not r["complete"]:
+                self._event(s, m, f"using the scan with {r['empty']} empty views")
+            self._push(s, Then("classify"))
+
+    # --- classify, carry, drop, verify ------------------------------------------------------
+    def _h_classify(self, s, m):
+        s.mode = "classify"
+        label, conf, unknown = s.cur["answer"] = self._classifier_answer()
+        use = dec.choose_bin(label, conf, unknown, min_confidence=self.pile.min_confidence,
+                             bin_labels=[b.label for b in self.pile.bins])
+        s.cur["picked_W"].append(occupied_points_W(self.protocol, s.cur["scan"]["occupancy"],
+                                                   s.cur["X_WG"]))
+        self._event(s, m, f"classified as {label!r} (confidence {conf:.2f}"
+                    f"{', unknown' if unknown else ''}) -> bin {use!r}")
+        s.mem.update_item(s.cur["attempt"], predicted=label, confidence=conf, unknown=unknown)
+        s.status = dc.replace(s.status, classified=(s.scan_id, label, conf, unknown, use))
+        self._push(s, Then("carry", (use,)))
+
+    def _h_carry(self, s, m, label):
+        s.mode = "carry"
+        g = s.cur["grasp"]
+        b = self.pile.bin_for(label)
+        s.cur["bin"] = label
+        try:
+            carry, release = place_poses(self.ik, self.pile, b, g.point_G, self.scan_q0,
+                                         g.hand_close_rad)
+        except MotionError as e:
+            self._event(s, m, f"cannot place: {e}; letting go here")
+            s.cur["placed"] = False
+            self._push(s, OpenHand(OPEN_HAND_RAD), Wait(0.5),
+                       PlayArm((self._open_q(s.q_perceive),)), Then("verify"))
+            return
+        s.cur["placed"] = True
+        raised = with_hand(scan_raised_q(self.ik, self.scan_q0), g.hand_close_rad)
+        self._push(s, PlayArm((raised, carry, release)), Then("release", (carry, release)))
+
+    def _h_release(self, s, m, carry, release):
+        s.mode = "drop"
+        s.status = dc.replace(s.status, released=(s.cur["attempt"], s.cur["bin"]))
+        self._push(s, OpenHand(OPEN_HAND_RAD), Wait(0.5),
+                   PlayArm((self._open_q(carry),)), PlayArm((self._open_q(s.q_perceive),)),
+                   Then("verify"))
+
+    def _h_verify(self, s, m):
+        s.mode = "verify"
+        self._push(s, Wait(0.4), Look(self.perception.frames, "bins"), Then("verified"))
+
+    def _h_verified(self, s, m):
+        k, aimed = s.cur["attempt"], s.cur["bin"]
+        cloud, X_WC = s.last_look["cloud"], s.last_look["X_WC"]
+        where = None
+        if s.cur["placed"]:
+            new = self._see_bins(s, cloud)
+            where = dec.placement_seen(new, aimed)
+            if where == aimed:
+                self._event(s, m, f"placement checked: {new[aimed]} new voxels seen in bin "
+                            f"{aimed!r}")
+            elif where is not None:
+                self._event(s, m, f"placement: the object was aimed at bin {aimed!r} but is "
+                            f"seen in bin {where!r} ({new[where]} new voxels)")
+            else:
+                self._event(s, m, f"PLACEMENT FAILED: nothing new seen in bin {aimed!r} "
+                            f"({new[aimed]} new voxels; others: {new}); looking for it on the "
+                            "table and floor")
+        else:
+            self._see_bins(s, cloud)
+        self._account_for_pile(s, m, cloud, X_WC, where)
+        scanned = s.cur.get("answer") is not None
+        outcome = ("placed" if scanned else "unscanned") if where else (
+            "misplaced" if s.cur["placed"] else "dropped")
+        s.mem.update_item(k, bin=where or aimed, outcome=outcome)
+        s.cur = {}
+        steps = []
+        if where is None:
+            steps = self._floor_check_from(s, self._open_q(s.q_perceive),
+                                           "after a failed placement")
+        self._push(s, *steps, Then("look"))
+
+    def _account_for_pile(self, s, m, cloud, X_WC, where):
+        """After a placement: what else left the pile with this pick (carried along with the
+        held object), from the look at home before the pick and the look now."""
+        before = s.cur.get("before_pick") or {}
+        after = perceive(cloud, X_WC, self.pile, self.perception,
+                         ignore_boxes_W=s.mem.ignore_boxes, depth=s.last_look["depth"],
+                         camera_info=self.camera_info)
+        s.home_looks += 1
+        s.mem.home_look = dict(objects_W=after.objects_W, look=s.home_looks)
+        if not before:
+            return
+        target_W = np.concatenate(s.cur["picked_W"])
+        for v in vanished_objects(before["objects_W"], after.objects_W, target_W):
+            self._event(s, m, f"{v.voxels} voxels of the pile around "
+                        f"{np.round(v.centroid_W, 3).tolist()} left with attempt "
+                        f"{s.cur['attempt']} and are seen nowhere on the table: another object "
+                        f"was carried along" + (f", into bin {where!r}" if where else ""))
+            s.mem.carried.append(CarriedReport(v.centroid_W, v.voxels, s.cur["attempt"],
+                                               before["look"], where or ""))
+
+    def _see_bins(self, s, cloud) -> dict:
+        """New voxels in each bin since the last home look; updates the memory."""
+        new = {}
+        for b in self.pile.bins:
+            v = frozenset(bin_voxels(cloud, self.pile, b.label))
+            new[b.label] = new_voxels(set(s.mem.bin_seen.get(b.label, frozenset())), set(v))
+            s.mem.bin_seen[b.label] = v
+        return new
+
+    # --- the floor, the base ----------------------------------------------------------------
+    def _floor_check_from(self, s, q, why):
+        q = np.asarray(q, float)
+        steps = []
+        for target in floor_views(self.pile):
+            try:
+                q_look = self.ik.aim_head_at(q, target)
+            except MotionError:
+                continue
+            steps += [PlayArm((q_look,), settle_s=0.1), Look(3, "floor"),
+                      Then("floor_seen", (why,))]
+        return steps + [PlayArm((q,), settle_s=0.1)]
+
+    def _h_floor_seen(self, s, m, why):
+        s.mode = "look_floor"
+        for p in floor_clusters(s.last_look["cloud"], self.pile, s.base_pose):
+            if any(np.linalg.norm(p - f.p_W) < 0.03 for f in s.mem.floor_sightings):
+                continue
+            s.mem.floor_sightings.append(FloorSighting(p, why))
+            self._event(s, m, f"object knocked off the table (seen on the floor at "
+                        f"{np.round(p, 3).tolist()} m, checked {why}); it is left there")
+
+    def _base_steps(self, s, goal, *, look_at=None, holding=False):
+        """Steps: drive the base to ``goal`` round the table (``reach.base_path``), then (not
+        ``holding``) the look pose there (at home: the pile view)."""
+        path = reach.base_path(np.array(s.base_pose, float), np.asarray(goal, float),
+                               self.pile)
+        steps = [MoveBase(tuple(np.asarray(p, float) for p in path))]
+        at_home = bool(np.allclose(goal, 0.0, atol=1e-6))
+        if at_home:
+            q = self.q_perceive_home
+        else:
+            saved = self.ik.base_pose
+            self.ik.base_pose = np.asarray(goal, float)
+            try:
+                q = look_pose(self.ik, self.q_perceive_home, look_at if look_at is not None
+                              else [*self.pile.drop_center_m, self.pile.table_height_m])
+            finally:
+                self.ik.base_pose = saved
+        s.q_perceive = q
+        if not holding:
+            steps.append(PlayArm((self._open_q(q),), settle_s=0.1))
+        return steps
+
+    def _base_goal_for(self, seg, tried):
+        """Where to drive the base to pick ``seg`` from when nothing reaches it from home
+        (``reach.reach_poses`` not yet tried here, at most two per place, that the IK
+        confirms). Returns (side, pose) or None."""
+        top = seg.p_W[np.argmax(seg.p_W[:, 2])]
+        done = [side for xy, side in tried if np.linalg.norm(xy - top[:2]) < 0.03]
+        if len(done) >= 2:
+            return None
+        for side, pose in reach.reach_poses(top[:2], self.pile, max_shift_m=MAX_BASE_SHIFT_M):
+            if side in done or (side == "near" and abs(pose[1]) <= MIN_BASE_SHIFT_M):
+                continue
+            if self._can_reach_from(pose, top - [0.0, 0.0, 0.01]):
+                return side, pose
+        return None
+
+    def _can_reach_from(self, base_pose, p_W) -> bool:
+        """Whether the arm, with the base at ``base_pose``, reaches a top-down grasp at
+        ``p_W`` and a pre-grasp 8 cm over it (IK only, before driving there)."""
+        saved = np.array(self.ik.base_pose, float)
+        self.ik.base_pose = np.asarray(base_pose, float)
+        try:
+            seed = with_hand(self.q_perceive_home, OPEN_HAND_RAD)
+            a = expected_approach(p_W, self.ik.X_WB())
+            c = self.ik.X_WB().rotation().multiply([1.0, 0.0, 0.0])
+            for dz in (0.0, 0.08):
+                r = self.ik.solve_grasp(np.asarray(p_W) + [0, 0, dz], a, c, q_seed=seed,
+                                        angle_tol_rad=0.35, closing_tol_rad=1.6)
+                if r is None:
+                    return False
+                seed = r.q
+            return True
+        finally:
+            self.ik.base_pose = saved

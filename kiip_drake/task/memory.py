@@ -1,0 +1,130 @@
+"""What the robot remembers during a pile episode: its attempts, the objects it lifted
+(``Item``), places it gave up on, what it saw on the floor and in the bins, and the event log.
+
+Only robot-side data goes in here (measured signals and what the planner decided). The
+TaskPlanner keeps a ``TaskMemory`` in its abstract state; Drake copies abstract state on every
+event, so ``__deepcopy__`` copies the containers only: their elements are never changed in
+place (records are replaced with ``dc.replace``; arrays and sets are replaced, not mutated).
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numpy as np
+
+
+@dc.dataclass(frozen=True)
+class AttemptRecord:
+    index: int
+    p_W: tuple                  # the grasp's pad centre, m
+    grasp: str
+    success: bool = False
+    reason: str = ""
+    hand_after_close_rad: float = 0.0
+    hand_after_lift_rad: float = 0.0
+    checked: bool = False       # the outcome after the lift (or the failure) is known
+
+
+@dc.dataclass(frozen=True)
+class Item:
+    """An object the robot lifted (its attempt ``attempt``) and what became of it."""
+
+    attempt: int
+    scans: int = 0
+    scan_sim_s: float = 0.0
+    scan_wall_s: float = 0.0
+    predicted: str = ""
+    confidence: float = float("nan")
+    unknown: bool = False
+    bin: str = ""
+    # placed | unscanned | misplaced | dropped | carrying (still in hand)
+    outcome: str = "carrying"
+
+
+@dc.dataclass(frozen=True)
+class GiveUp:
+    p_W: np.ndarray
+    look: int                   # the look it was seen in
+    attempt: int = -1           # the last attempt at it, if any
+
+
+@dc.dataclass(frozen=True)
+class FloorSighting:
+    p_W: np.ndarray
+    why: str
+
+
+@dc.dataclass(frozen=True)
+class CarriedReport:
+    """Part of the pile gone with attempt ``attempt``'s pick (seen in look ``look`` before it)
+    and seen nowhere else: it went along into ``bin`` ("" when the bin is unknown)."""
+
+    p_W: np.ndarray
+    voxels: int
+    attempt: int
+    look: int
+    bin: str
+
+
+@dc.dataclass(frozen=True)
+class Region:
+    """A place on the table the robot tries to pick from: failures there, and the grasps tried
+    (pad centre, closing axis) so as not to repeat them."""
+
+    xy: np.ndarray
+    failures: int = 0
+    tried: tuple = ()
+
+
+@dc.dataclass
+class TaskMemory:
+    events: list = dc.field(default_factory=list)
+    attempts: list = dc.field(default_factory=list)          # AttemptRecord
+    items: list = dc.field(default_factory=list)             # Item
+    given_up: list = dc.field(default_factory=list)          # GiveUp
+    floor_sightings: list = dc.field(default_factory=list)   # FloorSighting
+    carried: list = dc.field(default_factory=list)           # CarriedReport
+    regions: list = dc.field(default_factory=list)           # Region
+    ignore_boxes: list = dc.field(default_factory=list)      # (lo, hi) world boxes
+    bin_seen: dict = dc.field(default_factory=dict)          # bin label -> frozenset of voxels
+    home_look: dict = dc.field(default_factory=dict)         # objects_W, look index
+    base_moves: list = dc.field(default_factory=list)        # (xy, side) tried
+    scan_sim_total_s: float = 0.0
+
+    def __deepcopy__(self, memo):
+        return TaskMemory(**{f.name: _copy_container(getattr(self, f.name))
+                             for f in dc.fields(self)})
+
+    # --- records ------------------------------------------------------------------------
+    def attempt(self, index: int) -> AttemptRecord:
+        return self.attempts[index - 1]
+
+    def update_attempt(self, index: int, **changes) -> None:
+        self.attempts[index - 1] = dc.replace(self.attempts[index - 1], **changes)
+
+    def item_index(self, attempt: int) -> int:
+        for k, it in enumerate(self.items):
+            if it.attempt == attempt:
+                return k
+        raise KeyError(f"no item lifted by attempt {attempt}")
+
+    def update_item(self, attempt: int, **changes) -> None:
+        k = self.item_index(attempt)
+        self.items[k] = dc.replace(self.items[k], **changes)
+
+    def region_of(self, xy, radius_m: float = 0.025) -> int:
+        """Index of the region within ``radius_m`` of ``xy`` (a new one if none)."""
+        for k, r in enumerate(self.regions):
+            if np.linalg.norm(r.xy - np.asarray(xy)) < radius_m:
+                return k
+        self.regions.append(Region(np.asarray(xy, float)))
+        return len(self.regions) - 1
+
+
+def _copy_container(v):
+    if isinstance(v, list):
+        return list(v)
+    if isinstance(v, dict):
+        return dict(v)
+    return v

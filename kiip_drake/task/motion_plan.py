@@ -1,0 +1,161 @@
+"""Motions of the pile task: the poses the planner uses (perceive, scan way in and out, the
+look poses away from home, the carry and release poses over a bin) and the two motion kinds in
+the planner's state (an arm trajectory, a base path), as pure functions of the robot's model.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numpy as np
+import open3d as o3d
+from pydrake.math import RigidTransform
+
+from kiip_drake.motion import HAND, HsrIk, MotionError
+from kiip_drake.pile.config import PileConfig
+
+# The robot's pose for looking at the pile: arm up and to the right, out of the camera's view.
+PERCEIVE_ARM = [0.0, 0.0, -1.57, -1.57, 0.0]
+# Base speeds along a path: peak speed, m/s (the HSR's odometry limit is 0.2 m/s), and yaw
+# speed, rad/s.
+BASE_SPEED_M_S = 0.15
+BASE_YAW_SPEED_RAD_S = 0.5
+
+
+def perceive_pose(ik: HsrIk, pile: PileConfig) -> np.ndarray:
+    """The pose for looking at the pile from home: PERCEIVE_ARM, the head aimed just above the
+    table at the drop centre, the hand at 0."""
+    q = np.r_[PERCEIVE_ARM, 0.0, 0.0, 0.0]
+    return ik.aim_head_at(q, [*pile.drop_center_m, pile.table_height_m + 0.02])
+
+
+def with_hand(q, hand_rad: float) -> np.ndarray:
+    q = np.array(q, float)
+    q[HAND] = hand_rad
+    return q
+
+
+@dc.dataclass(frozen=True)
+class ArmMotion:
+    """A joint trajectory (8 MEASURED_JOINTS) started at ``t0_s``; holds its ends."""
+
+    traj: object
+    t0_s: float
+
+    def value(self, t: float) -> np.ndarray:
+        tt = np.clip(t - self.t0_s, self.traj.start_time(), self.traj.end_time())
+        return self.traj.value(tt).ravel()
+
+    @property
+    def end_s(self) -> float:
+        return self.t0_s + self.traj.end_time()
+
+
+@dc.dataclass(frozen=True)
+class BaseMotion:
+    """A base path: straight legs (x, y, yaw) each on a smooth rest-to-rest profile (cubic
+    smoothstep), timed to stay within the base's speed limits, from ``t0_s``."""
+
+    waypoints: tuple
+    times_s: tuple                      # leg start times, then the end
+
+    @staticmethod
+    def through(path, *, t0: float, speed_m_s: float = BASE_SPEED_M_S,
+                yaw_speed_rad_s: float = BASE_YAW_SPEED_RAD_S) -> "BaseMotion":
+        pts = tuple(np.asarray(p, float) for p in path)
+        times = [t0]
+        for a, b in zip(pts[:-1], pts[1:]):
+            T = max(0.5, 1.5 * np.linalg.norm(b[:2] - a[:2]) / speed_m_s,
+                    1.5 * abs(b[2] - a[2]) / yaw_speed_rad_s)
+            times.append(times[-1] + T + 0.2)     # 0.2 s to settle at each waypoint
+        return BaseMotion(pts, tuple(times))
+
+    @property
+    def end_s(self) -> float:
+        return self.times_s[-1]
+
+    def value(self, t: float) -> np.ndarray:
+        pts, ts = self.waypoints, self.times_s
+        if len(pts) == 1 or t >= ts[-1]:
+            return pts[-1].copy()
+        for k in range(len(pts) - 1):
+            if t < ts[k + 1]:
+                T = ts[k + 1] - ts[k] - 0.2
+                u = float(np.clip((t - ts[k]) / T, 0.0, 1.0))
+                return pts[k] + (pts[k + 1] - pts[k]) * (3 * u * u - 2 * u ** 3)
+        return pts[-1].copy()
+
+
+def floor_views(pile: PileConfig) -> list[np.ndarray]:
+    """Points on the floor the head looks at to find objects that left the table: beside the
+    table on the robot's right and left, and beyond its far edge."""
+    c, s = np.asarray(pile.table_center_m), np.asarray(pile.table_size_m)
+    return [np.array([c[0], c[1] - s[1] / 2 - 0.25, 0.0]),
+            np.array([c[0], c[1] + s[1] / 2 + 0.25, 0.0]),
+            np.array([c[0] + s[0] / 2 + 0.3, c[1], 0.0])]
+
+
+def floor_clusters(p_W, pile: PileConfig, base_xy) -> list[np.ndarray]:
+    """Object-sized clusters on the floor around the table (centroids, W), away from the
+    robot's own base."""
+    c, s = np.asarray(pile.table_center_m), np.asarray(pile.table_size_m)
+    off_table = np.any(np.abs(p_W[:, :2] - c) > s / 2 + 0.02, axis=1)
+    near = np.linalg.norm(p_W[:, :2] - c, axis=1) < np.linalg.norm(s) / 2 + 0.4
+    robot = np.linalg.norm(p_W[:, :2] - np.asarray(base_xy)[:2], axis=1) < 0.32
+    pts = p_W[off_table & near & ~robot & (p_W[:, 2] > 0.008) & (p_W[:, 2] < 0.2)]
+    if len(pts) < 20:
+        return []
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    labels = np.asarray(pcd.cluster_dbscan(0.006, 10))
+    return [pts[labels == k].mean(axis=0) for k in range(labels.max() + 1)
+            if np.sum(labels == k) >= 30]
+
+
+def look_pose(ik: HsrIk, q_perceive_home, p_W, *, min_range_m: float = 0.65) -> np.ndarray:
+    """The perceive pose (arm up, out of view) with the head aimed at ``p_W``, the torso raised
+    (arm lift in 0.1 m steps) until the camera is at least ``min_range_m`` from the point: the
+    depth camera sees nothing nearer than 0.5 m, and from a side of the table the base stands
+    close to what it looks at."""
+    q = np.array(q_perceive_home, float)
+    for lift in np.arange(0.0, ik.q_upper[0] + 1e-9, 0.1):
+        q[0] = lift
+        q = ik.aim_head_at(q, p_W)
+        if np.linalg.norm(ik.X_WC(q).translation() - np.asarray(p_W)) >= min_range_m:
+            break
+    return q
+
+
+def scan_raised_q(ik: HsrIk, scan_q0, raise_m: float = 0.3) -> np.ndarray:
+    """The scan's first pose with the arm lifted by ``raise_m``: the way in and out of the
+    scan, clear of the table and the pile."""
+    q = np.array(scan_q0, float)
+    q[0] = min(q[0] + raise_m, ik.q_upper[0])
+    return q
+
+
+def place_poses(ik: HsrIk, pile: PileConfig, b, point_G, scan_q0, hand_rad) -> tuple:
+    """(carry, release) joint poses over bin ``b``: the held object 20 cm and 2.5 cm over its
+    walls, the hand leaning towards the bin. Raises MotionError when out of reach."""
+    top = pile.table_height_m + b.wall_height_m
+    side = 1.0 if b.center_m[1] >= 0.078 else -1.0
+    a = np.array([0.0, 0.6 * side, -0.8])
+    seed = with_hand(np.r_[[0.45, -1.8, 0.0, -1.0, 0.0], np.asarray(scan_q0)[5:7], 0.0],
+                     hand_rad)
+    poses = []
+    for dz in (0.20, 0.025):
+        p = np.array([b.center_m[0], b.center_m[1], top + dz])
+        r = ik.solve_grasp(p, a, np.array([1.0, 0.0, 0.0]), q_seed=seed, point_G=point_G,
+                           angle_tol_rad=1.0, closing_tol_rad=1.6)
+        if r is None:
+            raise MotionError(f"bin {b.label!r} at {b.center_m} is out of reach "
+                              f"({dz:.2f} m over its walls)")
+        seed = with_hand(r.q, hand_rad)
+        poses.append(seed)
+    return tuple(poses)
+
+
+def occupied_points_W(protocol, occupancy, X_WG: RigidTransform) -> np.ndarray:
+    """The centres of a scan's occupied voxels (gripper frame G) put in W by X_WG."""
+    idx = np.argwhere(np.asarray(occupancy) > 0)
+    p_G = protocol.grid_origin_G + (idx + 0.5) * protocol.voxel_size_m
+    return X_WG.multiply(p_G.T).T if len(p_G) else np.zeros((0, 3))

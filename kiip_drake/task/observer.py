@@ -1,0 +1,112 @@
+"""TruthObserver: the simulator's ground truth recorded beside the robot's actions, for the
+episode report and the tests (simulation only; it reads the station's ``truth.*`` ports and
+the planner's status, and feeds nothing back).
+
+It records, from the planner's ``status``: the object each grasp attempt was aimed at (the
+true object origin nearest the grasp's pad centre when the attempt starts), the object in the
+hand when the attempt's outcome is known (the one squeezed by both fingers), the object
+positions at every look from home (to name what the robot saw vanish), the object held in
+each scan; and, every period, physics checks: no object under the floor or sunk into the
+table top (tunnelling), no wild speeds.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses as dc
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+
+from kiip_drake.task.report import nearest_truth
+
+
+@dc.dataclass
+class TruthRecords:
+    attempt_target: dict = dc.field(default_factory=dict)
+    attempt_held: dict = dc.field(default_factory=dict)
+    look_positions: dict = dc.field(default_factory=dict)
+    scan_held: dict = dc.field(default_factory=dict)
+    stability: dict = dc.field(default_factory=lambda: dict(
+        min_bottom_above_floor_m=np.inf, min_bottom_above_table_m=np.inf,
+        max_object_speed_m_s=0.0))
+
+    def __deepcopy__(self, memo):
+        return TruthRecords(dict(self.attempt_target), dict(self.attempt_held),
+                            dict(self.look_positions), dict(self.scan_held),
+                            dict(self.stability))
+
+
+class TruthObserver(LeafSystem):
+    """See the module docstring.
+
+    .. pydrake_system::
+
+        name: TruthObserver
+        input_ports:
+        - task_status
+        - held_object
+        - body_poses
+        - body_spatial_velocities
+    """
+
+    def __init__(self, *, status_model, body_poses_model, body_velocities_model,
+                 object_body_indices, lowest_z_of, pile, period_s: float = 1.0 / 30.0):
+        """``lowest_z_of(i, R_WO)``: the height of object i's lowest point below its origin
+        (pile.scene.lowest_z_O of its model)."""
+        super().__init__()
+        self._bodies = [int(b) for b in object_body_indices]
+        self._lowest = lowest_z_of
+        self._pile = pile
+        self.status_input = self.DeclareAbstractInputPort("task_status",
+                                                          AbstractValue.Make(status_model))
+        self.held_input = self.DeclareVectorInputPort("held_object", 1)
+        self.poses_input = self.DeclareAbstractInputPort("body_poses", body_poses_model)
+        self.velocities_input = self.DeclareAbstractInputPort("body_spatial_velocities",
+                                                              body_velocities_model)
+        self._s = self.DeclareAbstractState(AbstractValue.Make(TruthRecords()))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period_s, 0.5 * period_s, self._update)
+
+    def records(self, context) -> TruthRecords:
+        return context.get_abstract_state(self._s).get_value()
+
+    def positions(self, context) -> np.ndarray:
+        poses = self.poses_input.Eval(context)
+        return np.array([poses[b].translation() for b in self._bodies]).reshape(-1, 3)
+
+    def _update(self, context, state):
+        r = copy.deepcopy(self.records(context))
+        status = self.status_input.Eval(context)
+        held = int(round(self.held_input.Eval(context)[0]))
+        p = self.positions(context)
+        for k, p_grasp in status.attempts:
+            if k not in r.attempt_target:
+                r.attempt_target[k] = nearest_truth(p, p_grasp)
+        for k, _ in status.attempts[:status.attempts_checked]:
+            if k not in r.attempt_held:
+                r.attempt_held[k] = held
+        if status.home_looks and status.home_looks not in r.look_positions:
+            r.look_positions[status.home_looks] = p
+        if status.scanning and status.scan_index not in r.scan_held:
+            r.scan_held[status.scan_index] = held
+        self._check_physics(context, r.stability)
+        state.get_mutable_abstract_state(self._s).set_value(r)
+
+    def _check_physics(self, context, st):
+        poses = self.poses_input.Eval(context)
+        vels = self.velocities_input.Eval(context)
+        c, s = np.asarray(self._pile.table_center_m), np.asarray(self._pile.table_size_m)
+        top = self._pile.table_height_m
+        for i, b in enumerate(self._bodies):
+            X = poses[b]
+            speed = float(np.linalg.norm(vels[b].translational()))
+            st["max_object_speed_m_s"] = max(st["max_object_speed_m_s"], speed)
+            bottom = X.translation()[2] + self._lowest(i, X.rotation())
+            st["min_bottom_above_floor_m"] = min(st["min_bottom_above_floor_m"], bottom)
+            xy = X.translation()[:2]
+            # Sinking into the table is checked at rest (not in the instant of an impact).
+            if (speed < 0.05 and np.all(np.abs(xy - c) < s / 2 - 0.03)
+                    and bottom > top - 0.05):
+                st["min_bottom_above_table_m"] = min(st["min_bottom_above_table_m"],
+                                                     bottom - top)

@@ -1,0 +1,181 @@
+"""The episode report: what the robot did (attempts, scans, where it put things) joined with the
+simulator's ground truth (what each grasp really held, where each object really ended), and the
+check of one against the other (``truth_disagreements``).
+
+The robot's side (``task.planner``) knows objects only as what it picked: its ``Item`` records
+(one per object lifted) and its sightings. The join to the true objects is made here, after the
+episode, from the sim-only ``task.observer.TruthObserver``'s records; nothing here feeds a
+decision.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numpy as np
+
+# Outcomes that put the object in the bin the report names.
+IN_BIN_OUTCOMES = ("placed", "unscanned", "carried")
+# A true object is matched to a robot-side position when its origin is within this, m.
+MATCH_RADIUS_M = 0.06
+
+
+@dc.dataclass
+class Attempt:
+    index: int
+    target_truth: int          # object the grasp was aimed at (ground truth), -1 if none
+    held_truth: int            # object in the hand after the lift (ground truth), -1 if none
+    success: bool              # the robot believes it holds an object after lifting
+    reason: str
+    grasp: str
+    hand_after_close_rad: float
+    hand_after_lift_rad: float
+
+
+@dc.dataclass
+class ObjectRecord:
+    index: int
+    name: str
+    true_label: str
+    predicted: str = ""
+    confidence: float = float("nan")
+    unknown: bool = False
+    attempts: int = 0
+    scans: int = 0
+    scan_sim_s: float = 0.0
+    scan_wall_s: float = 0.0
+    bin: str = ""
+    # placed | unscanned | carried (all three: seen in ``bin``; carried: it left the pile
+    # with another object's pick, unscanned) | misplaced (dropped over a bin but not seen in
+    # one) | knocked_off | given_up | dropped | left
+    outcome: str = "left"
+    final_location: str = ""   # ground truth at the end: bin:<label> | table | floor | hand
+    final_xyz_m: list = dc.field(default_factory=list)   # ground truth: its origin in W at the end
+
+
+@dc.dataclass
+class EpisodeResult:
+    scenario: str
+    seed: int
+    objects: list
+    attempts: list
+    events: list
+    pile_settled: bool
+    pile_sim_s: float
+    sim_time_s: float
+    wall_time_s: float
+    stability: dict
+    # Where the wall time went (``task.profile``): {phase: seconds}.
+    profile: dict = dc.field(default_factory=dict)
+
+    def totals(self) -> dict:
+        n_att = len(self.attempts)
+        ok = sum(a.success for a in self.attempts)
+        placed = [o for o in self.objects if o.outcome == "placed"]
+        correct = sum(o.predicted == o.true_label for o in placed)
+        own_bin = sum(o.final_location == f"bin:{o.true_label}" for o in self.objects)
+        return dict(objects=len(self.objects), cleared=sum(o.final_location.startswith("bin:")
+                                                           for o in self.objects),
+                    placed=len(placed), correct=correct, own_bin=own_bin, attempts=n_att,
+                    successful_attempts=ok,
+                    grasp_success_rate=(ok / n_att) if n_att else float("nan"),
+                    accuracy=(correct / len(placed)) if placed else float("nan"),
+                    sim_time_s=self.sim_time_s, wall_time_s=self.wall_time_s)
+
+    def to_json(self) -> dict:
+        return dict(scenario=self.scenario, seed=self.seed,
+                    objects=[dc.asdict(o) for o in self.objects],
+                    attempts=[dc.asdict(a) for a in self.attempts], events=self.events,
+                    pile=dict(settled=self.pile_settled, sim_s=self.pile_sim_s),
+                    stability=self.stability, profile=self.profile, totals=self.totals())
+
+
+def truth_disagreements(doc: dict) -> list[str]:
+    """Where an episode report (``EpisodeResult.to_json()``, or its JSON read back) disagrees
+    with the simulator's ground truth: an object reported in a bin that is elsewhere, one
+    reported knocked off that is not on the floor, one in a bin the report does not know of,
+    one still in the hand, an attempt reported lifted that held nothing (or the reverse)."""
+    bad = []
+    for o in doc["objects"]:
+        loc, out = o["final_location"], o["outcome"]
+        if out in IN_BIN_OUTCOMES and loc != f"bin:{o['bin']}":
+            bad.append(f"{o['name']}: reported {out} in bin {o['bin']!r}, truth {loc}")
+        if out == "knocked_off" and loc != "floor":
+            bad.append(f"{o['name']}: reported knocked off, truth {loc}")
+        if out not in IN_BIN_OUTCOMES and loc.startswith("bin:"):
+            bad.append(f"{o['name']}: reported {out}, truth {loc}")
+        if loc == "hand":
+            bad.append(f"{o['name']}: still in the hand at the end")
+    for a in doc["attempts"]:
+        if a["success"] != (a["held_truth"] >= 0):
+            bad.append(f"attempt {a['index']}: reported success={a['success']}, truth "
+                       f"held {a['held_truth']}")
+    return bad
+
+
+def nearest_truth(positions, p_W, *, exclude=(), radius_m: float = MATCH_RADIUS_M) -> int:
+    """Index of the true object origin (``positions`` (N, 3)) nearest ``p_W`` within
+    ``radius_m``, skipping ``exclude``; -1 if none."""
+    if positions is None or not len(positions):
+        return -1
+    d = np.linalg.norm(np.asarray(positions) - np.asarray(p_W), axis=1)
+    for i in exclude:
+        if 0 <= i < len(d):
+            d[i] = np.inf
+    k = int(np.argmin(d))
+    return k if d[k] < radius_m else -1
+
+
+# Outcomes a later robot-side finding may overwrite (an object given up on may be found on the
+# floor, one that was dropped may turn up carried into a bin, ...).
+_OPEN = ("left", "dropped", "given_up", "misplaced")
+
+
+def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[list, list]:
+    """(ObjectRecords, Attempts) of an episode: the robot's ``memory``
+    (``task.memory.TaskMemory``) joined with the observer's ``truth`` (``TruthRecords``) over
+    the scene's ``objects`` (SceneObjects), and the final ground truth per object."""
+    records = [ObjectRecord(i, o.name, o.label) for i, o in enumerate(objects)]
+    attempts = []
+    for a in memory.attempts:
+        target = truth.attempt_target.get(a.index, -1)
+        held = truth.attempt_held.get(a.index, -1)
+        attempts.append(Attempt(a.index, target, held, a.success, a.reason, a.grasp,
+                                a.hand_after_close_rad, a.hand_after_lift_rad))
+        if target >= 0:
+            records[target].attempts += 1
+    for g in memory.given_up:
+        i = truth.attempt_target.get(g.attempt, -1) if g.attempt >= 0 else -1
+        if i < 0:
+            i = nearest_truth(truth.look_positions.get(g.look), g.p_W)
+        if i >= 0 and records[i].outcome == "left":
+            records[i].outcome = "given_up"
+    for item in memory.items:
+        i = truth.attempt_held.get(item.attempt, -1)
+        if i < 0:
+            continue
+        r = records[i]
+        r.scans += item.scans
+        r.scan_sim_s += item.scan_sim_s
+        r.scan_wall_s += item.scan_wall_s
+        if item.outcome == "dropped":
+            r.outcome = "dropped"
+            continue
+        r.predicted, r.confidence, r.unknown = item.predicted, item.confidence, item.unknown
+        r.bin, r.outcome = item.bin, item.outcome
+    for c in memory.carried:
+        held = truth.attempt_held.get(c.attempt, -1)
+        i = nearest_truth(truth.look_positions.get(c.look), c.p_W, exclude=(held,))
+        if i >= 0 and records[i].outcome in _OPEN:
+            records[i].outcome = "carried" if c.bin else "misplaced"
+            records[i].bin = c.bin or ""
+    for f in memory.floor_sightings:
+        i = nearest_truth(final_xyz, f.p_W)
+        if i >= 0 and records[i].outcome in _OPEN:
+            records[i].outcome = "knocked_off"
+    for r in records:
+        r.final_location = final_locations[r.index]
+        r.final_xyz_m = [float(v) for v in final_xyz[r.index]]
+        if r.final_location == "floor" and r.outcome in ("left", "dropped", "misplaced"):
+            r.outcome = "knocked_off"
+    return records, attempts
