@@ -6,7 +6,7 @@
 Each seed clears ``scenarios/lego_clutter.yaml``'s 5-object pile in dynamic fidelity (full
 20-pose scans) and every per-object outcome of the episode's JSON report is checked against the
 simulator's ground truth (where each object really is at the end, what each grasp really
-lifted). The classifier is ``kiip demo``'s (``commands.demo.learn``: 8 kinematic scans of each
+lifted). The classifier is ``kiip demo``'s (``learning.pile_learning.learn``: 8 kinematic scans of each
 structure, collected once into a temporary folder and shared by the seeds), or ``unknown``
 (everything to the discard bin), or one fitted on a ``kiip collect`` folder (``--train-data``).
 
@@ -39,8 +39,8 @@ RESULTS = ROOT / "benchmarks" / "results" / "pile.txt"
 
 def _classifier(spec: str, data_dir: str | None):
     if spec == "unknown":
-        from kiip_drake.commands.run import _all_unknown
-        return _all_unknown, "unknown (every object to the discard bin)"
+        from kiip_drake.pile.classify import all_unknown
+        return all_unknown, "unknown (every object to the discard bin)"
     if spec == "train-data":
         from kiip_drake.dataset import load_dataset
         from kiip_drake.pile.classify import PoseNormalizedNearestMean
@@ -48,7 +48,7 @@ def _classifier(spec: str, data_dir: str | None):
         clf = PoseNormalizedNearestMean().fit([d["occupancy"] for d in scans],
                                               [d["manifest"]["label"] for d in scans])
         return clf, f"PoseNormalizedNearestMean on {len(scans)} scans of {data_dir}"
-    from kiip_drake.commands.demo import learn
+    from kiip_drake.learning.pile_learning import learn
     clf, info = learn(LEARN, Path(data_dir), workers=1, log=None)
     return clf, (f"kiip demo's learn(): {type(clf).__name__} on {info['scans']} scans of "
                  f"{len(info['classes'])} classes")
@@ -56,7 +56,7 @@ def _classifier(spec: str, data_dir: str | None):
 
 def run_seed(seed: int, spec: str, data_dir: str | None, verbose: bool) -> dict:
     """One episode (in a worker process): the report, the truth check and the times."""
-    from kiip_drake.commands.run import print_table
+    from kiip_drake.task.report import print_table
     from kiip_drake.task.episode import run_episode
 from kiip_drake.task.report import truth_disagreements
     from kiip_drake.scenario import load_scenario
@@ -100,7 +100,7 @@ def main(argv=None) -> int:
     if spec == "learn":
         tmp = tempfile.TemporaryDirectory(prefix="kiip_pile_bench_")
         data_dir = tmp.name
-        from kiip_drake.commands.demo import learn
+        from kiip_drake.learning.pile_learning import learn
         print("[pile] collecting the training scans (kiip demo's learn())", file=sys.stderr,
               flush=True)
         w = time.perf_counter()

@@ -246,7 +246,7 @@ def test_demo_learns_from_top_down_grasps_and_keeps_scans_hidden_behind_the_fing
     import numpy as np
 
     import kiip_drake.dataset as dataset
-    from kiip_drake.commands import demo
+    from kiip_drake.learning import pile_learning as demo
 
     seen = {}
 
@@ -267,6 +267,8 @@ def test_demo_learns_from_top_down_grasps_and_keeps_scans_hidden_behind_the_fing
         metrics = dict(train_seconds=0.0, train_accuracy=1.0)
 
     monkeypatch.setattr(demo, "fit_classifier", lambda s: (seen.setdefault("fit", s), Model()))
+    monkeypatch.setattr(demo, "collect", fake_collect)
+    monkeypatch.setattr(demo, "load_dataset", lambda path: scans)
     _, info = demo.learn(demo.LEARN, tmp_path, scans_per_object=3, log=None)
     assert seen["scenario"].grasp_selection == "top-down" == info["grasp_selection"]
     assert seen["scenario"].grasps_per_object == 3

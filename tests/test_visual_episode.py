@@ -22,7 +22,7 @@ objects:
   - name: lego/pyramid@rebuilt
 protocol: {roll_count: 3, pitch_poses_deg: [[0.0, 40.0]]}
 station:
-  fidelity: kinematic
+  fidelity: dynamic
 pile:
   num_objects: 1
 """

@@ -1,11 +1,21 @@
 """``kiip run SCENARIO``: clear a scenario's pile in simulation (dynamic fidelity) and print a
 per-object table: true label, predicted label, confidence, grasp attempts, scan time."""
 
-import math
+import json
 import sys
+import tempfile
 from pathlib import Path
 
+from kiip_drake.config import ConfigError
+from kiip_drake.dataset import load_dataset
+from kiip_drake.learning.pile_learning import fit_classifier, learn
+from kiip_drake.pile.classify import all_unknown
+from kiip_drake.scenario import load_scenario
+from kiip_drake.station.factory import check_task_station
+from kiip_drake.task.episode import run_episode
+from kiip_drake.task.report import print_table
 from kiip_drake.viz import add_meshcat_arguments
+from kiip_drake.viz.episode_meshcat import episode_session_from_args
 
 
 def register(subparsers):
@@ -25,39 +35,7 @@ def register(subparsers):
     p.set_defaults(func=run)
 
 
-def print_table(result, stream=None):
-    out = stream or sys.stdout
-    print(f"\n{'object':<8}{'true label':<16}{'predicted':<16}{'conf':>6}{'attempts':>9}"
-          f"{'scan robot s':>13}{'scan wall s':>12}  outcome (ground truth)", file=out)
-    for o in result.objects:
-        conf = "" if math.isnan(o.confidence) else f"{o.confidence:.2f}"
-        pred = (o.predicted + ("?" if o.unknown else "")) or "-"
-        print(f"{o.name:<8}{o.true_label:<16}{pred:<16}{conf:>6}{o.attempts:>9}"
-              f"{o.scan_sim_s:>13.1f}{o.scan_wall_s:>12.1f}  {o.outcome} "
-              f"({o.final_location})", file=out)
-    t = result.totals()
-    rate = "n/a" if math.isnan(t["grasp_success_rate"]) else f"{t['grasp_success_rate']:.0%}"
-    acc = "n/a" if math.isnan(t["accuracy"]) else f"{t['accuracy']:.0%}"
-    print(f"\ntotals: {t['cleared']}/{t['objects']} objects in bins, {t['correct']}/"
-          f"{t['placed']} classified correctly ({acc}), grasp attempts {t['attempts']} of "
-          f"which {t['successful_attempts']} lifted an object ({rate}); "
-          f"{t['sim_time_s']:.0f} s robot time in {t['wall_time_s']:.0f} s wall", file=out)
-
-
-def _all_unknown(occupancy):
-    from kiip_drake.pile.classify import UNKNOWN
-    return UNKNOWN, 0.0, True
-
-
 def run(args) -> int:
-    import json
-    import tempfile
-
-    from kiip_drake.config import ConfigError
-    from kiip_drake.task.episode import run_episode
-    from kiip_drake.scenario import load_scenario
-    from kiip_drake.viz.episode_meshcat import episode_session_from_args
-
     try:
         scenario = load_scenario(args.scenario)
     except ConfigError as e:
@@ -68,14 +46,17 @@ def run(args) -> int:
               "kiip_drake/pile/config.py)", file=sys.stderr)
         return 2
     try:
+        check_task_station(scenario.station)
+    except ValueError as e:
+        print(f"kiip run: error: {args.scenario}: {e}", file=sys.stderr)
+        return 2
+    try:
         viz = episode_session_from_args(args)   # a no-op session without --meshcat / --html
     except ValueError as e:
         print(f"kiip run: error: {e}", file=sys.stderr)
         return 2
-    classify = _all_unknown
+    classify = all_unknown
     if args.train_data or args.learn:
-        from kiip_drake.commands.demo import fit_classifier, learn
-        from kiip_drake.dataset import load_dataset
         if args.train_data:
             scans = [d for d in load_dataset(args.train_data) if d["complete"]]
             classify, _ = fit_classifier(scans)

@@ -16,6 +16,7 @@ import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
 from kiip_drake.objects.spec import ObjectModel, ObjectSpecError
+from kiip_drake.pile.grasp_config import PAD_HALF, GraspConfig, pad_center_G
 
 # Keep this far from the palm face (z_G = 0) and use at least this much of the pads, m.
 PALM_CLEARANCE_M = 0.003
@@ -350,7 +351,6 @@ class TopDownSettings:
 
     @classmethod
     def from_pile(cls) -> "TopDownSettings":
-        from kiip_drake.pile.grasp import GraspConfig
         c = GraspConfig()
         return cls(**{f.name: getattr(c, f.name) for f in dc.fields(cls)
                       if hasattr(c, f.name)})
@@ -365,8 +365,6 @@ def sample_top_down_grasp(obj: ObjectModel, kinematics, rng: np.random.Generator
     (an arm of a cross or an L), as deep as the table allows; then a small random tilt.
     Such grasps hold a flat object at the fingertips, at the far end of the KIIP crop -- other
     scans than ``sample_grasp``'s, which put the object 3..33 mm from the palm."""
-    from kiip_drake.pile.grasp import PAD_HALF, pad_center_G
-
     s = settings or TopDownSettings.from_pile()
     max_w = max_grasp_width_m(kinematics)
     poses = resting_poses(obj, height_scale_m=s.pose_height_scale_m)

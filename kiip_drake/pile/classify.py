@@ -115,3 +115,9 @@ def from_trained_model(model):
         p = pred.probabilities[0]
         return pred.labels[0], float(np.max(p)), bool(pred.unknown[0])
     return classify
+
+
+def all_unknown(occupancy):
+    """The classifier of a robot that knows no class yet: everything is unknown (to the
+    discard bin)."""
+    return UNKNOWN, 0.0, True

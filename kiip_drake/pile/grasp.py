@@ -18,31 +18,8 @@ from pydrake.math import RigidTransform, RotationMatrix
 
 from kiip_drake.motion import HAND, HsrIk
 from kiip_drake.objects.grasp import max_grasp_width_m
+from kiip_drake.pile.grasp_config import PAD_HALF, GraspConfig, pad_center_G
 from kiip_drake.pile.perception import SceneView, Segment
-
-PAD_HALF = np.array([0.02, 0.005, 0.016])   # distal pad box half extents (robot URDF), m
-
-
-@dc.dataclass
-class GraspConfig:
-    """Grasp sampling settings (m, rad)."""
-
-    slab_half_width_m: float = 0.012      # points within this of the closing line count
-    open_clearance_m: float = 0.009       # each pad starts this far outside the object
-    max_width_m: float = 0.07             # wider grasps would scoop several objects
-    depth_below_top_m: float = 0.014      # pad centre below the segment's top
-    tip_above_table_m: float = 0.008
-    min_pad_overlap_m: float = 0.004
-    min_width_m: float = 0.006
-    pregrasp_m: float = 0.08              # approach distance along the approach axis
-    lift_m: float = 0.12
-    collision_margin_m: float = 0.001
-    max_collision_points: int = 8
-    max_hidden_points: int = 6             # gripper sample points in unseen space
-    num_directions: int = 12
-    max_feasible: int = 2                 # stop after this many reachable candidates
-    max_ik_tries: int = 24                # ... or after this many reach checks
-
 
 @dc.dataclass
 class GraspCandidate:
@@ -69,16 +46,6 @@ class GraspCandidate:
         return (f"pad centre {np.round(self.p_W, 3).tolist()} m, closing axis {ang:.0f} deg, "
                 f"width {self.width_m * 1000:.1f} mm, tilt {math.degrees(self.tilt_rad):.0f} "
                 f"deg, score {self.score:.2f}")
-
-
-def pad_center_G(kin, hand_motor_rad: float) -> np.ndarray:
-    """Midpoint of the two distal pads' box centres in G at ``hand_motor_rad``."""
-    q = kin.q_measured.copy()
-    q[HAND] = hand_motor_rad
-    kin.set_measured(q)
-    centres = [X.translation() for X, half in kin.gripper_boxes_G()
-               if np.allclose(np.sort(half), np.sort(PAD_HALF), atol=1e-4)]
-    return np.mean(centres, axis=0) * np.array([0.0, 0.0, 1.0])
 
 
 def closing_directions(seg: Segment, n: int) -> list[np.ndarray]:
@@ -298,6 +265,14 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
             score = antipodal - 6.0 * offset - 5.0 * width - 0.15 * k - 1.2 * misalign
             raw.append((score, p, sign * c, width, h_open, h_exp, point_G, desc))
     raw.sort(key=lambda r: -r[0])
+    out = _reachable(raw, ik, kin, q_seed, near, cfg, rejected)
+    out.sort(key=lambda g: -g.score)
+    return out
+
+
+def _reachable(raw, ik, kin, q_seed, near, cfg, rejected) -> list:
+    """The scored candidates ``raw`` (best first) that the IK reaches, with a pre-grasp and
+    a lift, and whose approach does not sweep the open hand through the scene ``near``."""
     out = []
     approach = np.array([0.0, 0.0, -1.0])
     h_close = max(kin.coupling.q_lower[HAND], kin.hand_motor_for_width(0.0) - 0.1)
@@ -342,5 +317,4 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
         out.append(GraspCandidate(p, c, width, h_open, h_close, h_exp,
                                   score - 0.5 * g.angle_error_rad, point_G, q_pre, q_grasp,
                                   q_lift, g.angle_error_rad))
-    out.sort(key=lambda g: -g.score)
     return out

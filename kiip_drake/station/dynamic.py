@@ -624,6 +624,58 @@ class DynamicStation:
         return [self.plant.EvalBodyPoseInWorld(plant_ctx, b) for b in self.object_bodies]
 
 
+def _set_robot_contact(plant, scene_graph, hsr, config):
+    """The hand's collision boxes are rigid hydroelastic (patch contact: torsional
+    friction), the rest of the robot stays point contact; the robot's friction is set and
+    its self-collisions are filtered."""
+    inspector = scene_graph.model_inspector()
+    robot_geoms = []
+    for body_index in plant.GetBodyIndices(hsr):
+        body = plant.get_body(body_index)
+        for gid in plant.GetCollisionGeometriesForBody(body):
+            robot_geoms.append(gid)
+            props = ProximityProperties(inspector.GetProximityProperties(gid))
+            if body.name() in GRIPPER_BODIES:
+                shape = inspector.GetShape(gid)
+                hint = max(shape.width(), shape.depth(), shape.height()) if isinstance(
+                    shape, Box) else 0.01
+                AddRigidHydroelasticProperties(resolution_hint=hint, properties=props)
+            if props.HasProperty("material", "coulomb_friction"):
+                props.UpdateProperty("material", "coulomb_friction", CoulombFriction(
+                    config.robot_friction_coefficient, config.robot_friction_coefficient))
+            else:
+                props.AddProperty("material", "coulomb_friction", CoulombFriction(
+                    config.robot_friction_coefficient, config.robot_friction_coefficient))
+            scene_graph.AssignRole(plant.get_source_id(), gid, props, RoleAssign.kReplace)
+    scene_graph.collision_filter_manager().Apply(
+        CollisionFilterDeclaration().ExcludeWithin(GeometrySet(robot_geoms)))
+
+
+def _add_odometry_and_hand_samplers(builder, plant, hsr, base_joint, order, config):
+    """base.odometry (x, y, yaw, vx, vy, wz, stamp at 50 Hz, as /hsrb/odom) and
+    hand.state_measured (the hand's angle, speed and motor effort, as joint_states)."""
+    nq = plant.num_positions()
+    nx = nq + plant.num_velocities()
+    hand_q = plant.GetJointByName("hand_motor_joint", hsr).position_start()
+    bq, bv = base_joint.position_start(), nq + base_joint.velocity_start()
+    odometry = builder.AddNamedSystem("base_odometry", SignalSampler(
+        input_size=nx, indices=[bq, bq + 1, bq + 2, bv, bv + 1, bv + 2],
+        period_s=config.odometry_period_s, names=("plant_state", "odometry")))
+    builder.Connect(plant.get_state_output_port(), odometry.signal_input)
+    # The hand's measured angle, speed and the effort its motor applies (joint_states).
+    hand_actuator = order.index(NUM_MEASURED - 1)
+    n_act = len(order)
+    hand_mux = builder.AddNamedSystem("hand_signals", Multiplexer([nx, n_act]))
+    builder.Connect(plant.get_state_output_port(), hand_mux.get_input_port(0))
+    builder.Connect(plant.get_net_actuation_output_port(hsr), hand_mux.get_input_port(1))
+    hand_sampler = builder.AddNamedSystem("hand_state_sampler", SignalSampler(
+        input_size=nx + n_act, indices=[hand_q, nq + plant.GetJointByName(
+            "hand_motor_joint", hsr).velocity_start(), nx + hand_actuator],
+        period_s=config.state_period_s, names=("signals", "hand_state")))
+    builder.Connect(hand_mux.get_output_port(0), hand_sampler.signal_input)
+    return odometry, hand_sampler
+
+
 def MakeDynamicStation(*, scene: DynamicScene, config: DynamicStationConfig | None = None,
                        initial_q=None, name="dynamic_station") -> DynamicStation:
     """Builds the dynamic station: the HSR (base at the world origin), the scene's static boxes
@@ -670,29 +722,7 @@ def MakeDynamicStation(*, scene: DynamicScene, config: DynamicStationConfig | No
             actuator.set_controller_gains(PdControllerGains(p=g.kp, d=g.kd))
     plant.Finalize()
 
-    # The hand's collision boxes are rigid hydroelastic (patch contact: torsional friction),
-    # the rest of the robot stays point contact; robot self-collisions are filtered.
-    inspector = scene_graph.model_inspector()
-    robot_geoms = []
-    for body_index in plant.GetBodyIndices(hsr):
-        body = plant.get_body(body_index)
-        for gid in plant.GetCollisionGeometriesForBody(body):
-            robot_geoms.append(gid)
-            props = ProximityProperties(inspector.GetProximityProperties(gid))
-            if body.name() in GRIPPER_BODIES:
-                shape = inspector.GetShape(gid)
-                hint = max(shape.width(), shape.depth(), shape.height()) if isinstance(
-                    shape, Box) else 0.01
-                AddRigidHydroelasticProperties(resolution_hint=hint, properties=props)
-            if props.HasProperty("material", "coulomb_friction"):
-                props.UpdateProperty("material", "coulomb_friction", CoulombFriction(
-                    config.robot_friction_coefficient, config.robot_friction_coefficient))
-            else:
-                props.AddProperty("material", "coulomb_friction", CoulombFriction(
-                    config.robot_friction_coefficient, config.robot_friction_coefficient))
-            scene_graph.AssignRole(plant.get_source_id(), gid, props, RoleAssign.kReplace)
-    scene_graph.collision_filter_manager().Apply(
-        CollisionFilterDeclaration().ExcludeWithin(GeometrySet(robot_geoms)))
+    _set_robot_contact(plant, scene_graph, hsr, config)
 
     cam = config.camera
     scene_graph.AddRenderer(cam.renderer_name, MakeRenderEngineVtk(RenderEngineVtkParams()))
@@ -726,22 +756,8 @@ def MakeDynamicStation(*, scene: DynamicScene, config: DynamicStationConfig | No
         v_indices=np.arange(base_joint.velocity_start(), base_joint.velocity_start() + 3))
     builder.Connect(plant.get_state_output_port(), base_holder.plant_state_input)
     builder.Connect(base_holder.force_output, plant.get_applied_generalized_force_input_port())
-    bq, bv = base_joint.position_start(), nq + base_joint.velocity_start()
-    odometry = builder.AddNamedSystem("base_odometry", SignalSampler(
-        input_size=nx, indices=[bq, bq + 1, bq + 2, bv, bv + 1, bv + 2],
-        period_s=config.odometry_period_s, names=("plant_state", "odometry")))
-    builder.Connect(plant.get_state_output_port(), odometry.signal_input)
-    # The hand's measured angle, speed and the effort its motor applies (joint_states).
-    hand_actuator = order.index(NUM_MEASURED - 1)
-    n_act = len(order)
-    hand_mux = builder.AddNamedSystem("hand_signals", Multiplexer([nx, n_act]))
-    builder.Connect(plant.get_state_output_port(), hand_mux.get_input_port(0))
-    builder.Connect(plant.get_net_actuation_output_port(hsr), hand_mux.get_input_port(1))
-    hand_sampler = builder.AddNamedSystem("hand_state_sampler", SignalSampler(
-        input_size=nx + n_act, indices=[hand_q, nq + plant.GetJointByName(
-            "hand_motor_joint", hsr).velocity_start(), nx + hand_actuator],
-        period_s=config.state_period_s, names=("signals", "hand_state")))
-    builder.Connect(hand_mux.get_output_port(0), hand_sampler.signal_input)
+    odometry, hand_sampler = _add_odometry_and_hand_samplers(builder, plant, hsr, base_joint,
+                                                             order, config)
 
     color_camera, depth_camera = cam.MakeCameras()
     camera_body = plant.GetBodyByName(CAMERA_FRAME, hsr)

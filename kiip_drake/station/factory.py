@@ -13,11 +13,9 @@ from kiip_drake.station.ros import RosStationConfig
 from kiip_drake.station.sim import SimStationConfig
 
 
-def make_task_station(config, *, scene, time_step_s: float, noise_seed: int, initial_q):
-    """The station of a pile episode for the scenario's station ``config``: the dynamic
-    simulation (``!Sim {fidelity: dynamic}``) of the HSR, the table, bins and ``scene``'s
-    objects, with the depth noise seeded by ``noise_seed``. Raises ValueError naming the
-    station when it cannot serve the task."""
+def check_task_station(config) -> None:
+    """Raises ValueError naming the scenario's station when it cannot serve the task (checked
+    before any work)."""
     if isinstance(config, (RosStationConfig, LcmStationConfig)):
         kind = "!Ros" if isinstance(config, RosStationConfig) else "!Lcm"
         raise ValueError(f"station {kind}: the robot's {kind[1:].upper()} station exports the "
@@ -30,6 +28,14 @@ def make_task_station(config, *, scene, time_step_s: float, noise_seed: int, ini
     if config.fidelity != "dynamic":
         raise ValueError(f"station fidelity {config.fidelity!r} cannot clear a pile (a held "
                          "object only); use `station: !Sim {fidelity: dynamic}`")
+
+
+def make_task_station(config, *, scene, time_step_s: float, noise_seed: int, initial_q):
+    """The station of a pile episode for the scenario's station ``config``: the dynamic
+    simulation (``!Sim {fidelity: dynamic}``) of the HSR, the table, bins and ``scene``'s
+    objects, with the depth noise seeded by ``noise_seed``. Raises ValueError naming the
+    station when it cannot serve the task."""
+    check_task_station(config)
     cfg = DynamicStationConfig(time_step_s=time_step_s, camera=config.camera,
                                noise=dc.replace(config.noise, seed=noise_seed))
     return MakeDynamicStation(scene=scene, config=cfg, initial_q=initial_q)

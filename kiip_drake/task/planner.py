@@ -434,7 +434,7 @@ class TaskPlanner(LoopHandlers, LeafSystem):
         """A hardware-style fault: named, and a safe stop (the hand keeps its grip, the arm
         and base hold where they are, the plan is dropped)."""
         self._event(s, m, f"FAULT: {msg}; stopping")
-        s.queue, s.base_motion = (), None
+        s.queue, s.base_motion, s.base_hold = (), None, np.array(m.odometry[:3], float)
         s.hold_q, s.motion = _command_q(s, m.t), None
         s.mode = "fault"
         s.status = dc.replace(s.status, done=True, fault=msg)

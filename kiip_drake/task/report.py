@@ -11,6 +11,8 @@ decision.
 from __future__ import annotations
 
 import dataclasses as dc
+import math
+import sys
 
 import numpy as np
 
@@ -179,3 +181,22 @@ def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[
         if r.final_location == "floor" and r.outcome in ("left", "dropped", "misplaced"):
             r.outcome = "knocked_off"
     return records, attempts
+
+
+def print_table(result, stream=None):
+    out = stream or sys.stdout
+    print(f"\n{'object':<8}{'true label':<16}{'predicted':<16}{'conf':>6}{'attempts':>9}"
+          f"{'scan robot s':>13}{'scan wall s':>12}  outcome (ground truth)", file=out)
+    for o in result.objects:
+        conf = "" if math.isnan(o.confidence) else f"{o.confidence:.2f}"
+        pred = (o.predicted + ("?" if o.unknown else "")) or "-"
+        print(f"{o.name:<8}{o.true_label:<16}{pred:<16}{conf:>6}{o.attempts:>9}"
+              f"{o.scan_sim_s:>13.1f}{o.scan_wall_s:>12.1f}  {o.outcome} "
+              f"({o.final_location})", file=out)
+    t = result.totals()
+    rate = "n/a" if math.isnan(t["grasp_success_rate"]) else f"{t['grasp_success_rate']:.0%}"
+    acc = "n/a" if math.isnan(t["accuracy"]) else f"{t['accuracy']:.0%}"
+    print(f"\ntotals: {t['cleared']}/{t['objects']} objects in bins, {t['correct']}/"
+          f"{t['placed']} classified correctly ({acc}), grasp attempts {t['attempts']} of "
+          f"which {t['successful_attempts']} lifted an object ({rate}); "
+          f"{t['sim_time_s']:.0f} s robot time in {t['wall_time_s']:.0f} s wall", file=out)

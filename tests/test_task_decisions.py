@@ -1,0 +1,103 @@
+"""The task planner's decisions on hand-made inputs (no physics): each rule of the loop, and
+the planner system itself driven through a grasp and a scan with fixed inputs."""
+
+import numpy as np
+import pytest
+
+from kiip_drake.pile.config import DISCARD
+from kiip_drake.task import decisions as dec
+from kiip_drake.task.motion_plan import BaseMotion
+
+# A hand whose closed angle is -0.8 rad and whose angle grows 20 rad per metre of width.
+TH = dec.hand_thresholds(closed_rad=-0.8, angle_for_width=lambda w: -0.8 + 20.0 * w,
+                         width_m=0.016, max_width_m=0.1)
+
+
+def test_hand_thresholds_from_the_hand_model():
+    assert TH.empty_rad == pytest.approx(max(-0.8 + 0.04, -0.8 + 20 * 0.005))   # -0.7
+    assert TH.blocked_rad == pytest.approx(-0.8 + 20 * (0.016 + 0.012))        # -0.24
+
+
+@pytest.mark.parametrize("hand, what", [(-0.78, "missed"), (-0.5, "lifted"),
+                                        (-0.1, "blocked")])
+def test_a_missed_grasp_leads_to_the_next_candidate_and_a_blocked_one_too(hand, what):
+    outcome, reason = dec.after_close(hand, TH, 0.016)
+    assert outcome == what
+    assert f"{hand:.3f}" in reason or what == "lifted"
+    # After a failure, the next candidate at this place, until the limit: then give up.
+    assert dec.after_failed_attempt(1, 3) == "retry"
+    assert dec.after_failed_attempt(3, 3) == "give_up"
+
+
+def test_an_object_slipping_out_while_lifting_is_a_failed_attempt():
+    assert dec.after_lift(-0.5, TH) == (True, "lifted")
+    ok, reason = dec.after_lift(-0.75, TH)
+    assert not ok and "slipped out" in reason and "-0.750" in reason
+
+
+def test_an_out_of_reach_target_leads_to_a_base_move():
+    goal = ("right", np.array([0.5, -0.3, 1.57]))
+    assert dec.when_no_grasp(base_home=True, base_goal=goal, failures_here=0,
+                             max_attempts_per_object=3) == "move_base"
+    # Away from home (already moved), or no pose reaches it: look again, then give up.
+    assert dec.when_no_grasp(base_home=False, base_goal=goal, failures_here=0,
+                             max_attempts_per_object=3) == "look_again"
+    assert dec.when_no_grasp(base_home=True, base_goal=None, failures_here=2,
+                             max_attempts_per_object=3) == "give_up"
+
+
+@pytest.mark.parametrize("kw, expected", [
+    (dict(finished=True, complete=True, still_held=True, empty_views=0), "classify"),
+    (dict(finished=True, complete=False, still_held=False, empty_views=0), "dropped"),
+    (dict(finished=False, complete=False, still_held=False, empty_views=3), "dropped"),
+    # A scan fault with more than half the views empty and the object in hand: rescan.
+    (dict(finished=True, complete=False, still_held=True, empty_views=12), "rescan"),
+    # ... but only max_rescans times; with few empty views the scan is used as it is.
+    (dict(finished=True, complete=False, still_held=True, empty_views=12, scans_here=2),
+     "classify"),
+    (dict(finished=True, complete=False, still_held=True, empty_views=3), "classify"),
+])
+def test_a_scan_fault_leads_to_a_rescan_and_a_drop_is_told_apart(kw, expected):
+    args = dict(num_poses=20, scans_here=1, max_rescans=1)
+    args.update(kw)
+    assert dec.scan_outcome(**args) == expected
+
+
+def test_the_bin_follows_the_label_only_when_the_classifier_is_sure():
+    bins = ["lego/tower", "lego/ell", DISCARD]
+    kw = dict(min_confidence=0.5, bin_labels=bins)
+    assert dec.choose_bin("lego/tower", 0.9, False, **kw) == "lego/tower"
+    assert dec.choose_bin("lego/tower", 0.4, False, **kw) == DISCARD        # unsure
+    assert dec.choose_bin("lego/tower", 0.9, True, **kw) == DISCARD         # unknown
+    assert dec.choose_bin("lego/cross", 0.9, False, **kw) == DISCARD        # no such bin
+    assert dec.choose_bin("", 1.0, False, **kw) == DISCARD                  # empty grid
+
+
+def test_a_placement_is_seen_in_the_aimed_bin_unless_another_clearly_wins():
+    assert dec.placement_seen({"a": 20, "b": 0}, "a") == "a"
+    assert dec.placement_seen({"a": 0, "b": 0}, "a") is None      # not seen: look at floor
+    assert dec.placement_seen({"a": 2, "b": 30}, "a") == "b"      # bounced over
+    # Seed 3's case: the object landed on others in the aimed bin (few new voxels there)
+    # and the look saw a little more change in a neighbour: not enough to overrule.
+    assert dec.placement_seen({"a": 4, "b": 9}, "a") == "a"
+    assert dec.placement_seen({"a": 0, "b": 9}, "a") == "b"
+
+
+def test_the_base_has_arrived_only_within_its_tolerances():
+    assert dec.base_arrived([0.5, -0.3, 3.14], [0.51, -0.3, -3.14])     # yaw wraps
+    assert not dec.base_arrived([0.5, -0.3, 0.0], [0.55, -0.3, 0.0])
+    assert not dec.base_arrived([0.5, -0.3, 0.0], [0.5, -0.3, 0.1])
+
+
+def test_base_motion_is_smooth_rest_to_rest_through_its_waypoints():
+    m = BaseMotion.through([(0, 0, 0), (0.3, 0, 0), (0.3, 0, 1.0)], t0=10.0)
+    assert np.allclose(m.value(10.0), [0, 0, 0])
+    assert np.allclose(m.value(m.times_s[1]), [0.3, 0, 0])
+    assert np.allclose(m.value(m.end_s + 1.0), [0.3, 0, 1.0])
+    # The first leg: 0.3 m at 0.15 m/s peak -> 3 s; halfway in time, halfway in distance.
+    T = m.times_s[1] - m.times_s[0] - 0.2
+    assert T == pytest.approx(3.0)
+    assert m.value(10.0 + T / 2)[0] == pytest.approx(0.15)
+    ts = np.linspace(10.0, m.end_s, 400)
+    v = np.diff([m.value(t)[0] for t in ts]) / np.diff(ts)
+    assert np.max(np.abs(v)) <= 0.15 + 1e-3

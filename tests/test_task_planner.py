@@ -1,0 +1,146 @@
+"""The TaskPlanner system on hand-made inputs (FixValue, no physics): a missed grasp is
+detected from the hand's measured angle and recovered from; a scan hands the arm and head to
+the WristSequencer through the control_mode output and takes them back when the sequencer
+reports the scan done; a base goal that is not reached is a named fault and a safe stop."""
+
+import copy
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.sensors import ImageDepth32F
+
+from kiip_drake.pile.config import PileConfig
+from kiip_drake.pile.grasp import GraspCandidate
+from kiip_drake.protocol import KiipProtocol
+from kiip_drake.scan_pose import scan_start_q
+from kiip_drake.robot import HsrKinematics
+from kiip_drake.station.sim import camera_info_of, head_camera_config
+from kiip_drake.systems.joint_state import make_state
+from kiip_drake.task import decisions as dec
+from kiip_drake.task.actions import AwaitScan, MoveBase, Then
+from kiip_drake.task.memory import AttemptRecord, Item, Region
+from kiip_drake.task.planner import PLANNER, SEQUENCER, TaskPlanner
+
+SHORT = KiipProtocol(roll_count=3, pitch_poses_deg=[[0.0, 40.0]])
+
+
+@pytest.fixture(scope="module")
+def planner():
+    q0, _ = scan_start_q(SHORT, HsrKinematics(), 0.5)
+    return TaskPlanner(pile=PileConfig(), protocol=SHORT,
+                       camera_info=camera_info_of(head_camera_config()), scan_q0=q0)
+
+
+def fixed_context(planner, *, hand_rad=0.3, hand_speed=0.0, odometry=(0, 0, 0),
+                  scan_id=0, done=0.0, views=0):
+    ctx = planner.CreateDefaultContext()
+    q = planner.q_perceive_home.copy()
+    q[7] = hand_rad
+    planner.arm_state_input.FixValue(ctx, make_state(q, np.zeros(8), 0.0))
+    planner.depth_input.FixValue(ctx, ImageDepth32F(640, 480))
+    planner.depth_stamp_input.FixValue(ctx, [0.0])
+    planner.odometry_input.FixValue(ctx, np.r_[odometry, 0, 0, 0, 0.0])
+    planner.hand_state_input.FixValue(ctx, [hand_rad, hand_speed, 0.0, 0.0])
+    planner.scan_done_input.FixValue(ctx, [done])
+    planner.scan_fault_input.FixValue(ctx, "")
+    planner.scan_id_input.FixValue(ctx, [scan_id])
+    planner.views_input.FixValue(ctx, [views])
+    planner.empty_views_input.FixValue(ctx, [0])
+    planner.occupancy_input.FixValue(ctx, np.zeros((30, 30, 30), np.uint8))
+    planner.label_input.FixValue(ctx, "")
+    planner.confidence_input.FixValue(ctx, [0.0])
+    planner.unknown_input.FixValue(ctx, [0.0])
+    return ctx
+
+
+def set_state(planner, ctx, **fields):
+    s = copy.deepcopy(planner._get(ctx))
+    for k, v in fields.items():
+        setattr(s, k, v)
+    ctx.get_mutable_abstract_state(0).set_value(s)
+    return s
+
+
+def grasp(q):
+    return GraspCandidate(np.array([0.4, 0.05, 0.42]), np.array([1.0, 0, 0]), 0.016, 0.5,
+                          -0.9, 0.1, 1.0, np.zeros(3), q, q, q)
+
+
+def test_a_missed_grasp_is_detected_and_the_next_look_follows(planner):
+    ctx = fixed_context(planner, hand_rad=-0.85)           # fingers closed on nothing
+    s = set_state(planner, ctx, queue=(Then("closed"),))
+    q = planner.q_perceive_home
+    g = grasp(q)
+    th = dec.hand_thresholds(closed_rad=-0.9, angle_for_width=planner.kin.hand_motor_for_width,
+                             width_m=g.width_m, max_width_m=planner.max_w)
+    s.mem.attempts.append(AttemptRecord(1, (0.4, 0.05, 0.42), "g"))
+    s.mem.regions.append(Region(np.array([0.4, 0.05])))
+    s.cur = dict(grasp=g, attempt=1, region=0, thresholds=th, seg=None)
+    ctx.get_mutable_abstract_state(0).set_value(s)
+    sim = Simulator(planner, ctx)
+    sim.AdvanceTo(0.04)
+    mem = planner.memory(ctx)
+    a = mem.attempts[0]
+    assert a.checked and not a.success and a.reason.startswith("missed"), a
+    assert a.hand_after_close_rad == pytest.approx(-0.85)
+    assert mem.regions[0].failures == 1
+    assert planner.status(ctx).mode == "recover"
+    assert any("attempt 1 failed: missed" in e for e in mem.events)
+    # The hand opens (position control, no grasp effort) and the arm goes to the look pose.
+    assert planner.effort_output.Eval(ctx)[0] == 0.0
+    names = [type(a).__name__ for a in planner._get(ctx).queue]
+    assert "PlayArm" in names and names[-1] == "Then"
+    assert planner._get(ctx).queue[-1].name == "look"
+
+
+def test_a_scan_hands_the_arm_to_the_sequencer_and_takes_it_back(planner):
+    ctx = fixed_context(planner, hand_rad=0.2)
+    th = dec.HandThresholds(empty_rad=-0.5, blocked_rad=0.9)
+    s = set_state(planner, ctx, queue=(AwaitScan(1, 100.0), Then("event", ("after",))))
+    s.cur = dict(thresholds=th, attempt=1)
+    s.mem.items.append(Item(attempt=1))
+    ctx.get_mutable_abstract_state(0).set_value(s)
+    sim = Simulator(planner, ctx)
+    sim.AdvanceTo(0.04)
+    assert int(planner.control_mode_output.Eval(ctx)) == SEQUENCER
+    assert planner.scan_command_output.Eval(ctx)[0] == 1
+    assert planner.status(ctx).scanning
+    # The sequencer reports scan 1 done with every view.
+    planner.scan_id_input.FixValue(ctx, [1])
+    planner.scan_done_input.FixValue(ctx, [1.0])
+    planner.views_input.FixValue(ctx, [SHORT.num_poses])
+    sim.AdvanceTo(0.08)
+    assert int(planner.control_mode_output.Eval(ctx)) == PLANNER
+    assert planner.scan_command_output.Eval(ctx)[0] == 0
+    r = planner._get(ctx).cur["scan"]
+    assert r["complete"] and r["held"] and not r["dropped"], r
+    assert any(e.endswith("after") for e in planner.memory(ctx).events)
+
+
+def test_fingers_closing_on_nothing_during_a_scan_end_it_as_a_drop(planner):
+    ctx = fixed_context(planner, hand_rad=-0.8)             # below empty_rad: nothing held
+    s = set_state(planner, ctx, queue=(AwaitScan(1, 100.0),))
+    s.cur = dict(thresholds=dec.HandThresholds(empty_rad=-0.5, blocked_rad=0.9))
+    ctx.get_mutable_abstract_state(0).set_value(s)
+    sim = Simulator(planner, ctx)
+    sim.AdvanceTo(0.1)
+    assert planner.status(ctx).scanning                    # not yet: 0.2 s to confirm
+    sim.AdvanceTo(0.4)
+    r = planner._get(ctx).cur["scan"]
+    assert r["dropped"] and not r["finished"]
+    assert int(planner.control_mode_output.Eval(ctx)) == PLANNER
+
+
+def test_a_base_goal_not_reached_is_a_named_fault_and_a_safe_stop(planner):
+    ctx = fixed_context(planner, odometry=(0.0, 0.0, 0.0))  # the base never moves
+    set_state(planner, ctx, queue=(MoveBase(((0, 0, 0), (0.0, -0.2, 0.0)), timeout_s=1.0),
+                                   Then("look")))
+    sim = Simulator(planner, ctx)
+    sim.AdvanceTo(8.0)
+    st = planner.status(ctx)
+    assert st.done and st.fault.startswith("base goal not reached"), st
+    assert "[0.0, -0.2, 0.0]" in st.fault
+    assert planner._get(ctx).queue == ()                 # the plan is dropped
+    # The base is held where its command was when the fault struck.
+    assert planner._get(ctx).base_motion is None
