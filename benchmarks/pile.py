@@ -130,8 +130,9 @@ def main(argv=None) -> int:
     for r in rows:
         lines.extend(r["table"].rstrip("\n").split("\n"))
         out("")
-    out(f"{'seed':>4}  {'cleared':>7}  {'attempts':>8}  {'lifted':>6}  {'success':>7}  "
-        f"{'correct labels':>14}  {'robot s':>7}  {'wall s':>6}  {'cpu s':>6}  truth check")
+    out(f"{'seed':>4}  {'cleared':>7}  {'own bin':>7}  {'attempts':>8}  {'lifted':>6}  "
+        f"{'success':>7}  {'correct labels':>14}  {'robot s':>7}  {'wall s':>6}  {'cpu s':>6}  "
+        "truth check")
     n_att = n_ok = n_corr = n_placed = 0
     for r in rows:
         t = r["doc"]["totals"]
@@ -140,10 +141,19 @@ def main(argv=None) -> int:
         n_corr += t["correct"]
         n_placed += t["placed"]
         rate = f"{t['grasp_success_rate']:.0%}" if t["attempts"] else "n/a"
-        out(f"{r['seed']:>4}  {t['cleared']:>5}/{t['objects']}  {t['attempts']:>8}  "
+        out(f"{r['seed']:>4}  {t['cleared']:>5}/{t['objects']}  {t['own_bin']:>5}/{t['objects']}  "
+            f"{t['attempts']:>8}  "
             f"{t['successful_attempts']:>6}  {rate:>7}  {t['correct']:>11}/{t['placed']:<2}  "
             f"{t['sim_time_s']:>7.0f}  {r['wall_s']:>6.0f}  {r['cpu_s']:>6.0f}  "
             f"{'ok' if not r['bad'] else '; '.join(r['bad'])}")
+    out("")
+    out("where the wall time went (s; planner handlers are inside the task's simulation time):")
+    keys = sorted({k for r in rows for k in r["doc"].get("profile", {})})
+    out(f"{'seed':>4}  " + "  ".join(f"{k:>{max(8, len(k))}}" for k in keys))
+    for r in rows:
+        prof = r["doc"].get("profile", {})
+        out(f"{r['seed']:>4}  " + "  ".join(f"{prof.get(k, 0.0):>{max(8, len(k))}.1f}"
+                                            for k in keys))
     rate = n_ok / n_att if n_att else float("nan")
     cleared = all(r["doc"]["totals"]["cleared"] == r["doc"]["totals"]["objects"] for r in rows)
     truth_ok = not any(r["bad"] for r in rows)

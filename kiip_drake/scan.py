@@ -1,6 +1,6 @@
 """One KIIP scan: the station and the perception systems in one Diagram, run to completion.
 
-The Diagram (see DESIGN.md):
+The Diagram (see docs/DESIGN.md):
 
     WristSequencer --> station arm.position_commanded
     station head.depth_image_32f --> DepthMedianFilter (roi from CropWindow)

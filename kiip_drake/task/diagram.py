@@ -1,5 +1,6 @@
 """The task Diagram: a station, the KIIP systems, the classifier and the TaskPlanner, with the
-planner's port switches, in one Diagram run by one Simulator (see DESIGN.md's task Diagram):
+planner's port switches, in one Diagram run by one Simulator (docs/DESIGN.md, the task
+Diagram):
 
     station (TASK_PORTS) --> TaskPlanner (measured signals only) --> PortSwitch --> station
                       \\--> KIIP systems (WristSequencer ... VoxelAccumulator) --> GridClassifier

@@ -40,7 +40,12 @@ class LoopHandlers:
 
     # --- looking at the pile ----------------------------------------------------------------
     def _h_start(self, s, m):
-        self._push(s, PlayArm((s.q_perceive,)), Then("look"))
+        # What the bins hold before anything is dropped: the reference of the first check.
+        self._push(s, PlayArm((self.q_bins_view,)), Look(self.perception.frames, "bins"),
+                   Then("bins_reference"), PlayArm((s.q_perceive,)), Then("look"))
+
+    def _h_bins_reference(self, s, m):
+        self._see_bins(s, s.last_look["cloud"])
 
     def _h_look(self, s, m):
         s.mode = "look"
@@ -69,12 +74,12 @@ class LoopHandlers:
         home = self.base_home
         look = s.last_look
         cloud, X_WC = look["cloud"], look["X_WC"]
-        if home:
-            self._see_bins(s, cloud)
         view = perceive(cloud, X_WC, self.pile, self.perception,
                         ignore_boxes_W=s.mem.ignore_boxes, depth=look["depth"],
                         camera_info=self.camera_info)
         if home:
+            if s.pending_account:
+                self._account_for_pile(s, m, view)
             s.home_looks += 1
             s.mem.home_look = dict(objects_W=view.objects_W, look=s.home_looks)
         seg = topmost_segment(view, self.perception,
@@ -306,7 +311,7 @@ class LoopHandlers:
             self._event(s, m, f"cannot place: {e}; letting go here")
             s.cur["placed"] = False
             self._push(s, OpenHand(OPEN_HAND_RAD), Wait(0.5),
-                       PlayArm((self._open_q(s.q_perceive),)), Then("verify"))
+                       PlayArm((self._open_q(self.q_bins_view),)), Then("verify"))
             return
         s.cur["placed"] = True
         raised = with_hand(scan_raised_q(self.ik, self.scan_q0), g.hand_close_rad)
@@ -316,7 +321,7 @@ class LoopHandlers:
         s.mode = "drop"
         s.status = dc.replace(s.status, released=(s.cur["attempt"], s.cur["bin"]))
         self._push(s, OpenHand(OPEN_HAND_RAD), Wait(0.5),
-                   PlayArm((self._open_q(carry),)), PlayArm((self._open_q(s.q_perceive),)),
+                   PlayArm((self._open_q(carry),)), PlayArm((self._open_q(self.q_bins_view),)),
                    Then("verify"))
 
     def _h_verify(self, s, m):
@@ -324,55 +329,50 @@ class LoopHandlers:
         self._push(s, Wait(0.4), Look(self.perception.frames, "bins"), Then("verified"))
 
     def _h_verified(self, s, m):
+        """The look at the bins after a drop: where the object was seen to land. What else
+        left the pile with it is worked out at the next look at the pile from home."""
         k, aimed = s.cur["attempt"], s.cur["bin"]
-        cloud, X_WC = s.last_look["cloud"], s.last_look["X_WC"]
-        where = None
-        if s.cur["placed"]:
-            new = self._see_bins(s, cloud)
-            where = dec.placement_seen(new, aimed)
-            if where == aimed:
-                self._event(s, m, f"placement checked: {new[aimed]} new voxels seen in bin "
-                            f"{aimed!r}")
-            elif where is not None:
-                self._event(s, m, f"placement: the object was aimed at bin {aimed!r} but is "
-                            f"seen in bin {where!r} ({new[where]} new voxels)")
-            else:
-                self._event(s, m, f"PLACEMENT FAILED: nothing new seen in bin {aimed!r} "
-                            f"({new[aimed]} new voxels; others: {new}); looking for it on the "
-                            "table and floor")
+        new = self._see_bins(s, s.last_look["cloud"])
+        where = dec.placement_seen(new, aimed) if s.cur["placed"] else None
+        if not s.cur["placed"]:
+            pass
+        elif where == aimed:
+            self._event(s, m, f"placement checked: {new[aimed]} new voxels seen in bin "
+                        f"{aimed!r}")
+        elif where is not None:
+            self._event(s, m, f"placement: the object was aimed at bin {aimed!r} but is seen "
+                        f"in bin {where!r} ({new[where]} new voxels)")
         else:
-            self._see_bins(s, cloud)
-        self._account_for_pile(s, m, cloud, X_WC, where)
+            self._event(s, m, f"PLACEMENT FAILED: nothing new seen in bin {aimed!r} "
+                        f"({new[aimed]} new voxels; others: {new}); looking for it on the "
+                        "table and floor")
+        if s.cur.get("before_pick"):
+            s.pending_account = dict(before=s.cur["before_pick"], attempt=k, where=where,
+                                     picked_W=np.concatenate(s.cur["picked_W"]))
         scanned = s.cur.get("answer") is not None
         outcome = ("placed" if scanned else "unscanned") if where else (
             "misplaced" if s.cur["placed"] else "dropped")
         s.mem.update_item(k, bin=where or aimed, outcome=outcome)
         s.cur = {}
-        steps = []
+        q = self._open_q(s.q_perceive)
+        steps = [PlayArm((q,))]
         if where is None:
-            steps = self._floor_check_from(s, self._open_q(s.q_perceive),
-                                           "after a failed placement")
+            steps += self._floor_check_from(s, q, "after a failed placement")
         self._push(s, *steps, Then("look"))
 
-    def _account_for_pile(self, s, m, cloud, X_WC, where):
-        """After a placement: what else left the pile with this pick (carried along with the
-        held object), from the look at home before the pick and the look now."""
-        before = s.cur.get("before_pick") or {}
-        after = perceive(cloud, X_WC, self.pile, self.perception,
-                         ignore_boxes_W=s.mem.ignore_boxes, depth=s.last_look["depth"],
-                         camera_info=self.camera_info)
-        s.home_looks += 1
-        s.mem.home_look = dict(objects_W=after.objects_W, look=s.home_looks)
-        if not before:
-            return
-        target_W = np.concatenate(s.cur["picked_W"])
-        for v in vanished_objects(before["objects_W"], after.objects_W, target_W):
+    def _account_for_pile(self, s, m, after):
+        """After a placement, at the next look from home (``after``, a SceneView): what else
+        left the pile with that pick (carried along with the held object), from the look at
+        home before the pick."""
+        p, s.pending_account = s.pending_account, {}
+        for v in vanished_objects(p["before"]["objects_W"], after.objects_W, p["picked_W"]):
             self._event(s, m, f"{v.voxels} voxels of the pile around "
                         f"{np.round(v.centroid_W, 3).tolist()} left with attempt "
-                        f"{s.cur['attempt']} and are seen nowhere on the table: another object "
-                        f"was carried along" + (f", into bin {where!r}" if where else ""))
-            s.mem.carried.append(CarriedReport(v.centroid_W, v.voxels, s.cur["attempt"],
-                                               before["look"], where or ""))
+                        f"{p['attempt']} and are seen nowhere on the table: another object "
+                        f"was carried along" + (f", into bin {p['where']!r}" if p["where"]
+                                                else ""))
+            s.mem.carried.append(CarriedReport(v.centroid_W, v.voxels, p["attempt"],
+                                               p["before"]["look"], p["where"] or ""))
 
     def _see_bins(self, s, cloud) -> dict:
         """New voxels in each bin since the last home look; updates the memory."""

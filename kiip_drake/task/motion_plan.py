@@ -29,6 +29,30 @@ def perceive_pose(ik: HsrIk, pile: PileConfig) -> np.ndarray:
     return ik.aim_head_at(q, [*pile.drop_center_m, pile.table_height_m + 0.02])
 
 
+def bins_view_pose(ik: HsrIk, pile: PileConfig, camera_info, *, min_range_m: float = 0.55,
+                   margin_px: float = 10.0) -> np.ndarray:
+    """The pose for looking at all the bins from home: the arm straight up (out of the view of
+    the table), the torso raised (arm lift in 5 cm steps) until every bin's inner corners are
+    in the image and at least ``min_range_m`` from the camera (its depth range starts at
+    0.5 m: from the pile view the nearest bins are closer than that), the head aimed at the
+    corners' centroid. Raises MotionError when no lift sees them all."""
+    corners = np.array([[b.center_m[0] + sx * b.inner_size_m[0] / 2,
+                         b.center_m[1] + sy * b.inner_size_m[1] / 2, pile.table_height_m]
+                        for b in pile.bins for sx in (-1, 1) for sy in (-1, 1)])
+    target = corners.mean(axis=0)
+    w, h = camera_info.width(), camera_info.height()
+    for lift in np.arange(0.0, ik.q_upper[0] + 1e-9, 0.05):
+        q = ik.aim_head_at(np.r_[lift, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], target)
+        p_C = ik.X_WC(q).inverse().multiply(corners.T).T
+        u = camera_info.focal_x() * p_C[:, 0] / p_C[:, 2] + camera_info.center_x()
+        v = camera_info.focal_y() * p_C[:, 1] / p_C[:, 2] + camera_info.center_y()
+        if (np.all(p_C[:, 2] >= min_range_m) and np.all((u > margin_px) & (u < w - margin_px))
+                and np.all((v > margin_px) & (v < h - margin_px))):
+            return q
+    raise MotionError(f"no torso height lets the head camera see all {len(pile.bins)} bins "
+                      f"from at least {min_range_m} m")
+
+
 def with_hand(q, hand_rad: float) -> np.ndarray:
     q = np.array(q, float)
     q[HAND] = hand_rad

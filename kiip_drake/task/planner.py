@@ -43,7 +43,8 @@ from kiip_drake.task.actions import (AwaitScan, CloseHand, Look, MoveBase, OpenH
                                      Then, Wait)
 from kiip_drake.task.handlers import OPEN_HAND_RAD, LoopHandlers
 from kiip_drake.task.memory import TaskMemory
-from kiip_drake.task.motion_plan import ArmMotion, BaseMotion, perceive_pose, with_hand
+from kiip_drake.task.motion_plan import (ArmMotion, BaseMotion, bins_view_pose, perceive_pose,
+                                         with_hand)
 
 # control_mode: which source drives the arm and head, as the index of the PortSwitch input
 # (index 0 is the switch's selector; the planner's port is declared first, then the
@@ -96,12 +97,15 @@ class PlannerState:
     target_xy: np.ndarray | None = None
     near_target: bool = False
     cur: dict = dc.field(default_factory=dict)     # the object being handled
+    # A placement whose pile accounting waits for the next look at the pile from home.
+    pending_account: dict = dc.field(default_factory=dict)
     last_look: dict = dc.field(default_factory=dict)
     status: TaskStatus = dc.field(default_factory=TaskStatus)
     mem: TaskMemory = dc.field(default_factory=TaskMemory)
 
     def __deepcopy__(self, memo):
         return dc.replace(self, cur=dict(self.cur), last_look=dict(self.last_look),
+                          pending_account=dict(self.pending_account),
                           mem=copy.deepcopy(self.mem))
 
 
@@ -172,6 +176,8 @@ class TaskPlanner(LoopHandlers, LeafSystem):
         self.log = log
         self._wall = {}
         self.q_perceive_home = perceive_pose(self.ik, pile)
+        self.q_bins_view = bins_view_pose(self.ik, pile, camera_info) \
+            if camera_info is not None else self.q_perceive_home
         q0 = self.q_perceive_home if initial_q is None else np.asarray(initial_q, float)
         self._declare_inputs()
         initial = PlannerState(hold_q=q0.copy(), q_perceive=self.q_perceive_home)

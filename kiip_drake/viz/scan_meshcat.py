@@ -135,7 +135,7 @@ def count_colors(counts: np.ndarray, max_count: float | None = None) -> np.ndarr
 def voxel_centres(counts: np.ndarray, grid_origin_G, voxel_size_m: float,
                   min_points: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Centres (M, 3) in G of the voxels holding >= ``min_points`` points, and their counts
-    (M,), following DESIGN.md's indexing (centre = origin + (ijk + 0.5) * voxel)."""
+    (M,), following docs/DESIGN.md's indexing (centre = origin + (ijk + 0.5) * voxel)."""
     counts = np.asarray(counts)
     ijk = np.argwhere(counts >= min_points)
     centres = np.asarray(grid_origin_G, float) + (ijk + 0.5) * float(voxel_size_m)
