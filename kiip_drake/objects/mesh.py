@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kiip_drake.objects.spec import ObjectSpecError
+from kiip_drake.objects.errors import ObjectSpecError
 
 
 @dc.dataclass

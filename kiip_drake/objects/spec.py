@@ -15,14 +15,12 @@ from pydrake.geometry import Box, Cylinder, Sphere
 from pydrake.math import RigidTransform
 from pydrake.multibody.tree import SpatialInertia, UnitInertia
 
+from kiip_drake.objects.errors import ObjectSpecError
+
 _SHAPES = {"box": 3, "cylinder": 2, "sphere": 1}
 SPEC_FORMS = "box:a,b,c | cylinder:r,h | sphere:r (metres)"
 # Sizes outside this range are almost certainly in the wrong unit for a hand-held object.
 _MIN_DIM_M, _MAX_DIM_M = 0.001, 0.5
-
-
-class ObjectSpecError(ValueError):
-    """An object spec that cannot be parsed or describes an impossible object."""
 
 
 @dc.dataclass(frozen=True)
