@@ -6,14 +6,15 @@ Part 1 times, for each of the protocol's wrist poses, the steps "10 frames 640x4
 median of the valid samples -> point cloud -> gripper frame -> crop -> voxel counts" for:
 
 * ours: the project's code path (CropWindow.window for the ROI, DepthMedianFilter's ROI
-  rounding and median_of_valid on the ROI crops, the full-size NaN-filled ImageDepth32F, Drake's
-  DepthImageToPointCloud evaluated on a context with that image fixed,
+  rounding and median_of_valid on the ROI crops, the window-sized ImageDepth32F the filter
+  publishes, DepthWindowToPointCloud evaluated on a context with that window and its ROI fixed,
   GripperFrameCropper.crop_points, voxel_counts). The system instances are the ones of the scan
   Diagram.
 * an Open3D reference: the same steps as an Open3D user would write them (numpy median of the
   valid samples over the full frame, PointCloud.create_from_depth_image straight into G, an
   AxisAlignedBoundingBox crop, OrientedBoundingBox gripper removal, numpy voxel counts), and
-  the same given our ROI window;
+  the same given our ROI window, and given our ROI window and our median (so that the cloud,
+  crop and binning steps compare on their own);
 * a memory-bandwidth floor: one pass (np.add.reduce) over the (10, 480, 640) float32 stack.
 
 All implementations get the same 10 real frames per pose, rendered once up front by the sim
@@ -51,7 +52,7 @@ from kiip_drake.systems.voxel_accumulator import voxel_counts
 OBJECT = "box:0.05,0.03,0.07"
 FRAME_GRASP_SEED = 3
 FPS = 30.0
-TARGET_POSE_MS = 10.0
+TARGET_POSE_MS = 2.0       # issue 14 (was 10 ms, issue 2)
 TARGET_SCAN_S = 5.0
 
 
@@ -132,7 +133,8 @@ class DeepcopyTimer:
 class Ours:
     """The project's code path, on the scan Diagram's own system instances."""
 
-    STAGES = ("ROI + median + image", "DepthImageToPointCloud", "crop_points", "voxel_counts")
+    STAGES = ("ROI + median + window image", "DepthWindowToPointCloud", "crop_points",
+              "voxel_counts")
 
     def __init__(self, scan):
         s = scan.systems
@@ -164,13 +166,12 @@ class Ours:
         u0, v0, u1, v1 = self.roi(q)
         # DepthMedianFilter keeps a copy of each accepted frame's ROI, then takes the median.
         crops = [np.array(f[v0:v1, u0:u1], np.float32) for f in frames]
-        median = np.full((self.h, self.w), np.nan, np.float32)
-        if u1 > u0 and v1 > v0:
-            median[v0:v1, u0:u1] = median_of_valid(np.stack(crops), self.min_valid)
-        image = ImageDepth32F(self.w, self.h)          # as DepthMedianFilter._calc_depth
+        median = median_of_valid(np.stack(crops), self.min_valid)
+        image = ImageDepth32F(u1 - u0, v1 - v0)    # as DepthMedianFilter._calc_depth_window
         image.mutable_data[:, :, 0] = median
         t1 = time.perf_counter()
-        self.to_cloud.depth_image_input_port().FixValue(self.cloud_ctx, image)
+        self.to_cloud.depth_input.FixValue(self.cloud_ctx, image)
+        self.to_cloud.roi_input.FixValue(self.cloud_ctx, [u0, v0, u1, v1])
         xyz_C = self.to_cloud.point_cloud_output_port().Eval(self.cloud_ctx).xyzs()
         t2 = time.perf_counter()
         p_G = self.cropper.crop_points(xyz_C, q)
@@ -496,6 +497,8 @@ def main(argv=None):
         "ours": ours,
         "Open3D reference": Open3DReference(scan, o3d),
         "Open3D reference + our ROI": Open3DReference(scan, o3d, roi=ours.roi),
+        "Open3D ref. + our ROI + our median": Open3DReference(scan, o3d, roi=ours.roi,
+                                                              median=median_of_valid),
         "memory-bandwidth floor": BandwidthFloor(),
     }
     log(f"phase 2/4: timing {len(poses)} poses x {args.repeats} repeats x {len(impls)} "
@@ -541,12 +544,18 @@ def main(argv=None):
          f"{pct(per_pose['ours'], 90):.2f} ms)")
     emit(f"   target faster than the Open3D reference: {'MET' if ok2 else 'NOT MET'} "
          f"(on {int(np.sum(per_pose['ours'] < ref))}/{len(ref)} poses)")
+    for name in ("Open3D reference + our ROI", "Open3D ref. + our ROI + our median"):
+        other = per_pose[name]
+        emit(f"   target faster than the {name}: "
+             f"{'MET' if np.median(per_pose['ours']) < np.median(other) else 'NOT MET'} "
+             f"({med_ours:.2f} against {np.median(other):.2f} ms on the medians; faster on "
+             f"{int(np.sum(per_pose['ours'] < other))}/{len(other)} poses)")
     emit()
 
     # stage split
     emit("   Where a pose's time goes (median over poses of each stage, ms):")
     srows = []
-    for n, impl in list(impls.items())[:3] + [("Open3D ref., np.nanmedian",
+    for n, impl in list(impls.items())[:4] + [("Open3D ref., np.nanmedian",
                                                nanmed["Open3D ref., np.nanmedian"])]:
         st = np.median(stages[n], axis=1) * 1e3      # (P, stages)
         med_st = np.median(st, axis=0)

@@ -4,7 +4,7 @@ The Diagram (see DESIGN.md):
 
     WristSequencer --> station arm.position_commanded
     station head.depth_image_32f --> DepthMedianFilter (roi from CropWindow)
-        --> DepthImageToPointCloud (Drake's) --> GripperFrameCropper --> VoxelAccumulator
+        --> DepthWindowToPointCloud (the window only) --> GripperFrameCropper --> VoxelAccumulator
         --> Classifier (optional)
 """
 
@@ -12,11 +12,9 @@ import dataclasses as dc
 import time
 
 import numpy as np
-from pydrake.perception import BaseField, DepthImageToPointCloud
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 from pydrake.systems.primitives import ConstantVectorSource
-from pydrake.systems.sensors import PixelType
 
 from kiip_drake import station as ports
 from kiip_drake.objects.grasp import Grasp, sample_grasp
@@ -27,6 +25,7 @@ from kiip_drake.station.sim import MakeSimStation, SimStationConfig
 from kiip_drake.station.stamp_matching import STATION_FAULT, STATION_STATS
 from kiip_drake.systems.crop_window import CropWindow
 from kiip_drake.systems.depth_median_filter import DepthMedianFilter
+from kiip_drake.systems.depth_window_to_cloud import DepthWindowToPointCloud
 from kiip_drake.systems.gripper_frame_cropper import GripperFrameCropper
 from kiip_drake.systems.joint_state import WRIST_FLEX, WRIST_ROLL
 from kiip_drake.systems.voxel_accumulator import VoxelAccumulator
@@ -42,7 +41,7 @@ class KiipSystems:
     sequencer: WristSequencer
     crop_window: CropWindow
     median_filter: DepthMedianFilter
-    to_cloud: DepthImageToPointCloud
+    to_cloud: DepthWindowToPointCloud
     cropper: GripperFrameCropper
     accumulator: VoxelAccumulator
     classifier: object = None
@@ -66,8 +65,7 @@ def AddKiipSystems(*, builder, station, camera_info, protocol: KiipProtocol, bod
         camera_info, frames_per_pose=p.frames_per_pose, min_valid_samples=p.min_valid_samples,
         max_capture_speed_rad_s=p.max_capture_speed_rad_s, max_stamp_skew_s=p.max_stamp_skew_s,
         period_s=period))
-    to_cloud = builder.AddNamedSystem("depth_to_cloud", DepthImageToPointCloud(
-        camera_info, PixelType.kDepth32F, 1.0, BaseField.kXYZs))
+    to_cloud = builder.AddNamedSystem("depth_to_cloud", DepthWindowToPointCloud(camera_info))
     cropper = builder.AddNamedSystem("gripper_frame_cropper", GripperFrameCropper(
         kinematics_factory(), crop_min_G=p.crop_min_G, crop_max_G=p.crop_max_G,
         gripper_margin_m=p.gripper_margin_m))
@@ -86,7 +84,8 @@ def AddKiipSystems(*, builder, station, camera_info, protocol: KiipProtocol, bod
     builder.Connect(state, median.state_input)
     builder.Connect(sequencer.capture_output, median.capture_input)
     builder.Connect(crop_window.roi_output, median.roi_input)
-    builder.Connect(median.depth_output, to_cloud.depth_image_input_port())
+    builder.Connect(median.depth_window_output, to_cloud.depth_input)
+    builder.Connect(median.view_roi_output, to_cloud.roi_input)
     builder.Connect(to_cloud.point_cloud_output_port(), cropper.cloud_input)
     builder.Connect(median.joint_positions_output, cropper.joint_positions_input)
     builder.Connect(cropper.cloud_output, accumulator.cloud_input)

@@ -49,22 +49,38 @@ class GripperFrameCropper(LeafSystem):
 
     def crop_points(self, xyz_C: np.ndarray, q_measured: np.ndarray) -> np.ndarray:
         """(3, N) camera-frame points -> (M, 3) gripper-frame points in the crop, off the
-        gripper. Public so that benchmarks and tools can run the same maths outside a Diagram."""
+        gripper. Public so that benchmarks and tools can run the same maths outside a Diagram.
+
+        The points stay (3, N), one row per coordinate, throughout: numpy's loops over a
+        length-3 last axis (an (N, 3) layout) cost several times the arithmetic itself."""
         xyz_C = np.asarray(xyz_C)
         finite = np.isfinite(xyz_C[2])
-        p_C = xyz_C[:, finite].T.astype(np.float64)
+        p_C = (xyz_C if finite.all() else xyz_C[:, finite]).astype(np.float64)
         self._kin.set_measured(q_measured)
         X_GC = self._kin.X_AB(GRIPPER_FRAME, CAMERA_FRAME)
-        p_G = p_C @ X_GC.rotation().matrix().T + X_GC.translation()
-        keep = np.all((p_G >= self._lo) & (p_G < self._hi), axis=1)
-        p_G = p_G[keep]
-        if len(p_G):
-            on_gripper = np.zeros(len(p_G), bool)
-            for X_GB, half in self._kin.gripper_boxes_G():
-                p_B = (p_G - X_GB.translation()) @ X_GB.rotation().matrix()
-                on_gripper |= np.all(np.abs(p_B) <= half + self._margin, axis=1)
-            p_G = p_G[~on_gripper]
-        return p_G
+        p_G = X_GC.rotation().matrix() @ p_C + X_GC.translation()[:, None]
+        keep = (p_G[0] >= self._lo[0]) & (p_G[0] < self._hi[0])
+        for i in (1, 2):
+            keep &= (p_G[i] >= self._lo[i]) & (p_G[i] < self._hi[i])
+        p_G = p_G[:, keep]
+        if p_G.shape[1]:
+            p_G = p_G[:, ~self._on_gripper(p_G)]
+        return p_G.T
+
+    def _on_gripper(self, p_G: np.ndarray) -> np.ndarray:
+        """Mask of the points (3, N) in G inside a gripper box grown by the margin (closed).
+        All boxes at once, as (boxes, 3, N) arrays: point p is in box B when the largest of
+        |p_B| - half_B over the three axes is <= 0 (exactly |p_B| <= half_B: the rounded
+        difference of two floats has the sign of the exact one)."""
+        boxes = self._kin.gripper_boxes_G()
+        t_GB = np.array([X_GB.translation() for X_GB, _ in boxes])[:, :, None]
+        R_BG = np.array([X_GB.rotation().matrix().T for X_GB, _ in boxes])
+        half = np.array([h + self._margin for _, h in boxes])[:, :, None]
+        a_B = np.matmul(R_BG, p_G[None] - t_GB)
+        np.abs(a_B, out=a_B)
+        a_B -= half
+        excess = np.maximum(np.maximum(a_B[:, 0], a_B[:, 1]), a_B[:, 2])
+        return np.any(excess <= 0.0, axis=0)
 
     def _calc_cloud(self, context, output):
         cloud_C = self.cloud_input.Eval(context)
@@ -74,3 +90,4 @@ class GripperFrameCropper(LeafSystem):
         if len(p_G):
             cloud.mutable_xyzs()[:] = p_G.T
         output.set_value(cloud)
+

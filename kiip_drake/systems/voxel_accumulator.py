@@ -13,11 +13,17 @@ from kiip_drake.systems.joint_state import NUM_MEASURED
 def voxel_counts(p_G: np.ndarray, grid_origin_G, voxel_size_m: float, grid_size: int):
     """Counts of points (N, 3) per voxel of a grid_size^3 grid whose voxel (0, 0, 0) has its
     corner at ``grid_origin_G``; points outside the grid are dropped. Returns int32 (n, n, n),
-    indexed [i, j, k] along x, y, z."""
+    indexed [i, j, k] along x, y, z. Works one coordinate at a time (a column of the (N, 3)
+    points; contiguous when they are the transpose of a (3, N) array, as the cropper returns)."""
     n = grid_size
-    idx = np.floor((np.asarray(p_G, float) - np.asarray(grid_origin_G)) / voxel_size_m)
-    idx = idx[np.all((idx >= 0) & (idx < n), axis=1)].astype(np.int64)
-    flat = (idx[:, 0] * n + idx[:, 1]) * n + idx[:, 2]
+    p = np.asarray(p_G, float).reshape(-1, 3)
+    origin = np.asarray(grid_origin_G, float)
+    idx = [np.floor((p[:, axis] - origin[axis]) / voxel_size_m) for axis in range(3)]
+    inside = (idx[0] >= 0) & (idx[0] < n)
+    for x in idx[1:]:
+        inside &= (x >= 0) & (x < n)
+    i, j, k = (x[inside].astype(np.int64) for x in idx)
+    flat = (i * n + j) * n + k
     return np.bincount(flat, minlength=n ** 3).astype(np.int32).reshape(n, n, n)
 
 
