@@ -12,13 +12,14 @@ from pydrake.systems.primitives import ConstantVectorSource
 from kiip_drake.robot import CAMERA_FRAME, GRIPPER_FRAME, HsrKinematics
 from kiip_drake.systems.classifier import Classifier
 from kiip_drake.systems.crop_window import CropWindow
+from kiip_drake.systems.depth_window_to_cloud import DepthWindowToPointCloud
 from kiip_drake.systems.gripper_frame_cropper import GripperFrameCropper
 from kiip_drake.systems.joint_state import make_state, split_state
 from kiip_drake.systems.voxel_accumulator import VoxelAccumulator, voxel_counts
 from kiip_drake.systems.wrist_sequencer import WristSequencer
 from kiip_drake.protocol import KiipProtocol
 from kiip_drake.station.sim import camera_info_of, head_camera_config
-from tests.helpers import TimedState, simulate
+from tests.helpers import SMALL_CAMERA, TimedState, depth_image, simulate
 
 P = KiipProtocol()
 Q_SCAN = np.array([0.2, -1.57, -1.57, -1.57, 0.0, -0.28, -0.99, 0.3])
@@ -43,6 +44,60 @@ def test_split_state_names_bad_size():
     assert q[3] == 3 and v[3] == -3 and t == 2.5
     with pytest.raises(ValueError, match=r"\(16,\)"):
         split_state(np.zeros(16))
+
+
+# --- DepthWindowToPointCloud ---
+
+NAN, INF = np.nan, np.inf
+
+
+def test_window_cloud_hand_computed():
+    # SMALL_CAMERA: 8x6, fx = fy = 10, (cx, cy) = (3.5, 2.5). The window [2, 1, 5, 3) holds
+    # pixels u = 2..4 of rows v = 1..2; only the three with a depth become points.
+    to_cloud = DepthWindowToPointCloud(SMALL_CAMERA)
+    ctx = to_cloud.CreateDefaultContext()
+    to_cloud.depth_input.FixValue(ctx, depth_image([[1.0, NAN, 2.0], [0.0, INF, 4.0]]))
+    to_cloud.roi_input.FixValue(ctx, [2, 1, 5, 3])
+    xyz = to_cloud.point_cloud_output_port().Eval(ctx).xyzs()
+    # x = z (u - 3.5) / 10, y = z (v - 2.5) / 10, in row-major pixel order.
+    np.testing.assert_allclose(xyz.T, [[-0.15, -0.15, 1.0], [0.1, -0.3, 2.0],
+                                       [0.2, -0.2, 4.0]], rtol=1e-6)
+
+
+def test_window_cloud_is_bit_identical_to_drakes(kin):
+    from pydrake.perception import DepthImageToPointCloud
+    from pydrake.systems.sensors import PixelType
+    info = camera_info_of(head_camera_config())
+    rng = np.random.default_rng(7)
+    depth = rng.uniform(0.3, 3.0, (480, 640)).astype(np.float32)
+    kind = rng.integers(0, 6, depth.shape)
+    for code, value in enumerate([0.0, INF, NAN, -0.5], start=1):
+        depth[kind == code] = value
+    drake = DepthImageToPointCloud(info, PixelType.kDepth32F, 1.0, BaseField.kXYZs)
+    drake_ctx = drake.CreateDefaultContext()
+    drake.depth_image_input_port().FixValue(drake_ctx, depth_image(depth))
+    drake_xyz = drake.point_cloud_output_port().Eval(drake_ctx).xyzs().reshape(3, 480, 640)
+    ours = DepthWindowToPointCloud(info)
+    # An interior window, one at the image's bottom-right corner, the whole image.
+    for u0, v0, u1, v1 in [(250, 190, 397, 331), (600, 440, 640, 480), (0, 0, 640, 480)]:
+        window = depth[v0:v1, u0:u1]
+        expect = drake_xyz[:, v0:v1, u0:u1].reshape(3, -1)
+        expect = expect[:, np.isfinite(expect[2])]
+        got = ours.deproject(window, (u0, v0, u1, v1))
+        np.testing.assert_array_equal(got.view(np.uint32), expect.view(np.uint32))
+
+
+def test_window_cloud_of_an_empty_window():
+    to_cloud = DepthWindowToPointCloud(SMALL_CAMERA)
+    assert to_cloud.deproject(np.zeros((0, 0), np.float32), (3, 2, 3, 2)).shape == (3, 0)
+
+
+def test_window_cloud_names_a_bad_window():
+    to_cloud = DepthWindowToPointCloud(SMALL_CAMERA)
+    with pytest.raises(ValueError, match=r"is 3x2, but roi_px \[2, 1, 4, 3\] is 2x2"):
+        to_cloud.deproject(np.ones((2, 3), np.float32), (2, 1, 4, 3))
+    with pytest.raises(ValueError, match=r"roi_px \[6, 0, 9, 2\] is not a window"):
+        to_cloud.deproject(np.ones((2, 3), np.float32), (6, 0, 9, 2))
 
 
 # --- GripperFrameCropper ---
@@ -95,6 +150,32 @@ def test_cropper_follows_the_measured_finger_angle(kin):
         assert len(cropper.crop_points(p_C.reshape(3, 1), q)) == expect
 
 
+def test_cropper_matches_a_point_by_point_reference(kin):
+    # Random points around the gripper (many on the fingers and the palm) against the test
+    # written out point by point: in the half-open crop box, outside every grown gripper box.
+    cropper = make_cropper(kin)
+    kin.set_measured(Q_SCAN)
+    X_CG = kin.X_AB(CAMERA_FRAME, GRIPPER_FRAME)
+    rng = np.random.default_rng(3)
+    p_G = rng.uniform(np.asarray(P.crop_min_G) - 0.02, np.asarray(P.crop_max_G) + 0.02,
+                      (4000, 3))
+    boxes = kin.gripper_boxes_G()
+    on_box = [X_GB.multiply(rng.uniform(-1.1, 1.1, 3) * half) for X_GB, half in boxes
+              for _ in range(100)]
+    p_G = np.vstack([p_G, on_box])
+    p_C = X_CG.multiply(p_G.T)
+    expect = []
+    for p in X_CG.inverse().multiply(p_C).T:
+        in_crop = np.all(p >= P.crop_min_G) and np.all(p < P.crop_max_G)
+        on_gripper = any(np.all(np.abs(X_GB.inverse().multiply(p)) <= half + 0.004)
+                         for X_GB, half in boxes)
+        if in_crop and not on_gripper:
+            expect.append(p)
+    got = cropper.crop_points(p_C, Q_SCAN)
+    assert 1000 < len(expect) < len(p_G) - 300    # both the crop and the gripper removed some
+    np.testing.assert_allclose(got, np.array(expect), atol=1e-12)
+
+
 def test_empty_crop_gives_empty_cloud(kin):
     cropper = make_cropper(kin)
     ctx = cropper.CreateDefaultContext()
@@ -141,6 +222,14 @@ def test_voxel_counts_hand_computed():
     pts = [[0.005, 0.005, 0.005]] * 3 + [[0.015, 0.005, 0.025], [0.5, 0, 0], [-0.001, 0, 0]]
     c = voxel_counts(np.array(pts), origin, s, 4)
     assert c[0, 0, 0] == 3 and c[1, 0, 2] == 1 and c.sum() == 4 and c.dtype == np.int32
+    # Edges: x = 0.04 is past the last voxel [0.03, 0.04); NaN and inf points are dropped; a
+    # transposed (3, N) array gives the same counts.
+    edge = np.array([[0.0, 0.0, 0.0], [0.0399, 0.0, 0.0], [0.04, 0.0, 0.0],
+                     [NAN, 0.0, 0.0], [0.0, INF, 0.0], [0.0, 0.0, -INF]])
+    c = voxel_counts(edge, origin, s, 4)
+    assert c[0, 0, 0] == 1 and c[3, 0, 0] == 1 and c.sum() == 2
+    np.testing.assert_array_equal(voxel_counts(np.ascontiguousarray(edge.T).T, origin, s, 4),
+                                  c)
 
 
 class Trigger(LeafSystem):

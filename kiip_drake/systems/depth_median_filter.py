@@ -196,7 +196,9 @@ class DepthMedianFilter(LeafSystem):
         u0, v0, u1, v1 = self.roi_input.Eval(context)
         u0, u1 = (int(np.clip(x, 0, self._w)) for x in (np.floor(u0), np.ceil(u1)))
         v0, v1 = (int(np.clip(x, 0, self._h)) for x in (np.floor(v0), np.ceil(v1)))
-        return (u0, v0, max(u0, u1), max(v0, v1))
+        if u1 <= u0 or v1 <= v0:
+            return (u0, v0, u0, v0)   # empty: 0x0 (a Drake image is 0 wide iff 0 high)
+        return (u0, v0, u1, v1)
 
     def _update(self, context, state):
         old = self._get(context)

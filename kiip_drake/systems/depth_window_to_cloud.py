@@ -67,12 +67,14 @@ class DepthWindowToPointCloud(LeafSystem):
             raise ValueError(f"depth_window_32f is {depth.shape[1]}x{depth.shape[0]}, but "
                              f"roi_px {list(roi_px)} is {u1 - u0}x{v1 - v0}")
         # As Drake: 0 (too close) and +inf (too far) are no return, NaN is no depth.
-        rows, cols = np.nonzero(np.isfinite(depth) & (depth != 0))
-        z = depth[rows, cols]
+        has_depth = np.isfinite(depth)
+        has_depth &= depth != 0
+        z = depth[has_depth]
         xyz = np.empty((3, len(z)), np.float32)
-        z64 = z.astype(np.float64)
-        xyz[0] = (z64 * self._u_minus_cx[cols + u0]) * self._fx_inv
-        xyz[1] = (z64 * self._v_minus_cy[rows + v0]) * self._fy_inv
+        # The whole window, then its pixels with depth: cheaper than gathering per pixel.
+        z64 = depth.astype(np.float64)
+        xyz[0] = (z64 * self._u_minus_cx[u0:u1])[has_depth] * self._fx_inv
+        xyz[1] = (z64 * self._v_minus_cy[v0:v1, None])[has_depth] * self._fy_inv
         xyz[2] = z
         return xyz
 

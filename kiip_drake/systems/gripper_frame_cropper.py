@@ -69,18 +69,24 @@ class GripperFrameCropper(LeafSystem):
 
     def _on_gripper(self, p_G: np.ndarray) -> np.ndarray:
         """Mask of the points (3, N) in G inside a gripper box grown by the margin (closed).
-        All boxes at once, as (boxes, 3, N) arrays: point p is in box B when the largest of
-        |p_B| - half_B over the three axes is <= 0 (exactly |p_B| <= half_B: the rounded
-        difference of two floats has the sign of the exact one)."""
+
+        Point p is in box B (axes r_a, the columns of R_GB; centre t; half extents h) when
+        |r_a . p - r_a . t| <= h_a on its three axes. All boxes' axes are projected in one
+        matrix product, (3 boxes, 3) @ (3, N): transforming the points box by box makes large
+        temporaries per box, whose allocation costs more than the arithmetic. (The same test as
+        |R_GB^T (p - t)| <= h up to rounding, i.e. for points within ~1e-16 m of a box face.)"""
         boxes = self._kin.gripper_boxes_G()
-        t_GB = np.array([X_GB.translation() for X_GB, _ in boxes])[:, :, None]
-        R_BG = np.array([X_GB.rotation().matrix().T for X_GB, _ in boxes])
-        half = np.array([h + self._margin for _, h in boxes])[:, :, None]
-        a_B = np.matmul(R_BG, p_G[None] - t_GB)
-        np.abs(a_B, out=a_B)
-        a_B -= half
-        excess = np.maximum(np.maximum(a_B[:, 0], a_B[:, 1]), a_B[:, 2])
-        return np.any(excess <= 0.0, axis=0)
+        axes = np.concatenate([X_GB.rotation().matrix().T for X_GB, _ in boxes])   # (3B, 3)
+        centres = np.concatenate([X_GB.rotation().matrix().T @ X_GB.translation()
+                                  for X_GB, _ in boxes])
+        half = np.concatenate([h + self._margin for _, h in boxes])
+        excess = axes @ p_G
+        excess -= centres[:, None]
+        np.abs(excess, out=excess)
+        excess -= half[:, None]
+        excess = excess.reshape(len(boxes), 3, -1)
+        worst = np.maximum(np.maximum(excess[:, 0], excess[:, 1]), excess[:, 2])
+        return np.any(worst <= 0.0, axis=0)
 
     def _calc_cloud(self, context, output):
         cloud_C = self.cloud_input.Eval(context)
