@@ -135,11 +135,25 @@ class DepthNoise(LeafSystem):
         name: DepthNoise
         input_ports:
         - depth_image_32f
+        - scene_positions (optional)
         output_ports:
         - depth_image_32f
 
-    Both ports carry ``ImageDepth32F`` (metres) of the size given by the
+    Both image ports carry ``ImageDepth32F`` (metres) of the size given by the
     CameraInfo passed to the constructor.
+
+    Render once per pose: with ``scene_positions_size`` given, the system has a
+    ``scene_positions`` input (the plant positions that pose every rendered
+    geometry). While it is connected and its value is bit-for-bit the one of
+    the last render, the depth input is not evaluated again (no new render)
+    and the frame's independent noise is drawn from the last clean render and
+    the geometry the model took from it (valid pixels, edge and grazing
+    masks). That is exact, not an approximation: the render is a function of
+    those positions, so the output is the same as with a fresh render. In a
+    scan the arm stands still while a pose's 10 frames are taken, so the
+    scene is rendered once per pose instead of once per frame. Unconnected
+    (or without the port) every frame is rendered; a scene that moves during
+    capture is rendered again at each new position either way.
 
     Behaviour, per valid (finite, > 0) input pixel p with clean depth z(p):
 
@@ -183,7 +197,9 @@ class DepthNoise(LeafSystem):
     samples are taken by inverse CDF from a 65536-entry table of normal
     quantiles (|x| <= 4.32 sigma). The same (seed, k, image) always gives the
     same output; different k (or seeds) give independent noise. The internal
-    scratch buffers carry no information from one call to the next.
+    scratch buffers carry no information from one call to the next, except
+    the last clean render described above (the port's output does not depend
+    on it beyond what the inputs already determine).
 
     With ``enabled=False`` the output is an exact copy of the input.
 
@@ -191,7 +207,8 @@ class DepthNoise(LeafSystem):
     raises ValueError.
     """
 
-    def __init__(self, config: DepthNoiseConfig, camera_info: CameraInfo):
+    def __init__(self, config: DepthNoiseConfig, camera_info: CameraInfo, *,
+                 scene_positions_size: int | None = None):
         super().__init__()
         config.validate()
         self._config = dataclasses.replace(config)  # private copy
@@ -238,9 +255,15 @@ class DepthNoise(LeafSystem):
         self._valid_p = np.empty(Hp * Wp, dtype=bool)
         self._ws_f = self._ws_i = self._ws_b = None
         self._ws_capacity = 0
+        # The last clean render and what the noise takes from it (see _calc_depth_image).
+        self._last_render = None
 
         model = AbstractValue.Make(ImageDepth32F(self._width, self._height))
         self.depth_image_input = self.DeclareAbstractInputPort("depth_image_32f", model)
+        self.scene_positions_input = None
+        if scene_positions_size:
+            self.scene_positions_input = self.DeclareVectorInputPort(
+                "scene_positions", int(scene_positions_size))
         self.depth_image_output = self.DeclareAbstractOutputPort(
             "depth_image_32f",
             lambda: AbstractValue.Make(ImageDepth32F(self._width, self._height)),
@@ -248,7 +271,7 @@ class DepthNoise(LeafSystem):
             prerequisites_of_calc={
                 self.time_ticket(),
                 self.depth_image_input.ticket(),
-            },
+            } | ({self.scene_positions_input.ticket()} if scene_positions_size else set()),
         )
 
     @property
@@ -265,22 +288,42 @@ class DepthNoise(LeafSystem):
         """k = round(t / frame_period_s): the index keying the random stream."""
         return int(round(float(time_s) / self._config.frame_period_s))
 
+    def _scene_key(self, context: Context) -> bytes | None:
+        port = self.scene_positions_input
+        if port is None or not port.HasValue(context):
+            return None
+        return port.Eval(context).tobytes()
+
     def _calc_depth_image(self, context: Context, output: AbstractValue) -> None:
-        image = self.depth_image_input.Eval(context)
-        if image.width() != self._width or image.height() != self._height:
-            raise ValueError(
-                f"DepthNoise: input depth image is {image.width()}x{image.height()}"
-                f" (width x height) but camera_info is {self._width}x{self._height}"
-            )
+        key = self._scene_key(context)
         out_image = output.get_mutable_value()
         if out_image.width() != self._width or out_image.height() != self._height:
             out_image.resize(self._width, self._height)
-        depth = image.data[:, :, 0]
         out = out_image.mutable_data[:, :, 0]
-        if self._config.enabled:
-            self._apply_into(depth, self.frame_index(context.get_time()), out)
-        else:
-            out[...] = depth
+        with self._lock:
+            render = self._last_render
+            if key is None or render is None or render.key != key:
+                image = self.depth_image_input.Eval(context)   # renders (RgbdSensor + VTK)
+                if image.width() != self._width or image.height() != self._height:
+                    raise ValueError(
+                        f"DepthNoise: input depth image is {image.width()}x{image.height()}"
+                        f" (width x height) but camera_info is {self._width}x{self._height}"
+                    )
+                depth = image.data[:, :, 0]
+                if self._config.enabled:
+                    render = self._clean_render(depth)
+                else:
+                    render = _CleanRender(base=np.array(depth, np.float32), n=0, idx=None)
+                render.key = key
+                self._last_render = render
+            if not self._config.enabled:
+                out[...] = render.base
+            elif out.flags.c_contiguous:
+                self._noisy_into(render, self.frame_index(context.get_time()), out)
+            else:
+                tmp = np.empty(out.shape, dtype=np.float32)
+                self._noisy_into(render, self.frame_index(context.get_time()), tmp)
+                out[...] = tmp
 
     def apply(self, depth: np.ndarray, frame_index: int) -> np.ndarray:
         """The noise model on a (height, width) depth array (metres).
@@ -326,51 +369,51 @@ class DepthNoise(LeafSystem):
         return self._ws_f[:, :n], self._ws_i[:, :n], self._ws_b[:, :n]
 
     def _apply_into_locked(self, depth, frame_index: int, out: np.ndarray) -> None:
+        self._last_render = self._clean_render(depth)
+        self._noisy_into(self._last_render, frame_index, out)
+
+    def _clean_render(self, depth) -> "_CleanRender":
+        """Everything the noise model takes from a clean ``depth`` (H, W) image alone: the
+        valid pixels, their depths and the dropout masks of their geometry. Computed once per
+        render; every frame drawn from the render reuses it (``_noisy_into``). Leaves the
+        render's padded clean depth in ``self._z_p``, which the lateral noise reads."""
         # Implementation note: nearly every temporary lives in a preallocated
         # workspace (``out=`` everywhere). Allocating fresh ~0.4 MB arrays for
         # each step costs more in page faults than the arithmetic itself.
-        cfg = self._config
         H, W, P = self._height, self._width, self._pad
         Wp = W + 2 * P
         f32 = np.float32
-        inf = f32(np.inf)
-
         # Base image, as Drake reports invalid pixels: +inf stays +inf; NaN,
-        # 0, negatives and -inf become 0. Valid pixels are overwritten below.
-        np.fmax(depth, f32(0.0), out=out)
+        # 0, negatives and -inf become 0. Valid pixels are overwritten by the
+        # noisy depths.
+        base = np.fmax(depth, f32(0.0)).astype(f32, copy=False)
         # Clean depth with NaN for invalid pixels, in a buffer padded by P
         # NaN pixels so neighbour look-ups need no bounds checks:
         # z * (z / z) keeps finite z > 0 and maps 0 and +inf to NaN.
         z_p = self._z_p
         z_in = z_p[P : P + H, P : P + W]
         with np.errstate(invalid="ignore", divide="ignore"):
-            np.divide(out, out, out=z_in)
-            np.multiply(z_in, out, out=z_in)
+            np.divide(base, base, out=z_in)
+            np.multiply(z_in, base, out=z_in)
         zf = z_p.ravel()
         valid_p = np.equal(zf, zf, out=self._valid_p)
         idx = np.flatnonzero(valid_p)  # valid pixels, row-major (padded)
         n = idx.size
+        render = _CleanRender(base=base, n=n, idx=idx)
         if n == 0:
-            return
+            return render
         # Padded row / column of every valid pixel.
         counts = np.diff(np.searchsorted(idx, self._row_starts))
-        row_p = np.repeat(self._rows_p, counts)
+        render.row_p = np.repeat(self._rows_p, counts)
+        render.col_p = idx - render.row_p * Wp
+        # Padded flat index -> flat index in out.
+        render.out_idx = idx - render.row_p * (2 * P) - P * (W + 1)
         wf, wi, wb = self._workspace(n)
-        col_p = np.multiply(row_p, Wp, out=wi[0])
-        np.subtract(idx, col_p, out=col_p)
-
-        # All randomness: one generator keyed by (seed, frame index); first
-        # four uint16 streams (lateral dv, lateral du, axial normal, edge
-        # dropout) over the valid pixels, then the speckle draws.
-        rng = np.random.default_rng([int(cfg.seed), int(frame_index)])
-        u16 = rng.bit_generator.random_raw(n).view(np.uint16)
-        u_dv, u_du, u_ax, u_edge = (u16[i * n : (i + 1) * n] for i in range(4))
-
-        # --- Dropout masks, from the clean geometry -------------------------
         i0 = np.subtract(idx, Wp + 1, out=wi[1])  # view[i0] = zf[idx + offset]
-        z = np.take(zf[Wp + 1 :], i0, out=wf[0], mode="clip")
+        render.z = np.take(zf[Wp + 1 :], i0, mode="clip")
         # One-sided differences to the 4-neighbours (NaN if the neighbour is
         # invalid or outside the image).
+        z = render.z
         d_l, d_r, d_u, d_d = wf[1], wf[2], wf[3], wf[4]
         np.take(zf[Wp:], i0, out=d_l, mode="clip")
         np.subtract(z, d_l, out=d_l)
@@ -384,64 +427,110 @@ class DepthNoise(LeafSystem):
         a_r = np.abs(d_r, out=wf[6])
         a_u = np.abs(d_u, out=wf[7])
         a_d = np.abs(d_d, out=wf[8])
-        jump = f32(cfg.edge_jump_m)
-        drop, tmp_b, tmp_b2 = wb[0], wb[1], wb[2]
+        render.edge = self._edge_mask(render, counts, (a_l, a_r, a_u, a_d), wb)
+        if self._config.grazing_angle_deg < 90.0:
+            render.grazing = self._grazing_mask(render, (d_l, d_r, d_u, d_d),
+                                                (a_l, a_r, a_u, a_d), wf, wb)
+        return render
+
+    def _edge_mask(self, render, counts, abs_diffs, wb) -> np.ndarray:
+        """Valid pixels with a 4-neighbour more than ``edge_jump_m`` away in depth, or
+        invalid (NaN); the image border does not count."""
+        H, W, P = self._height, self._width, self._pad
+        n = render.n
+        a_l, a_r, a_u, a_d = abs_diffs
+        jump = np.float32(self._config.edge_jump_m)
+        edge = np.empty(n, dtype=bool)
+        tmp_b, tmp_b2 = wb[1], wb[2]
         with np.errstate(invalid="ignore"):
-            # An invalid neighbour (NaN) counts as a jump, the image border
-            # does not.
-            np.less_equal(a_l, jump, out=drop)
-            np.invert(drop, out=drop)
-            np.not_equal(col_p, P, out=tmp_b)
-            drop &= tmp_b
+            np.less_equal(a_l, jump, out=edge)
+            np.invert(edge, out=edge)
+            np.not_equal(render.col_p, P, out=tmp_b)
+            edge &= tmp_b
             np.less_equal(a_r, jump, out=tmp_b)
             np.invert(tmp_b, out=tmp_b)
-            np.not_equal(col_p, P + W - 1, out=tmp_b2)
+            np.not_equal(render.col_p, P + W - 1, out=tmp_b2)
             tmp_b &= tmp_b2
-            drop |= tmp_b
+            edge |= tmp_b
             # idx is sorted, so the first and the last image row are a prefix
             # and a suffix of it.
             np.less_equal(a_u, jump, out=tmp_b)
             np.invert(tmp_b, out=tmp_b)
             tmp_b[: int(counts[P])] = False
-            drop |= tmp_b
+            edge |= tmp_b
             np.less_equal(a_d, jump, out=tmp_b)
             np.invert(tmp_b, out=tmp_b)
             tmp_b[n - int(counts[P + H - 1]) :] = False
-            drop |= tmp_b
-        drop &= np.less(u_edge, self._edge_threshold, out=tmp_b)
+            edge |= tmp_b
+        return edge
 
-        if cfg.grazing_angle_deg < 90.0:
-            # Per axis, the one-sided difference of smaller magnitude (so a
-            # pixel next to a step sees its own surface); 0 if neither exists.
-            gx, gy, xs, ys, nz, t = wf[9], wf[10], wf[11], wf[12], wf[13], wf[14]
-            for g, d_a, d_b, a_a, a_b in ((gx, d_l, d_r, a_l, a_r), (gy, d_u, d_d, a_u, a_d)):
-                with np.errstate(invalid="ignore"):
-                    np.less(a_b, a_a, out=tmp_b)
-                tmp_b |= np.isnan(a_a, out=tmp_b2)
-                np.copyto(g, d_a)
-                np.copyto(g, d_b, where=tmp_b)
-                np.copyto(g, f32(0.0), where=np.isnan(g, out=tmp_b2))
-            # With gx = fx dz/du, gy = fy dz/dv, the (scaled) normal of the
-            # back-projected surface is n = (-gx, -gy, gx x + gy y + z) and
-            # n . ray = z, so cos(angle) = z / (|n| |ray|): drop where
-            # z^2 < cos^2(max angle) |n|^2 |ray|^2.
-            gx *= f32(self._fx)
-            gy *= f32(self._fy)
-            np.take(self._x_p, col_p, out=xs, mode="clip")
-            np.take(self._y_p, row_p, out=ys, mode="clip")
-            np.multiply(gx, xs, out=nz)
-            nz += np.multiply(gy, ys, out=t)
-            nz += z
-            n2 = np.multiply(nz, nz, out=nz)
-            n2 += np.multiply(gx, gx, out=t)
-            n2 += np.multiply(gy, gy, out=t)
-            xs *= xs
-            ys *= ys
-            xs += ys
-            xs += f32(1.0)
-            n2 *= xs
-            n2 *= self._cos2_max
-            drop |= np.less(np.multiply(z, z, out=t), n2, out=tmp_b)
+    def _grazing_mask(self, render, diffs, abs_diffs, wf, wb) -> np.ndarray:
+        """Valid pixels whose surface normal is more than ``grazing_angle_deg`` from the
+        viewing ray."""
+        f32 = np.float32
+        d_l, d_r, d_u, d_d = diffs
+        a_l, a_r, a_u, a_d = abs_diffs
+        tmp_b, tmp_b2 = wb[1], wb[2]
+        z = render.z
+        # Per axis, the one-sided difference of smaller magnitude (so a
+        # pixel next to a step sees its own surface); 0 if neither exists.
+        gx, gy, xs, ys, nz, t = wf[9], wf[10], wf[11], wf[12], wf[13], wf[14]
+        for g, d_a, d_b, a_a, a_b in ((gx, d_l, d_r, a_l, a_r), (gy, d_u, d_d, a_u, a_d)):
+            with np.errstate(invalid="ignore"):
+                np.less(a_b, a_a, out=tmp_b)
+            tmp_b |= np.isnan(a_a, out=tmp_b2)
+            np.copyto(g, d_a)
+            np.copyto(g, d_b, where=tmp_b)
+            np.copyto(g, f32(0.0), where=np.isnan(g, out=tmp_b2))
+        # With gx = fx dz/du, gy = fy dz/dv, the (scaled) normal of the
+        # back-projected surface is n = (-gx, -gy, gx x + gy y + z) and
+        # n . ray = z, so cos(angle) = z / (|n| |ray|): drop where
+        # z^2 < cos^2(max angle) |n|^2 |ray|^2.
+        gx *= f32(self._fx)
+        gy *= f32(self._fy)
+        np.take(self._x_p, render.col_p, out=xs, mode="clip")
+        np.take(self._y_p, render.row_p, out=ys, mode="clip")
+        np.multiply(gx, xs, out=nz)
+        nz += np.multiply(gy, ys, out=t)
+        nz += z
+        n2 = np.multiply(nz, nz, out=nz)
+        n2 += np.multiply(gx, gx, out=t)
+        n2 += np.multiply(gy, gy, out=t)
+        xs *= xs
+        ys *= ys
+        xs += ys
+        xs += f32(1.0)
+        n2 *= xs
+        n2 *= self._cos2_max
+        return np.less(np.multiply(z, z, out=t), n2)
+
+    def _noisy_into(self, render: "_CleanRender", frame_index: int, out: np.ndarray) -> None:
+        """Writes frame ``frame_index``'s noisy version of the clean render into ``out``
+        (H, W): the random steps of the model (lateral, axial, quantization, speckle, edge
+        dropout) on top of ``render``'s geometry."""
+        cfg = self._config
+        f32 = np.float32
+        np.copyto(out, render.base)
+        n = render.n
+        if n == 0:
+            return
+        idx, z = render.idx, render.z
+        zf = self._z_p.ravel()
+        wf, wi, wb = self._workspace(n)
+        tmp_b = wb[1]
+
+        # All randomness: one generator keyed by (seed, frame index); first
+        # four uint16 streams (lateral dv, lateral du, axial normal, edge
+        # dropout) over the valid pixels, then the speckle draws.
+        rng = np.random.default_rng([int(cfg.seed), int(frame_index)])
+        u16 = rng.bit_generator.random_raw(n).view(np.uint16)
+        u_dv, u_du, u_ax, u_edge = (u16[i * n : (i + 1) * n] for i in range(4))
+
+        # --- Dropouts: edges with probability edge_dropout_prob, grazing always.
+        drop = np.logical_and(render.edge, np.less(u_edge, self._edge_threshold, out=tmp_b),
+                              out=wb[0])
+        if render.grazing is not None:
+            drop |= render.grazing
 
         # --- Lateral noise: re-sample a neighbour's clean depth ------------
         zn = wf[15]
@@ -485,15 +574,29 @@ class DepthNoise(LeafSystem):
 
         # --- Range, as Drake reports it, then dropouts -----------------------
         with np.errstate(invalid="ignore"):
-            np.copyto(zn, inf, where=np.greater(zn, f32(cfg.max_depth_m), out=tmp_b))
+            np.copyto(zn, f32(np.inf), where=np.greater(zn, f32(cfg.max_depth_m), out=tmp_b))
             np.greater_equal(zn, f32(cfg.min_depth_m), out=tmp_b)
             np.copyto(zn, f32(0.0), where=np.invert(tmp_b, out=tmp_b))  # and NaN
         np.copyto(zn, f32(0.0), where=drop)
-        # Padded flat index -> flat index in out.
-        row_p *= 2 * P
-        idx -= row_p
-        idx -= P * (W + 1)
-        out.ravel()[idx] = zn
+        out.ravel()[render.out_idx] = zn
+
+
+@dataclass
+class _CleanRender:
+    """What the noise model takes from one clean depth image (``DepthNoise._clean_render``),
+    shared by every frame drawn from it. ``key`` is the scene_positions it was rendered at
+    (None: not reusable)."""
+
+    base: np.ndarray                     # (H, W) float32: invalid pixels as Drake reports them
+    n: int                               # number of valid pixels
+    idx: np.ndarray                      # their flat indices in the padded buffer, row-major
+    row_p: np.ndarray | None = None      # their padded rows and columns
+    col_p: np.ndarray | None = None
+    out_idx: np.ndarray | None = None    # their flat indices in the (H, W) image
+    z: np.ndarray | None = None          # their clean depths, float32
+    edge: np.ndarray | None = None       # next to a depth jump (drop with edge_dropout_prob)
+    grazing: np.ndarray | None = None    # seen at a grazing angle (always drop); None: off
+    key: bytes | None = None
 
 
 def _bernoulli_positions(rng: np.random.Generator, n: int, p: float) -> np.ndarray:
@@ -540,8 +643,10 @@ def AddDepthNoise(
     config: DepthNoiseConfig,
     camera_info: CameraInfo,
     name: str = "depth_noise",
+    scene_positions_size: int | None = None,
 ) -> DepthNoise:
     """Adds a :class:`DepthNoise` named ``name`` to ``builder`` (not connected)."""
-    system = builder.AddSystem(DepthNoise(config, camera_info))
+    system = builder.AddSystem(
+        DepthNoise(config, camera_info, scene_positions_size=scene_positions_size))
     system.set_name(name)
     return system

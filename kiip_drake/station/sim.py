@@ -51,6 +51,10 @@ class SimStationConfig:
     noise: DepthNoiseConfig = dc.field(default_factory=DepthNoiseConfig)
     # Update period of the simulated joint controllers and of arm.state_measured, s.
     driver_period_s: float = 0.01
+    # False: the head camera renders only when the scene has moved since its last render (once
+    # per wrist pose in a scan), and each frame's noise is drawn from that render (exact: see
+    # DepthNoise). True: every frame is rendered, as before; the same images, ~10x the cost.
+    render_every_frame: bool = False
 
     def validate(self):
         if self.fidelity != "kinematic":
@@ -132,9 +136,14 @@ def MakeSimStation(*, object_model, grasp, config: SimStationConfig, initial_q,
     info = depth_camera.core().intrinsics()
     # The noise model re-applies the sensor's range limits after perturbing depths.
     noise_config = dc.replace(config.noise, min_depth_m=cam.z_near, max_depth_m=cam.z_far)
-    noise = builder.AddSystem(DepthNoise(noise_config, info))
+    noise = builder.AddSystem(DepthNoise(noise_config, info,
+                                         scene_positions_size=plant.num_positions()))
     noise.set_name("depth_noise")
-    builder.Connect(sensor.depth_image_32F_output_port(), noise.get_input_port(0))
+    builder.Connect(sensor.depth_image_32F_output_port(), noise.depth_image_input)
+    if not config.render_every_frame:
+        # The plant positions pose every geometry the camera sees (the held object is welded
+        # to the hand), so an unchanged position vector means an unchanged render.
+        builder.Connect(driver.plant_positions_output, noise.scene_positions_input)
     clock = builder.AddSystem(ClockStamp())
 
     builder.ExportInput(driver.body_command_input, ports.ARM_POSITION_COMMANDED)
