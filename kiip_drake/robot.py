@@ -178,6 +178,7 @@ class HsrKinematics:
         self._scratch = self.plant.CreateDefaultContext()   # for solves; never the "measured" state
         self.coupling = HsrCoupling(self.plant, self.model_instance)
         self._frames: dict = {}
+        self._distal_box_corners = None   # built by _pad_gap on first use
         self._G = self._frame(GRIPPER_FRAME)
         # Collision boxes of the gripper: (body name, body frame, X_body_box, half extents [m]).
         inspector = self.scene_graph.model_inspector()
@@ -221,16 +222,29 @@ class HsrKinematics:
         q = self.q_measured.copy()
         q[-1] = hand_motor
         self.plant.SetPositions(self._scratch, self.coupling.full_positions(q))
-        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        if self._distal_box_corners is None:
+            # Per finger side: the distal link's frame and its boxes' (X_box, corners (3, 8)).
+            corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1)
+                                for sz in (-1, 1)])
+            self._distal_box_corners = [
+                (side, self._frame(f"hand_{side}_distal_link"),
+                 [(X_box, (corners * half).T) for name, _, X_box, half in self._gripper_boxes
+                  if name == f"hand_{side}_distal_link"]) for side in FINGER_SIDES]
         y_G = {}
-        for side in FINGER_SIDES:
-            distal = f"hand_{side}_distal_link"
-            X_G_distal = self.plant.CalcRelativeTransform(self._scratch, self._G, self._frame(distal))
-            y_G[side] = np.concatenate([(X_G_distal @ X_box).multiply((corners * half).T)[1]
-                                        for name, _, X_box, half in self._gripper_boxes
-                                        if name == distal])
+        for side, frame, boxes in self._distal_box_corners:
+            X_G_distal = self.plant.CalcRelativeTransform(self._scratch, self._G, frame)
+            y_G[side] = np.concatenate([(X_G_distal @ X_box).multiply(c)[1] for X_box, c in boxes])
         # The left finger sits at -y_G, the right one at +y_G.
         return float(y_G["r"].min() - y_G["l"].max())
+
+    def pad_gap_range(self) -> tuple[float, float]:
+        """(narrowest, widest) pad gap [m] that hand_motor_for_width can reach at the current
+        measured joints: hand_motor at its lower and upper limit (not below 0, where the pads
+        would pass through each other)."""
+        j = MEASURED_JOINTS.index("hand_motor_joint")
+        w_lo = self._pad_gap(self.coupling.q_lower[j])
+        w_hi = self._pad_gap(self.coupling.q_upper[j])   # the gap grows with hand_motor
+        return max(w_lo, 0.0), w_hi
 
     def hand_motor_for_width(self, width_m: float) -> float:
         """hand_motor angle [rad] at which the inner faces of the two distal pads are width_m [m]
@@ -238,8 +252,7 @@ class HsrKinematics:
         width_m and the achievable range when hand_motor's limits can't reach it."""
         j = MEASURED_JOINTS.index("hand_motor_joint")
         lo, hi = self.coupling.q_lower[j], self.coupling.q_upper[j]
-        w_lo, w_hi = self._pad_gap(lo), self._pad_gap(hi)   # the gap grows with hand_motor
-        w_min = max(w_lo, 0.0)   # below 0 the pads would pass through each other
+        w_min, w_hi = self.pad_gap_range()
         if not np.isfinite(width_m) or width_m < w_min or width_m > w_hi:
             raise ValueError(f"width_m = {width_m} m is outside the achievable pad gap "
                              f"[{w_min:.4f}, {w_hi:.4f}] m (hand_motor_joint {lo}..{hi} rad)")

@@ -115,15 +115,16 @@ def fingertip_z_G(kinematics, hand_motor_rad: float) -> float:
 
 
 def max_grasp_width_m(kinematics, upper_m: float = 0.2) -> float:
-    """The widest pad-to-pad opening the gripper reaches, m (bisection on
-    ``hand_motor_for_width``, which raises beyond the reachable range)."""
+    """The widest pad-to-pad opening the gripper reaches, m: bisection on whether
+    ``hand_motor_for_width`` accepts the width (it does within ``pad_gap_range``; asking the
+    range once is the same test without solving for the angle 30 times)."""
+    w_min, w_max = kinematics.pad_gap_range()
     lo, hi = MIN_GRASP_WIDTH_M, upper_m
     for _ in range(30):
         mid = 0.5 * (lo + hi)
-        try:
-            kinematics.hand_motor_for_width(mid)
+        if w_min <= mid <= w_max:
             lo = mid
-        except ValueError:
+        else:
             hi = mid
     return lo
 
