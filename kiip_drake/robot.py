@@ -123,6 +123,9 @@ class HsrCoupling:
         if q.shape != (len(MEASURED_JOINTS),):
             raise ValueError(f"q_measured must have shape ({len(MEASURED_JOINTS)},) for "
                              f"{MEASURED_JOINTS}, got shape {q.shape}")
+        if np.all(np.isfinite(q) & (q >= self.q_lower - LIMIT_TOLERANCE)
+                  & (q <= self.q_upper + LIMIT_TOLERANCE)):
+            return q   # the common case, without the loop below that names the bad joint
         for name, value, lo, hi in zip(MEASURED_JOINTS, q, self.q_lower, self.q_upper):
             if not np.isfinite(value):
                 raise ValueError(f"{name} position is {value}")
@@ -179,6 +182,7 @@ class HsrKinematics:
         self.coupling = HsrCoupling(self.plant, self.model_instance)
         self._frames: dict = {}
         self._distal_box_corners = None   # built by _pad_gap on first use
+        self._hand_motor_memo: dict = {}
         self._G = self._frame(GRIPPER_FRAME)
         # Collision boxes of the gripper: (body name, body frame, X_body_box, half extents [m]).
         inspector = self.scene_graph.model_inspector()
@@ -250,6 +254,12 @@ class HsrKinematics:
         """hand_motor angle [rad] at which the inner faces of the two distal pads are width_m [m]
         apart (along y_G, at their closest points; spring joints at 0). Raises ValueError naming
         width_m and the achievable range when hand_motor's limits can't reach it."""
+        # The answer depends on the width and on the other measured joints (through the
+        # rounding of the kinematics), so it is remembered for exactly those: grasp sampling
+        # asks for the same few widths (an object's support widths) again and again.
+        key = (self.q_measured[:-1].tobytes(), float(width_m))
+        if key in self._hand_motor_memo:
+            return self._hand_motor_memo[key]
         j = MEASURED_JOINTS.index("hand_motor_joint")
         lo, hi = self.coupling.q_lower[j], self.coupling.q_upper[j]
         w_min, w_hi = self.pad_gap_range()
@@ -262,4 +272,7 @@ class HsrKinematics:
                 lo = mid
             else:
                 hi = mid
-        return 0.5 * (lo + hi)
+        if len(self._hand_motor_memo) > 4096:
+            self._hand_motor_memo.clear()
+        self._hand_motor_memo[key] = 0.5 * (lo + hi)
+        return self._hand_motor_memo[key]

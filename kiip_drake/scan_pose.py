@@ -46,6 +46,7 @@ def scan_start_q(protocol, kinematics, hand_motor_rad: float) -> tuple[np.ndarra
     pose. Raises ValueError naming the pose when one is outside the joint limits."""
     poses = protocol.wrist_poses()
     targets = protocol.body_targets()
+    digest = protocol.digest()   # once: it dumps the protocol to YAML (~10 ms)
     for i, row in enumerate(targets):
         q = np.r_[row, hand_motor_rad]
         try:
@@ -53,7 +54,7 @@ def scan_start_q(protocol, kinematics, hand_motor_rad: float) -> tuple[np.ndarra
         except ValueError as e:
             raise ValueError(f"wrist pose {i} (roll {poses[i, 0]:.3f} rad, pitch offset "
                              f"{poses[i, 1]:.3f} rad) is outside the joint limits: {e}") from e
-        key = (protocol.digest(), i)
+        key = (digest, i)
         if key not in _AIM_CACHE:
             _AIM_CACHE[key] = aim_head(kinematics, q, protocol.crop_center_G_m)
         targets[i, HEAD_PAN], targets[i, HEAD_TILT] = _AIM_CACHE[key]

@@ -21,6 +21,12 @@ class _SequencerState:
     views_at_capture_start: int = 0
     fault: str = ""
 
+    def __deepcopy__(self, memo):
+        # Frozen, and every field is immutable: the object is its own deep copy. (Drake copies
+        # abstract state around every update event, ~3700 times a scan; the generic deepcopy
+        # of a dataclass took 0.1 s of a 1.8 s scan.)
+        return self
+
 
 class WristSequencer(LeafSystem):
     """Commands each wrist pose in turn, waits until the arm has settled there, opens a capture
