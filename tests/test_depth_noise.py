@@ -458,3 +458,103 @@ def test_ports_and_add_depth_noise():
     diagram.get_input_port(0).FixValue(context, AbstractValue.Make(make_image(wall(1.0))))
     out = diagram.get_output_port(0).Eval(context)
     assert out.width() == W and out.height() == H
+
+
+# ---------------------------------------------------------------------------
+# Render once per pose: the scene_positions port
+
+
+class _CountedImage:
+    """A depth image source that counts how often it is evaluated (a render)."""
+
+    def __init__(self, depth):
+        from pydrake.systems.framework import LeafSystem
+
+        self.renders = 0
+        counter = self
+
+        class Source(LeafSystem):
+            def __init__(self):
+                super().__init__()
+                self.DeclareAbstractOutputPort(
+                    "depth", lambda: AbstractValue.Make(make_image(depth)), self._calc,
+                    prerequisites_of_calc={self.time_ticket()})
+
+            def _calc(self, context, output):
+                counter.renders += 1
+                output.set_value(make_image(depth))
+
+        self.system = Source()
+
+
+def _keyed_noise(depth, config=DepthNoiseConfig()):
+    """DepthNoise fed by a counted source, with its scene_positions (2 values) exported."""
+    builder = DiagramBuilder()
+    source = _CountedImage(depth)
+    builder.AddSystem(source.system)
+    noise = builder.AddSystem(DepthNoise(config, camera_info(), scene_positions_size=2))
+    builder.Connect(source.system.get_output_port(), noise.depth_image_input)
+    builder.ExportInput(noise.scene_positions_input, "scene_positions")
+    builder.ExportOutput(noise.depth_image_output, "depth")
+    diagram = builder.Build()
+    return diagram, noise, source
+
+
+def test_unchanged_scene_positions_reuse_the_render_with_fresh_noise():
+    depth = wall(1.0)
+    depth[200:280, 300:340] = 0.8            # a box in front of the wall: edges, grazing
+    diagram, noise, source = _keyed_noise(depth)
+    context = diagram.CreateDefaultContext()
+    port = diagram.GetInputPort("scene_positions")
+    port.FixValue(context, [0.1, 0.2])
+    frames = []
+    for k in range(3):
+        context.SetTime(k * PERIOD)
+        frames.append(np.array(diagram.GetOutputPort("depth").Eval(context).data[:, :, 0]))
+    assert source.renders == 1                # three frames, one render
+    reference = DepthNoise(DepthNoiseConfig(), camera_info())
+    for k, frame in enumerate(frames):        # each frame's own noise, as if rendered anew
+        np.testing.assert_array_equal(frame, reference.apply(depth, k))
+    assert not np.array_equal(frames[0], frames[1])
+    # The scene moved (one position changed by one ulp): rendered again.
+    port.FixValue(context, [0.1, np.nextafter(0.2, 1.0)])
+    context.SetTime(3 * PERIOD)
+    diagram.GetOutputPort("depth").Eval(context)
+    assert source.renders == 2
+
+
+def test_without_scene_positions_every_frame_is_rendered():
+    diagram, noise, source = _keyed_noise(wall(1.0))
+    context = diagram.CreateDefaultContext()     # scene_positions left unconnected
+    for k in range(3):
+        context.SetTime(k * PERIOD)
+        diagram.GetOutputPort("depth").Eval(context)
+    assert source.renders == 3
+
+
+def test_apply_between_frames_does_not_corrupt_the_kept_render():
+    # apply() on another image overwrites the scratch buffers; the next keyed frame must still
+    # come from the kept render's image (it is rendered again).
+    depth = wall(1.0)
+    diagram, noise, source = _keyed_noise(depth)
+    context = diagram.CreateDefaultContext()
+    diagram.GetInputPort("scene_positions").FixValue(context, [0.0, 0.0])
+    diagram.GetOutputPort("depth").Eval(context)
+    noise.apply(wall(3.0), 7)
+    context.SetTime(PERIOD)
+    frame = np.array(diagram.GetOutputPort("depth").Eval(context).data[:, :, 0])
+    np.testing.assert_array_equal(
+        frame, DepthNoise(DepthNoiseConfig(), camera_info()).apply(depth, 1))
+
+
+def test_disabled_noise_with_scene_positions_copies_the_render():
+    depth = wall(1.0)
+    depth[0, 0] = np.nan
+    diagram, noise, source = _keyed_noise(depth, DepthNoiseConfig(enabled=False))
+    context = diagram.CreateDefaultContext()
+    diagram.GetInputPort("scene_positions").FixValue(context, [0.0, 0.0])
+    for k in range(2):
+        context.SetTime(k * PERIOD)
+        out = np.array(diagram.GetOutputPort("depth").Eval(context).data[:, :, 0])
+        np.testing.assert_array_equal(out, depth)
+    assert source.renders == 1

@@ -102,3 +102,27 @@ def test_camera_sees_the_held_object_where_the_kinematics_put_it():
     assert p_C[2] - 0.045 < depth[v, u] < p_C[2] - 0.015
     # Far background (nothing behind the robot's hand out to 9.2 m) reads +inf.
     assert np.isinf(depth[0, 0])
+
+
+def _scan_counting_renders(render_every_frame):
+    from kiip_drake.scan import build_sim_scan, run_scan
+    scan = build_sim_scan(object_model=parse_object_spec("box:0.05,0.03,0.07"), grasp_seed=1,
+                          station_config=SimStationConfig(render_every_frame=render_every_frame))
+    noise = scan.station.noise
+    renders = []
+    clean_render = noise._clean_render
+    noise._clean_render = lambda depth: renders.append(1) or clean_render(depth)
+    return run_scan(scan), len(renders)
+
+
+def test_render_once_per_pose_gives_the_scan_of_rendering_every_frame():
+    """The arm stands still while a pose's 10 frames are taken, so the station renders each
+    pose once (20 renders, not 200) and draws every frame's noise from that render: the grid,
+    the views' joint positions and stamps are exactly those of rendering every frame."""
+    once, renders_once = _scan_counting_renders(False)
+    every, renders_every = _scan_counting_renders(True)
+    assert once.complete and every.complete
+    assert (renders_once, renders_every) == (20, 200)
+    np.testing.assert_array_equal(once.counts, every.counts)
+    np.testing.assert_array_equal(once.wrist_poses, every.wrist_poses)
+    np.testing.assert_array_equal(once.stamps, every.stamps)
