@@ -9,6 +9,7 @@ converted once to an OBJ beside a cache of converted meshes.
 import dataclasses as dc
 import functools
 import hashlib
+import os
 import tempfile
 from pathlib import Path
 
@@ -77,7 +78,8 @@ def load_mesh(path: str) -> MeshData:
         cache.mkdir(exist_ok=True)
         obj_path = cache / f"{src.stem}-{digest}.obj"
         if not obj_path.exists():
-            tmp = obj_path.with_suffix(".tmp.obj")
+            # A temporary of this process's own: parallel test workers convert the same mesh.
+            tmp = obj_path.with_suffix(f".{os.getpid()}.tmp.obj")
             o3d.io.write_triangle_mesh(str(tmp), mesh, write_triangle_uvs=False)
             tmp.replace(obj_path)
     return MeshData(str(obj_path), np.asarray(mesh.vertices).copy(),
