@@ -166,7 +166,7 @@ class Ours:
         u0, v0, u1, v1 = self.roi(q)
         # DepthMedianFilter keeps a copy of each accepted frame's ROI, then takes the median.
         crops = [np.array(f[v0:v1, u0:u1], np.float32) for f in frames]
-        median = median_of_valid(np.stack(crops), self.min_valid)
+        median = median_of_valid(crops, self.min_valid)
         image = ImageDepth32F(u1 - u0, v1 - v0)    # as DepthMedianFilter._calc_depth_window
         image.mutable_data[:, :, 0] = median
         t1 = time.perf_counter()

@@ -72,6 +72,17 @@ def test_median_of_valid_is_bit_identical_to_a_sort(n):
         np.testing.assert_array_equal(med.view(np.uint32), ref.view(np.uint32))
 
 
+def test_median_of_valid_takes_a_list_of_frames_and_any_min_valid():
+    frames = [np.array([[1.0, 2.0]], np.float32), np.array([[3.0, NAN]], np.float32),
+              np.array([[2.0, 4.0]], np.float32)]
+    np.testing.assert_array_equal(median_of_valid(frames, 1), [[2.0, 3.0]])
+    np.testing.assert_array_equal(median_of_valid(frames, 3), [[2.0, NAN]])
+    assert np.isnan(median_of_valid(frames, 4)).all()      # more than there are frames
+    np.testing.assert_array_equal(median_of_valid(frames, 0), [[2.0, 3.0]])
+    with pytest.raises(ValueError, match=r"\(1, 2\), \(2, 2\)"):
+        median_of_valid([np.zeros((1, 2)), np.zeros((2, 2))], 1)
+
+
 def test_median_of_valid_of_an_empty_window():
     assert median_of_valid(np.zeros((10, 0, 7), np.float32), 5).shape == (0, 7)
 

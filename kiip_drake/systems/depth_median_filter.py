@@ -41,8 +41,27 @@ def sorting_network(n: int) -> tuple[tuple[int, int], ...]:
 _NO_DEPTH_KEY = np.uint32(0x7F7FFFFF)
 
 
-def median_of_valid(frames: np.ndarray, min_valid: int) -> np.ndarray:
-    """Per-pixel median over axis 0 of the valid samples of ``frames`` (n, h, w).
+@functools.lru_cache(maxsize=None)
+def median_network(n: int, min_valid: int) -> tuple[tuple[tuple[int, int], ...], int, int]:
+    """(comparators, r0, r1): the comparators of ``sorting_network(n)`` that the sorted ranks
+    r0..r1 depend on, where r0..r1 are the ranks a median of k valid samples reads
+    ((k - 1) // 2 and k // 2, for every k from ``min_valid`` to n). Walking the network
+    backwards from those ranks, a comparator is kept when one of its wires is still needed;
+    the ranks come out as after the full sort."""
+    if not 1 <= min_valid <= n:
+        raise ValueError(f"min_valid={min_valid} must be in [1, n={n}]")
+    r0, r1 = (min_valid - 1) // 2, n // 2
+    live, kept = set(range(r0, r1 + 1)), []
+    for i, j in reversed(sorting_network(n)):
+        if i in live or j in live:
+            kept.append((i, j))
+            live |= {i, j}
+    return tuple(reversed(kept)), r0, r1
+
+
+def median_of_valid(frames, min_valid: int) -> np.ndarray:
+    """Per-pixel median over axis 0 of the valid samples of ``frames``: an (n, h, w) array, or
+    a sequence of n (h, w) arrays.
 
     Valid means finite and > 0 (Drake reports too-close as 0 and no return as +inf). Pixels with
     fewer than ``min_valid`` valid samples are NaN. With an even count k of valid samples the
@@ -50,30 +69,42 @@ def median_of_valid(frames: np.ndarray, min_valid: int) -> np.ndarray:
 
     How: each sample becomes an integer sort key (its float32 bits minus one, so that every
     invalid sample sorts after every valid one with no masking pass), the n keys of all pixels
-    are sorted at once by a sorting network (``sorting_network``: a fixed sequence of whole-window
+    are ordered at once by a sorting network (``median_network``: the part of
+    ``sorting_network`` that the middle ranks depend on, a fixed sequence of whole-window
     np.minimum / np.maximum), and the middle one(s) of the k valid keys are read back as floats.
     np.sort along the short frame axis sorts each pixel's 10 samples separately and costs ~7x
     more on a crop window (4 ms against 0.6 ms for 140x150 px); the result is bit-identical.
     """
-    frames = np.ascontiguousarray(frames, np.float32)
-    n, shape = frames.shape[0], frames.shape[1:]
-    size = int(np.prod(shape))
-    keys = frames.reshape(n, size).view(np.uint32) - np.uint32(1)
-    k = np.add.reduce(keys < _NO_DEPTH_KEY, axis=0, dtype=np.min_scalar_type(n))
-    rows, spare = list(keys), np.empty(size, np.uint32)
-    for i, j in sorting_network(n):
+    planes = [np.ascontiguousarray(f, np.float32) for f in frames]
+    n = len(planes)
+    if n == 0:
+        raise ValueError("median_of_valid needs at least one frame, got 0")
+    shape = planes[0].shape
+    if any(p.shape != shape for p in planes):
+        raise ValueError(f"median_of_valid: frames of shapes {sorted({p.shape for p in planes})}"
+                         "; expected one shape")
+    if min_valid > n:                  # no pixel can have enough valid samples
+        return np.full(shape, np.nan, np.float32)
+    comparators, r0, r1 = median_network(n, max(int(min_valid), 1))
+    size = planes[0].size
+    rows = [p.reshape(size).view(np.uint32) - np.uint32(1) for p in planes]
+    k = np.zeros(size, np.min_scalar_type(n))
+    for row in rows:
+        k += row < _NO_DEPTH_KEY
+    spare = np.empty(size, np.uint32)
+    for i, j in comparators:
         np.minimum(rows[i], rows[j], out=spare)
         np.maximum(rows[i], rows[j], out=rows[j])
         rows[i], spare = spare, rows[i]
-    # Only the first n // 2 + 1 sorted rows can hold a median sample.
-    low = np.stack(rows[: n // 2 + 1]).ravel()
-    low += np.uint32(1)
-    low = low.view(np.float32)
+    middle = np.stack(rows[r0 : r1 + 1]).reshape(-1)
+    middle += np.uint32(1)
+    middle = middle.view(np.float32)
     pixel = np.arange(size)
-    lo = np.maximum((k.astype(np.intp) - 1) // 2, 0) * size + pixel
-    hi = (k // 2).astype(np.intp) * size + pixel
-    med = low[lo]
-    med += low[hi]
+    # Ranks below min_valid's are clipped into range; those pixels become NaN below.
+    lo = np.maximum((k.astype(np.intp) - 1) // 2 - r0, 0) * size + pixel
+    hi = np.maximum((k // 2).astype(np.intp) - r0, 0) * size + pixel
+    med = middle[lo]
+    med += middle[hi]
     med *= np.float32(0.5)
     med[k < min_valid] = np.nan
     return med.reshape(shape)
@@ -233,7 +264,7 @@ class DepthMedianFilter(LeafSystem):
             s.stamps.append(stamp)
             s.last_stamp_s = stamp
             if len(s.frames) == self._n:
-                s.median = median_of_valid(np.stack(s.frames), self._min_valid)
+                s.median = median_of_valid(s.frames, self._min_valid)
                 s.view_roi = s.roi
                 s.view_q = np.mean(s.qs, axis=0)
                 s.view_stamp_s = float(np.mean(s.stamps))

@@ -62,9 +62,10 @@ class GripperFrameCropper(LeafSystem):
         keep = (p_G[0] >= self._lo[0]) & (p_G[0] < self._hi[0])
         for i in (1, 2):
             keep &= (p_G[i] >= self._lo[i]) & (p_G[i] < self._hi[i])
-        p_G = p_G[:, keep]
+        # np.compress, not p_G[:, keep]: numpy's boolean indexing of a 2-D array is ~4x slower.
+        p_G = np.compress(keep, p_G, axis=1)
         if p_G.shape[1]:
-            p_G = p_G[:, ~self._on_gripper(p_G)]
+            p_G = np.compress(~self._on_gripper(p_G), p_G, axis=1)
         return p_G.T
 
     def _on_gripper(self, p_G: np.ndarray) -> np.ndarray:
@@ -76,9 +77,10 @@ class GripperFrameCropper(LeafSystem):
         temporaries per box, whose allocation costs more than the arithmetic. (The same test as
         |R_GB^T (p - t)| <= h up to rounding, i.e. for points within ~1e-16 m of a box face.)"""
         boxes = self._kin.gripper_boxes_G()
-        axes = np.concatenate([X_GB.rotation().matrix().T for X_GB, _ in boxes])   # (3B, 3)
-        centres = np.concatenate([X_GB.rotation().matrix().T @ X_GB.translation()
-                                  for X_GB, _ in boxes])
+        X_GB = np.array([X.GetAsMatrix4() for X, _ in boxes])
+        R_BG = X_GB[:, :3, :3].transpose(0, 2, 1)
+        axes = R_BG.reshape(-1, 3)                                   # (3 boxes, 3): r_a rows
+        centres = np.matmul(R_BG, X_GB[:, :3, 3:]).reshape(-1)       # r_a . t
         half = np.concatenate([h + self._margin for _, h in boxes])
         excess = axes @ p_G
         excess -= centres[:, None]
