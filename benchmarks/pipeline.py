@@ -347,7 +347,8 @@ def _own_category(key):
     if f.endswith("kiip_drake/station/depth_noise.py"):
         return "depth noise (numpy)"
     if any(f.endswith(f"kiip_drake/systems/{m}.py") for m in (
-            "depth_median_filter", "crop_window", "gripper_frame_cropper", "voxel_accumulator",
+            "depth_median_filter", "crop_window", "depth_window_to_cloud",
+            "gripper_frame_cropper", "voxel_accumulator",
             "classifier")):
         return "perception systems"
     if (f.endswith("kiip_drake/systems/wrist_sequencer.py")
@@ -694,19 +695,23 @@ def main(argv=None):
     emit()
     emit("   rendering = the C++ time of DepthNoise's Eval of its input (RgbdSensor + VTK); depth "
          "noise = depth_noise.py and the numpy")
-    emit("   it calls; perception = the median filter, crop window, Drake's "
-         "DepthImageToPointCloud, cropper and accumulator;")
+    emit("   it calls; perception = the median filter, crop window, "
+         "DepthWindowToPointCloud, cropper and accumulator;")
     emit("   numpy and kinematics time is charged to its caller; copy.deepcopy = pydrake cloning "
          "the Python objects held as")
     emit("   abstract state (it deep-copies a system's state around each of its unrestricted "
          "update events).")
     frames_per_scan = p.num_poses * p.frames_per_pose
+    # The station renders once per pose (the arm stands still while its frames are taken;
+    # SimStationConfig.render_every_frame) and draws every frame's noise from that render.
+    renders_per_scan = p.num_poses
     emit()
     emit("   Without the profiler:")
-    emit(f"   - render {np.median(render_s) * 1e3:.2f} ms and depth noise "
+    emit(f"   - render {np.median(render_s) * 1e3:.2f} ms per render and depth noise "
          f"{np.median(noise_s) * 1e3:.2f} ms per frame (medians over the {len(render_s)} frames "
-         f"of part 1), x {frames_per_scan} frames")
-    emit(f"     per scan = {np.median(render_s) * frames_per_scan:.2f} s + "
+         f"of part 1), x {renders_per_scan} renders")
+    emit(f"     (one per pose) and {frames_per_scan} frames per scan = "
+         f"{np.median(render_s) * renders_per_scan:.2f} s + "
          f"{np.median(noise_s) * frames_per_scan:.2f} s")
     dc_total = sum(dct.seconds.values())
     by_type = ", ".join(f"{k} {v:.2f} s ({dct.calls[k]} copies)" for k, v in
@@ -715,7 +720,8 @@ def main(argv=None):
          f"{r_dc.wall_time_s:.2f} s with the timer): {dc_total:.2f} s")
     emit(f"     ({by_type})")
     wall_med = float(np.median(walls))
-    rest = wall_med - (np.median(render_s) + np.median(noise_s)) * frames_per_scan - dc_total
+    rest = (wall_med - np.median(render_s) * renders_per_scan
+            - np.median(noise_s) * frames_per_scan - dc_total)
     emit(f"   - which leaves {rest:.2f} s of the median {wall_med:.2f} s scan wall for the "
          "perception events, sequencer, arm driver and framework")
     emit()
