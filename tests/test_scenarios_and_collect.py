@@ -109,6 +109,36 @@ def test_ray_backend_gives_the_same_manifest(tiny, tmp_path):
     assert scans_of(got) == scans_of(reference)
 
 
+def test_reproduce_on_ray_gives_the_results_of_a_local_run(tiny, tmp_path):
+    """`kiip reproduce --backend ray`'s datasets (collected on a local Ray) are the local
+    ones, scan for scan, and so are the trained network's results."""
+    import numpy as np
+
+    from kiip_drake.commands.reproduce import _dataset
+    from kiip_drake.learning.reproduce import reproduce
+    from kiip_drake.learning.train import TrainConfig
+
+    d, _, _ = tiny
+    quiet = lambda msg: None  # noqa: E731
+    runs = {}
+    for backend in ("local", "ray"):
+        data = tmp_path / backend
+        train = _dataset(d / "tiny.yaml", 0, data, 2, quiet, backend=backend)
+        # Seed offset 2 (scenario seed 5): at seed 4 no random grasp of lego/tower fits.
+        test = _dataset(d / "tiny.yaml", 2, data, 2, quiet, backend=backend)
+        result = reproduce(train, test, [1, 2], networks=["ol-e2e"],
+                           config=TrainConfig(seed=0, min_steps=50, threads=1), log=quiet)
+        rows = [{k: v for k, v in row.items() if not k.endswith("_seconds")}   # wall times
+                for row in result.to_json()["rows"]]
+        runs[backend] = (train + test, rows)
+    (local_scans, local_result), (ray_scans, ray_result) = runs["local"], runs["ray"]
+    assert len(local_scans) == 10
+    for a, b in zip(local_scans, ray_scans, strict=True):
+        assert (a["label"], a["grasp_index"]) == (b["label"], b["grasp_index"])
+        np.testing.assert_array_equal(a["occupancy"], b["occupancy"])
+    assert ray_result == local_result
+
+
 def test_killed_and_resumed_collect_equals_an_uninterrupted_one(tiny, tmp_path):
     d, scenario, reference = tiny
     out = tmp_path / "resumed"

@@ -3,9 +3,12 @@
 household: train on 8 grasps per object (scenarios/household_learn.yaml), test on 20 other
 grasps per object (scenarios/household_test.yaml). lego: train on 1, 2, 4, 8, 16 grasps per
 structure (scenarios/lego_learn.yaml), test on the rebuilt structures at 20 random grasps each
-(scenarios/lego_test.yaml). Scans are collected once into --data (resumable) and reused.
+(scenarios/lego_test.yaml). Scans are collected once into --data (resumable) and reused;
+``--backend ray`` collects them on Ray (a local instance, or ``--ray-address``'s cluster) as
+``kiip collect --backend ray`` does, with the same files, so the same results.
 """
 
+import contextlib
 import dataclasses as dc
 import json
 import sys
@@ -37,7 +40,13 @@ def register(subparsers):
                    help="scenario seed offset: training and test scans and training")
     p.add_argument("--data", type=Path, default=Path("data"),
                    help="where the scan datasets are collected (default ./data)")
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--workers", type=int, default=2,
+                   help="parallel scans (processes, or Ray CPUs of a local Ray instance)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="where the scans are collected (training runs here either way)")
+    p.add_argument("--ray-address", default=None,
+                   help="with --backend ray: an existing Ray cluster (default: start a local "
+                        "Ray instance for the run)")
     p.add_argument("--networks", default="fg,fg-ol,ol-e2e",
                    help="comma-separated subset of fg, fg-ol, ol-e2e")
     p.add_argument("--fg", type=Path, help="pretrained FG checkpoint (default: $KIIP_FG or "
@@ -50,14 +59,18 @@ def register(subparsers):
     p.set_defaults(func=run)
 
 
-def _dataset(name, seed, data, workers, log):
+def _dataset(path, seed, data, workers, log, *, backend="local", ray_address=None):
+    """The complete scans of the scenario file ``path`` (its seed offset by ``seed``),
+    collected into ``data`` (resumable) with ``backend``, as load_dataset dicts."""
     from kiip_drake.dataset import collect, load_dataset
     from kiip_drake.scenario import load_scenario
-    scenario = load_scenario(ROOT / "scenarios" / name)
+    path = Path(path)
+    scenario = load_scenario(path)
     scenario = dc.replace(scenario, seed=scenario.seed + seed)
-    out = data / f"{Path(name).stem}_seed{scenario.seed}"
-    log(f"collecting {name} (seed {scenario.seed}) into {out}")
-    collect(scenario, out, workers=workers)
+    out = data / f"{path.stem}_seed{scenario.seed}"
+    log(f"collecting {path.name} (seed {scenario.seed}) into {out}"
+        + (f" on Ray ({ray_address or 'local instance'})" if backend == "ray" else ""))
+    collect(scenario, out, workers=workers, backend=backend, ray_address=ray_address)
     scans = load_dataset(out)
     for d in scans:
         d["grasp_index"] = d["manifest"]["grasp_index"]
@@ -77,6 +90,22 @@ def _fg(path, log):
     return load_checkpoint(path)
 
 
+@contextlib.contextmanager
+def _ray_for_the_run(args, log):
+    """With --backend ray and no --ray-address: one local Ray instance for both datasets
+    (collect reuses an initialised Ray instead of starting its own each time)."""
+    if args.backend != "ray" or args.ray_address:
+        yield
+        return
+    import ray
+    log(f"starting a local Ray instance ({args.workers} CPUs)")
+    ray.init(num_cpus=args.workers, include_dashboard=False, log_to_driver=False)
+    try:
+        yield
+    finally:
+        ray.shutdown()
+
+
 def run(args) -> int:
     from kiip_drake.learning.reproduce import reproduce, write_outputs
     from kiip_drake.learning.networks import NETWORK_KINDS
@@ -89,8 +118,10 @@ def run(args) -> int:
         print(f"kiip reproduce: error: unknown networks {bad}; expected {NETWORK_KINDS}",
               file=sys.stderr)
         return 2
-    train = _dataset(exp["train"], args.seed, args.data, args.workers, log)
-    test = _dataset(exp["test"], args.seed, args.data, args.workers, log)
+    with _ray_for_the_run(args, log):
+        train, test = [_dataset(ROOT / "scenarios" / exp[part], args.seed, args.data,
+                                args.workers, log, backend=args.backend,
+                                ray_address=args.ray_address) for part in ("train", "test")]
     fg = _fg(args.fg, log).module if any(n != "ol-e2e" for n in networks) else None
     from kiip_drake.learning.train import TrainConfig
     result = reproduce(train, test, exp["grips"], networks=networks, fg=fg,
