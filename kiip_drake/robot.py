@@ -162,20 +162,37 @@ class HsrCoupling:
         return out
 
 
+_HSR_MODELS: dict = {}
+
+
+def _hsr_model(urdf) -> tuple:
+    """(diagram, plant, scene_graph, model_instance) of the URDF at ``urdf``, finalized and
+    built once per resolved path and file version (read-only afterwards: users make their own
+    Contexts)."""
+    path = Path(urdf).expanduser().resolve()
+    stat = path.stat() if path.is_file() else None
+    key = (str(path), stat and (stat.st_mtime_ns, stat.st_size))
+    if key not in _HSR_MODELS:
+        builder = DiagramBuilder()
+        plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
+        model_instance = add_hsr(plant, urdf)
+        plant.Finalize()
+        _HSR_MODELS[key] = (builder.Build(), plant, scene_graph, model_instance)
+    return _HSR_MODELS[key]
+
+
 class HsrKinematics:
     """Forward kinematics of the HSR at *measured* joint positions, on its own plant.
 
-    Owns a MultibodyPlant(time_step=0) + SceneGraph built from the URDF (base_link = world) and one
-    Context; the perception systems use it, never the simulation's plant. The state starts at all 8
-    measured joints = 0.
+    Has a MultibodyPlant(time_step=0) + SceneGraph built from the URDF (base_link = world) and
+    its own Contexts; the perception systems use it, never the simulation's plant. The state
+    starts at all 8 measured joints = 0. The finalized plant is shared by every HsrKinematics of
+    the same URDF in a process (parsing it costs ~60 ms, and a scan makes three); each instance
+    has its own Contexts, so instances never see each other's joint positions.
     """
 
     def __init__(self, urdf: Path | str = HSR_URDF):
-        builder = DiagramBuilder()
-        self.plant, self.scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
-        self.model_instance = add_hsr(self.plant, urdf)
-        self.plant.Finalize()
-        self._diagram = builder.Build()
+        self._diagram, self.plant, self.scene_graph, self.model_instance = _hsr_model(urdf)
         self._diagram_context = self._diagram.CreateDefaultContext()
         self._context = self.plant.GetMyMutableContextFromRoot(self._diagram_context)
         self._scratch = self.plant.CreateDefaultContext()   # for solves; never the "measured" state
