@@ -6,14 +6,15 @@ Part 1 times, for each of the protocol's wrist poses, the steps "10 frames 640x4
 median of the valid samples -> point cloud -> gripper frame -> crop -> voxel counts" for:
 
 * ours: the project's code path (CropWindow.window for the ROI, DepthMedianFilter's ROI
-  rounding and median_of_valid on the ROI crops, the full-size NaN-filled ImageDepth32F, Drake's
-  DepthImageToPointCloud evaluated on a context with that image fixed,
+  rounding and median_of_valid on the ROI crops, the window-sized ImageDepth32F the filter
+  publishes, DepthWindowToPointCloud evaluated on a context with that window and its ROI fixed,
   GripperFrameCropper.crop_points, voxel_counts). The system instances are the ones of the scan
   Diagram.
 * an Open3D reference: the same steps as an Open3D user would write them (numpy median of the
   valid samples over the full frame, PointCloud.create_from_depth_image straight into G, an
   AxisAlignedBoundingBox crop, OrientedBoundingBox gripper removal, numpy voxel counts), and
-  the same given our ROI window;
+  the same given our ROI window, and given our ROI window and our median (so that the cloud,
+  crop and binning steps compare on their own);
 * a memory-bandwidth floor: one pass (np.add.reduce) over the (10, 480, 640) float32 stack.
 
 All implementations get the same 10 real frames per pose, rendered once up front by the sim
@@ -51,7 +52,7 @@ from kiip_drake.systems.voxel_accumulator import voxel_counts
 OBJECT = "box:0.05,0.03,0.07"
 FRAME_GRASP_SEED = 3
 FPS = 30.0
-TARGET_POSE_MS = 10.0
+TARGET_POSE_MS = 2.0       # issue 14 (was 10 ms, issue 2)
 TARGET_SCAN_S = 5.0
 
 
@@ -132,7 +133,8 @@ class DeepcopyTimer:
 class Ours:
     """The project's code path, on the scan Diagram's own system instances."""
 
-    STAGES = ("ROI + median + image", "DepthImageToPointCloud", "crop_points", "voxel_counts")
+    STAGES = ("ROI + median + window image", "DepthWindowToPointCloud", "crop_points",
+              "voxel_counts")
 
     def __init__(self, scan):
         s = scan.systems
@@ -164,13 +166,12 @@ class Ours:
         u0, v0, u1, v1 = self.roi(q)
         # DepthMedianFilter keeps a copy of each accepted frame's ROI, then takes the median.
         crops = [np.array(f[v0:v1, u0:u1], np.float32) for f in frames]
-        median = np.full((self.h, self.w), np.nan, np.float32)
-        if u1 > u0 and v1 > v0:
-            median[v0:v1, u0:u1] = median_of_valid(np.stack(crops), self.min_valid)
-        image = ImageDepth32F(self.w, self.h)          # as DepthMedianFilter._calc_depth
+        median = median_of_valid(crops, self.min_valid)
+        image = ImageDepth32F(u1 - u0, v1 - v0)    # as DepthMedianFilter._calc_depth_window
         image.mutable_data[:, :, 0] = median
         t1 = time.perf_counter()
-        self.to_cloud.depth_image_input_port().FixValue(self.cloud_ctx, image)
+        self.to_cloud.depth_input.FixValue(self.cloud_ctx, image)
+        self.to_cloud.roi_input.FixValue(self.cloud_ctx, [u0, v0, u1, v1])
         xyz_C = self.to_cloud.point_cloud_output_port().Eval(self.cloud_ctx).xyzs()
         t2 = time.perf_counter()
         p_G = self.cropper.crop_points(xyz_C, q)
@@ -346,7 +347,8 @@ def _own_category(key):
     if f.endswith("kiip_drake/station/depth_noise.py"):
         return "depth noise (numpy)"
     if any(f.endswith(f"kiip_drake/systems/{m}.py") for m in (
-            "depth_median_filter", "crop_window", "gripper_frame_cropper", "voxel_accumulator",
+            "depth_median_filter", "crop_window", "depth_window_to_cloud",
+            "gripper_frame_cropper", "voxel_accumulator",
             "classifier")):
         return "perception systems"
     if (f.endswith("kiip_drake/systems/wrist_sequencer.py")
@@ -496,6 +498,8 @@ def main(argv=None):
         "ours": ours,
         "Open3D reference": Open3DReference(scan, o3d),
         "Open3D reference + our ROI": Open3DReference(scan, o3d, roi=ours.roi),
+        "Open3D ref. + our ROI + our median": Open3DReference(scan, o3d, roi=ours.roi,
+                                                              median=median_of_valid),
         "memory-bandwidth floor": BandwidthFloor(),
     }
     log(f"phase 2/4: timing {len(poses)} poses x {args.repeats} repeats x {len(impls)} "
@@ -541,12 +545,18 @@ def main(argv=None):
          f"{pct(per_pose['ours'], 90):.2f} ms)")
     emit(f"   target faster than the Open3D reference: {'MET' if ok2 else 'NOT MET'} "
          f"(on {int(np.sum(per_pose['ours'] < ref))}/{len(ref)} poses)")
+    for name in ("Open3D reference + our ROI", "Open3D ref. + our ROI + our median"):
+        other = per_pose[name]
+        emit(f"   target faster than the {name}: "
+             f"{'MET' if np.median(per_pose['ours']) < np.median(other) else 'NOT MET'} "
+             f"({med_ours:.2f} against {np.median(other):.2f} ms on the medians; faster on "
+             f"{int(np.sum(per_pose['ours'] < other))}/{len(other)} poses)")
     emit()
 
     # stage split
     emit("   Where a pose's time goes (median over poses of each stage, ms):")
     srows = []
-    for n, impl in list(impls.items())[:3] + [("Open3D ref., np.nanmedian",
+    for n, impl in list(impls.items())[:4] + [("Open3D ref., np.nanmedian",
                                                nanmed["Open3D ref., np.nanmedian"])]:
         st = np.median(stages[n], axis=1) * 1e3      # (P, stages)
         med_st = np.median(st, axis=0)
@@ -685,19 +695,23 @@ def main(argv=None):
     emit()
     emit("   rendering = the C++ time of DepthNoise's Eval of its input (RgbdSensor + VTK); depth "
          "noise = depth_noise.py and the numpy")
-    emit("   it calls; perception = the median filter, crop window, Drake's "
-         "DepthImageToPointCloud, cropper and accumulator;")
+    emit("   it calls; perception = the median filter, crop window, "
+         "DepthWindowToPointCloud, cropper and accumulator;")
     emit("   numpy and kinematics time is charged to its caller; copy.deepcopy = pydrake cloning "
          "the Python objects held as")
     emit("   abstract state (it deep-copies a system's state around each of its unrestricted "
          "update events).")
     frames_per_scan = p.num_poses * p.frames_per_pose
+    # The station renders once per pose (the arm stands still while its frames are taken;
+    # SimStationConfig.render_every_frame) and draws every frame's noise from that render.
+    renders_per_scan = p.num_poses
     emit()
     emit("   Without the profiler:")
-    emit(f"   - render {np.median(render_s) * 1e3:.2f} ms and depth noise "
+    emit(f"   - render {np.median(render_s) * 1e3:.2f} ms per render and depth noise "
          f"{np.median(noise_s) * 1e3:.2f} ms per frame (medians over the {len(render_s)} frames "
-         f"of part 1), x {frames_per_scan} frames")
-    emit(f"     per scan = {np.median(render_s) * frames_per_scan:.2f} s + "
+         f"of part 1), x {renders_per_scan} renders")
+    emit(f"     (one per pose) and {frames_per_scan} frames per scan = "
+         f"{np.median(render_s) * renders_per_scan:.2f} s + "
          f"{np.median(noise_s) * frames_per_scan:.2f} s")
     dc_total = sum(dct.seconds.values())
     by_type = ", ".join(f"{k} {v:.2f} s ({dct.calls[k]} copies)" for k, v in
@@ -706,7 +720,8 @@ def main(argv=None):
          f"{r_dc.wall_time_s:.2f} s with the timer): {dc_total:.2f} s")
     emit(f"     ({by_type})")
     wall_med = float(np.median(walls))
-    rest = wall_med - (np.median(render_s) + np.median(noise_s)) * frames_per_scan - dc_total
+    rest = (wall_med - np.median(render_s) * renders_per_scan
+            - np.median(noise_s) * frames_per_scan - dc_total)
     emit(f"   - which leaves {rest:.2f} s of the median {wall_med:.2f} s scan wall for the "
          "perception events, sequencer, arm driver and framework")
     emit()

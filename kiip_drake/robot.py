@@ -123,6 +123,9 @@ class HsrCoupling:
         if q.shape != (len(MEASURED_JOINTS),):
             raise ValueError(f"q_measured must have shape ({len(MEASURED_JOINTS)},) for "
                              f"{MEASURED_JOINTS}, got shape {q.shape}")
+        if np.all(np.isfinite(q) & (q >= self.q_lower - LIMIT_TOLERANCE)
+                  & (q <= self.q_upper + LIMIT_TOLERANCE)):
+            return q   # the common case, without the loop below that names the bad joint
         for name, value, lo, hi in zip(MEASURED_JOINTS, q, self.q_lower, self.q_upper):
             if not np.isfinite(value):
                 raise ValueError(f"{name} position is {value}")
@@ -159,25 +162,44 @@ class HsrCoupling:
         return out
 
 
+_HSR_MODELS: dict = {}
+
+
+def _hsr_model(urdf) -> tuple:
+    """(diagram, plant, scene_graph, model_instance) of the URDF at ``urdf``, finalized and
+    built once per resolved path and file version (read-only afterwards: users make their own
+    Contexts)."""
+    path = Path(urdf).expanduser().resolve()
+    stat = path.stat() if path.is_file() else None
+    key = (str(path), stat and (stat.st_mtime_ns, stat.st_size))
+    if key not in _HSR_MODELS:
+        builder = DiagramBuilder()
+        plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
+        model_instance = add_hsr(plant, urdf)
+        plant.Finalize()
+        _HSR_MODELS[key] = (builder.Build(), plant, scene_graph, model_instance)
+    return _HSR_MODELS[key]
+
+
 class HsrKinematics:
     """Forward kinematics of the HSR at *measured* joint positions, on its own plant.
 
-    Owns a MultibodyPlant(time_step=0) + SceneGraph built from the URDF (base_link = world) and one
-    Context; the perception systems use it, never the simulation's plant. The state starts at all 8
-    measured joints = 0.
+    Has a MultibodyPlant(time_step=0) + SceneGraph built from the URDF (base_link = world) and
+    its own Contexts; the perception systems use it, never the simulation's plant. The state
+    starts at all 8 measured joints = 0. The finalized plant is shared by every HsrKinematics of
+    the same URDF in a process (parsing it costs ~60 ms, and a scan makes three); each instance
+    has its own Contexts, so instances never see each other's joint positions.
     """
 
     def __init__(self, urdf: Path | str = HSR_URDF):
-        builder = DiagramBuilder()
-        self.plant, self.scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
-        self.model_instance = add_hsr(self.plant, urdf)
-        self.plant.Finalize()
-        self._diagram = builder.Build()
+        self._diagram, self.plant, self.scene_graph, self.model_instance = _hsr_model(urdf)
         self._diagram_context = self._diagram.CreateDefaultContext()
         self._context = self.plant.GetMyMutableContextFromRoot(self._diagram_context)
         self._scratch = self.plant.CreateDefaultContext()   # for solves; never the "measured" state
         self.coupling = HsrCoupling(self.plant, self.model_instance)
         self._frames: dict = {}
+        self._distal_box_corners = None   # built by _pad_gap on first use
+        self._hand_motor_memo: dict = {}
         self._G = self._frame(GRIPPER_FRAME)
         # Collision boxes of the gripper: (body name, body frame, X_body_box, half extents [m]).
         inspector = self.scene_graph.model_inspector()
@@ -221,25 +243,43 @@ class HsrKinematics:
         q = self.q_measured.copy()
         q[-1] = hand_motor
         self.plant.SetPositions(self._scratch, self.coupling.full_positions(q))
-        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        if self._distal_box_corners is None:
+            # Per finger side: the distal link's frame and its boxes' (X_box, corners (3, 8)).
+            corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1)
+                                for sz in (-1, 1)])
+            self._distal_box_corners = [
+                (side, self._frame(f"hand_{side}_distal_link"),
+                 [(X_box, (corners * half).T) for name, _, X_box, half in self._gripper_boxes
+                  if name == f"hand_{side}_distal_link"]) for side in FINGER_SIDES]
         y_G = {}
-        for side in FINGER_SIDES:
-            distal = f"hand_{side}_distal_link"
-            X_G_distal = self.plant.CalcRelativeTransform(self._scratch, self._G, self._frame(distal))
-            y_G[side] = np.concatenate([(X_G_distal @ X_box).multiply((corners * half).T)[1]
-                                        for name, _, X_box, half in self._gripper_boxes
-                                        if name == distal])
+        for side, frame, boxes in self._distal_box_corners:
+            X_G_distal = self.plant.CalcRelativeTransform(self._scratch, self._G, frame)
+            y_G[side] = np.concatenate([(X_G_distal @ X_box).multiply(c)[1] for X_box, c in boxes])
         # The left finger sits at -y_G, the right one at +y_G.
         return float(y_G["r"].min() - y_G["l"].max())
+
+    def pad_gap_range(self) -> tuple[float, float]:
+        """(narrowest, widest) pad gap [m] that hand_motor_for_width can reach at the current
+        measured joints: hand_motor at its lower and upper limit (not below 0, where the pads
+        would pass through each other)."""
+        j = MEASURED_JOINTS.index("hand_motor_joint")
+        w_lo = self._pad_gap(self.coupling.q_lower[j])
+        w_hi = self._pad_gap(self.coupling.q_upper[j])   # the gap grows with hand_motor
+        return max(w_lo, 0.0), w_hi
 
     def hand_motor_for_width(self, width_m: float) -> float:
         """hand_motor angle [rad] at which the inner faces of the two distal pads are width_m [m]
         apart (along y_G, at their closest points; spring joints at 0). Raises ValueError naming
         width_m and the achievable range when hand_motor's limits can't reach it."""
+        # The answer depends on the width and on the other measured joints (through the
+        # rounding of the kinematics), so it is remembered for exactly those: grasp sampling
+        # asks for the same few widths (an object's support widths) again and again.
+        key = (self.q_measured[:-1].tobytes(), float(width_m))
+        if key in self._hand_motor_memo:
+            return self._hand_motor_memo[key]
         j = MEASURED_JOINTS.index("hand_motor_joint")
         lo, hi = self.coupling.q_lower[j], self.coupling.q_upper[j]
-        w_lo, w_hi = self._pad_gap(lo), self._pad_gap(hi)   # the gap grows with hand_motor
-        w_min = max(w_lo, 0.0)   # below 0 the pads would pass through each other
+        w_min, w_hi = self.pad_gap_range()
         if not np.isfinite(width_m) or width_m < w_min or width_m > w_hi:
             raise ValueError(f"width_m = {width_m} m is outside the achievable pad gap "
                              f"[{w_min:.4f}, {w_hi:.4f}] m (hand_motor_joint {lo}..{hi} rad)")
@@ -249,4 +289,7 @@ class HsrKinematics:
                 lo = mid
             else:
                 hi = mid
-        return 0.5 * (lo + hi)
+        if len(self._hand_motor_memo) > 4096:
+            self._hand_motor_memo.clear()
+        self._hand_motor_memo[key] = 0.5 * (lo + hi)
+        return self._hand_motor_memo[key]

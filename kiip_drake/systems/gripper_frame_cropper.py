@@ -49,22 +49,46 @@ class GripperFrameCropper(LeafSystem):
 
     def crop_points(self, xyz_C: np.ndarray, q_measured: np.ndarray) -> np.ndarray:
         """(3, N) camera-frame points -> (M, 3) gripper-frame points in the crop, off the
-        gripper. Public so that benchmarks and tools can run the same maths outside a Diagram."""
+        gripper. Public so that benchmarks and tools can run the same maths outside a Diagram.
+
+        The points stay (3, N), one row per coordinate, throughout: numpy's loops over a
+        length-3 last axis (an (N, 3) layout) cost several times the arithmetic itself."""
         xyz_C = np.asarray(xyz_C)
         finite = np.isfinite(xyz_C[2])
-        p_C = xyz_C[:, finite].T.astype(np.float64)
+        p_C = (xyz_C if finite.all() else xyz_C[:, finite]).astype(np.float64)
         self._kin.set_measured(q_measured)
         X_GC = self._kin.X_AB(GRIPPER_FRAME, CAMERA_FRAME)
-        p_G = p_C @ X_GC.rotation().matrix().T + X_GC.translation()
-        keep = np.all((p_G >= self._lo) & (p_G < self._hi), axis=1)
-        p_G = p_G[keep]
-        if len(p_G):
-            on_gripper = np.zeros(len(p_G), bool)
-            for X_GB, half in self._kin.gripper_boxes_G():
-                p_B = (p_G - X_GB.translation()) @ X_GB.rotation().matrix()
-                on_gripper |= np.all(np.abs(p_B) <= half + self._margin, axis=1)
-            p_G = p_G[~on_gripper]
-        return p_G
+        p_G = X_GC.rotation().matrix() @ p_C + X_GC.translation()[:, None]
+        keep = (p_G[0] >= self._lo[0]) & (p_G[0] < self._hi[0])
+        for i in (1, 2):
+            keep &= (p_G[i] >= self._lo[i]) & (p_G[i] < self._hi[i])
+        # np.compress, not p_G[:, keep]: numpy's boolean indexing of a 2-D array is ~4x slower.
+        p_G = np.compress(keep, p_G, axis=1)
+        if p_G.shape[1]:
+            p_G = np.compress(~self._on_gripper(p_G), p_G, axis=1)
+        return p_G.T
+
+    def _on_gripper(self, p_G: np.ndarray) -> np.ndarray:
+        """Mask of the points (3, N) in G inside a gripper box grown by the margin (closed).
+
+        Point p is in box B (axes r_a, the columns of R_GB; centre t; half extents h) when
+        |r_a . p - r_a . t| <= h_a on its three axes. All boxes' axes are projected in one
+        matrix product, (3 boxes, 3) @ (3, N): transforming the points box by box makes large
+        temporaries per box, whose allocation costs more than the arithmetic. (The same test as
+        |R_GB^T (p - t)| <= h up to rounding, i.e. for points within ~1e-16 m of a box face.)"""
+        boxes = self._kin.gripper_boxes_G()
+        X_GB = np.array([X.GetAsMatrix4() for X, _ in boxes])
+        R_BG = X_GB[:, :3, :3].transpose(0, 2, 1)
+        axes = R_BG.reshape(-1, 3)                                   # (3 boxes, 3): r_a rows
+        centres = np.matmul(R_BG, X_GB[:, :3, 3:]).reshape(-1)       # r_a . t
+        half = np.concatenate([h + self._margin for _, h in boxes])
+        excess = axes @ p_G
+        excess -= centres[:, None]
+        np.abs(excess, out=excess)
+        excess -= half[:, None]
+        excess = excess.reshape(len(boxes), 3, -1)
+        worst = np.maximum(np.maximum(excess[:, 0], excess[:, 1]), excess[:, 2])
+        return np.any(worst <= 0.0, axis=0)
 
     def _calc_cloud(self, context, output):
         cloud_C = self.cloud_input.Eval(context)
@@ -74,3 +98,4 @@ class GripperFrameCropper(LeafSystem):
         if len(p_G):
             cloud.mutable_xyzs()[:] = p_G.T
         output.set_value(cloud)
+
