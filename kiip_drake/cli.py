@@ -5,6 +5,8 @@ import argparse
 import importlib
 import sys
 
+from kiip_drake.interrupts import Interrupted, interrupts_as_exceptions
+
 # One module per subcommand, each with register(subparsers).
 COMMAND_MODULES = (
     "kiip_drake.commands.scan",
@@ -19,18 +21,40 @@ COMMAND_MODULES = (
     "kiip_drake.commands.evaluate",
     "kiip_drake.commands.learn",
     "kiip_drake.commands.classify",
+    "kiip_drake.commands.library",
     "kiip_drake.commands.reproduce",
 )
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="kiip", description=__doc__)
-    sub = parser.add_subparsers(dest="command")
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="kiip", description=__doc__,
+        epilog="`kiip demo` (or `make demo`) scans, learns and clears a pile in a few minutes.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    """Runs one command. Bad arguments exit with 2 (argparse) before any work starts; SIGINT
+    and SIGTERM stop the command with one line on stderr and exit code 128 + the signal (130,
+    143), after its ``finally`` blocks have removed temporary files and folders."""
+    parser = build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = parser.parse_args(argv or ["demo"])
-    return args.func(args)
+    if not argv:
+        parser.print_help()
+        return 0
+    with interrupts_as_exceptions():
+        try:
+            args = parser.parse_args(argv)
+            if getattr(args, "func", None) is None:
+                parser.print_help()
+                return 2
+            return args.func(args)
+        except Interrupted as e:
+            print(f"\nkiip {argv[0]}: {e}; stopped", file=sys.stderr, flush=True)
+            return e.exit_code
 
 
 if __name__ == "__main__":

@@ -69,13 +69,14 @@ def _expected_type(schema, key) -> str:
 
 
 def load_typed(schema, *, path: str | Path | None = None, data: str | None = None,
-               defaults=None):
+               defaults=None, validate: bool = True):
     """Loads ``schema`` (a dataclass type) from a YAML ``path`` or ``data`` string.
 
     Unknown keys, malformed YAML and values of the wrong type raise ``ConfigError`` with the
     source, the key and what was expected. ``defaults`` (an instance) is the base that YAML keys
     are merged into; otherwise the dataclass defaults are used. If the loaded object has a
-    ``validate()`` method it is called, and its ValueError becomes a ConfigError too.
+    ``validate()`` method it is called (unless ``validate=False``: for a caller that completes
+    the object first, e.g. resolves relative paths), and its ValueError becomes a ConfigError.
     """
     if (path is None) == (data is None):
         raise TypeError("load_typed needs exactly one of path= or data=")
@@ -112,7 +113,7 @@ def load_typed(schema, *, path: str | Path | None = None, data: str | None = Non
                     f"{source}: key '{key}' has value {value!r}, expected "
                     f"{_expected_type(schema, key)}: {e_key}") from e
         raise ConfigError(f"{source}: {e}") from e
-    if hasattr(result, "validate"):
+    if validate and hasattr(result, "validate"):
         try:
             result.validate()
         except ValueError as e:

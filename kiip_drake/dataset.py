@@ -15,6 +15,7 @@ import functools
 import json
 import os
 import re
+import shutil
 import sys
 import tempfile
 import time
@@ -142,6 +143,7 @@ def _scan_item_args(args):
 
 
 def _run_local(todo, scenario_yaml, out_dir, workers, on_done):
+    from kiip_drake.interrupts import ignore_interrupts_in_worker
     if workers <= 1 and len(todo) <= SCANS_PER_WORKER_PROCESS:
         for item in todo:
             on_done(scan_item(item, scenario_yaml, out_dir))
@@ -151,7 +153,9 @@ def _run_local(todo, scenario_yaml, out_dir, workers, on_done):
     # concurrent.futures: ProcessPoolExecutor(max_tasks_per_child=...) deadlocks on Python 3.11
     # when it replaces a worker (seen here: a collect stalled at 32 of 80 scans).
     ctx = mp.get_context("spawn")
-    with ctx.Pool(workers, maxtasksperchild=SCANS_PER_WORKER_PROCESS) as pool:
+    # Workers ignore Ctrl-C: the parent stops them (Pool.terminate as the block unwinds).
+    with ctx.Pool(workers, maxtasksperchild=SCANS_PER_WORKER_PROCESS,
+                  initializer=ignore_interrupts_in_worker) as pool:
         args = [(item, scenario_yaml, out_dir) for item in todo]
         for relpath in pool.imap_unordered(_scan_item_args, args):
             on_done(relpath)
@@ -176,20 +180,46 @@ def _run_ray(todo, scenario, out_dir, workers, on_done, address):
             ray.shutdown()
 
 
+def check_collectable(scenario, out_dir, *, workers: int = 1, backend: str = "local"):
+    """Raises ValueError (naming the value) for anything ``collect`` could only find out after
+    it has started: a bad backend or worker count, a station that is not simulated, an output
+    path that is a file or cannot be written."""
+    from kiip_drake.scenario import Sim
+    from kiip_drake.validate import check_output_dir
+
+    if backend not in ("local", "ray"):
+        raise ValueError(f"backend {backend!r}: expected 'local' or 'ray'")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers = {workers!r}: expected an integer >= 1")
+    if not isinstance(scenario.station, Sim):
+        raise ValueError(f"collect simulates its scans: the scenario's station must be !Sim, "
+                         f"not !{type(scenario.station).__name__} (scan on the robot with "
+                         "`kiip scan --backend lcm|ros`)")
+    scenario.validate()
+    check_output_dir(out_dir, what="dataset folder")
+
+
 def collect(scenario, out_dir, *, workers: int = 1, backend: str = "local",
             ray_address: str | None = None, progress: bool = True) -> dict:
     """Runs every scan of ``scenario`` not already in ``out_dir``; writes the manifest.
-    Returns the manifest dict."""
-    if backend not in ("local", "ray"):
-        raise ValueError(f"backend {backend!r}: expected 'local' or 'ray'")
-    if workers < 1:
-        raise ValueError(f"workers = {workers}: expected >= 1")
-    from kiip_drake.scenario import Sim
-    if not isinstance(scenario.station, Sim):
-        raise ValueError(f"collect simulates its scans: the scenario's station must be !Sim, "
-                         f"not !{type(scenario.station).__name__}")
+    Returns the manifest dict. Everything that can be checked is checked before the folder is
+    created (``check_collectable``); a folder this call created is removed again if the run
+    fails or is interrupted before any scan file was written."""
+    check_collectable(scenario, out_dir, workers=workers, backend=backend)
     out = Path(out_dir)
+    created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
+    try:
+        return _collect_into(scenario, out, workers, backend, ray_address, progress)
+    except BaseException:
+        for stale in out.rglob(".*.tmp"):   # temporaries of workers stopped mid-write
+            stale.unlink(missing_ok=True)
+        if created and not any(p.is_file() for p in out.rglob("*")):
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+
+
+def _collect_into(scenario, out: Path, workers, backend, ray_address, progress) -> dict:
     for stale in out.rglob(".*.tmp"):   # temporaries of a killed run
         stale.unlink()
     items = plan(scenario)

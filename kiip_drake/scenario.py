@@ -34,6 +34,7 @@ from kiip_drake.protocol import KiipProtocol
 from kiip_drake.station.lcm import LcmStationConfig
 from kiip_drake.station.ros import RosStationConfig
 from kiip_drake.station.sim import SimStationConfig
+from kiip_drake.validate import InputError, check_seed
 
 
 @dc.dataclass
@@ -90,6 +91,10 @@ class Scenario:
     pile: PileConfig | None = None
 
     def validate(self):
+        try:
+            check_seed(self.seed, what="scenario field 'seed'")
+        except InputError as e:
+            raise ValueError(str(e)) from None
         if not self.objects:
             raise ValueError("scenario field 'objects' is empty: list at least one object")
         if self.grasps_per_object < 1:
@@ -123,7 +128,7 @@ class Scenario:
 def load_scenario(path) -> Scenario:
     """Loads and validates a scenario file; errors name the file and the bad key or value.
     Relative YAML object paths are resolved against the scenario's folder."""
-    scenario = load_typed(Scenario, path=path)
+    scenario = load_typed(Scenario, path=path, validate=False)   # validated once complete
     base = Path(path).parent
     for entry in scenario.objects:
         if entry.name.endswith((".yaml", ".yml")) and not Path(entry.name).is_absolute():

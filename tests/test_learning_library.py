@@ -153,5 +153,10 @@ def test_kiip_learn_and_classify_commands(tmp_path, capsys):
     lines = capsys.readouterr().out.strip().splitlines()
     answers = [ln.split(": ", 1)[1].split()[0] for ln in lines]
     assert answers == ["cube", "cube", "unknown", "unknown"], lines
-    assert main(["classify", "--library", str(tmp_path / "empty.sqlite"), str(tests[0])]) == 2
+    assert main(["classify", "--library", str(tmp_path / "absent.sqlite"), str(tests[0])]) == 2
+    assert "no object library here yet" in capsys.readouterr().err
+    assert not (tmp_path / "absent.sqlite").exists()   # classify never creates a library
+    with ObjectLibrary(tmp_path / "one.sqlite") as one:
+        one.add_scans("cube", scans_of(0, 2, 0))
+    assert main(["classify", "--library", str(tmp_path / "one.sqlite"), str(tests[0])]) == 2
     assert "no trained model yet" in capsys.readouterr().err

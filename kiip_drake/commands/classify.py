@@ -30,11 +30,16 @@ def run(args) -> int:
         if args.model is not None:
             model = load_checkpoint(args.model)
         else:
-            with ObjectLibrary(args.library) as lib:
+            with ObjectLibrary(args.library, readonly=True) as lib:
                 model = lib.latest_model()
                 if model is None:
                     raise LibraryError(f"{lib.path}: no trained model yet (use `kiip learn "
                                        "--label NAME SCAN...` with 2 or more categories)")
+                info, version = lib.latest_model_info(), lib.version()
+                if info["library_version"] != version:
+                    print(f"kiip classify: warning: model #{info['id']} was trained on library "
+                          f"version {info['library_version']}, the library is at version "
+                          f"{version} (changed since; `kiip learn` retrains)", file=sys.stderr)
         pred = model.predict(np.stack([d["occupancy"] for d in scans]))
     except (ScanFileError, CheckpointError, LibraryError, ValueError) as e:
         print(f"kiip classify: error: {e}", file=sys.stderr)

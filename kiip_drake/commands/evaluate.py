@@ -7,24 +7,30 @@ from pathlib import Path
 
 from kiip_drake.commands.train import NETWORK_CHOICES, add_training_options, load_fg, \
     training_config
+from kiip_drake.validate import input_file_arg, output_dir_arg
 
 
 def register(subparsers):
     p = subparsers.add_parser("evaluate", help="evaluate a model on labelled scans, or train "
                               "and evaluate the networks (--train/--test)")
     p.add_argument("scans", nargs="*", type=Path, help="test scan files/folders (with --model)")
-    p.add_argument("--model", type=Path, help="checkpoint from `kiip train`")
+    p.add_argument("--model", type=input_file_arg, help="checkpoint from `kiip train`")
     p.add_argument("--train", nargs="+", type=Path, help="training scan files/folders")
     p.add_argument("--test", nargs="+", type=Path, help="test scan files/folders")
     p.add_argument("--network", nargs="+", choices=NETWORK_CHOICES + ("all",),
                    default=["ol-e2e"], help="networks to train with --train (default ol-e2e)")
     p.add_argument("--grips", default=None,
                    help="comma-separated grips per object, e.g. 1,2,4,8,16 (default: all)")
-    p.add_argument("--fg", type=Path, help="pretrained FG checkpoint for fg / fg-ol")
-    p.add_argument("--out", type=Path, help="folder for table.md, results.json and the plot")
+    p.add_argument("--fg", type=input_file_arg, help="pretrained FG checkpoint for fg / fg-ol")
+    p.add_argument("--out", type=output_dir_arg(), help="folder for table.md, results.json and the plot")
     p.add_argument("--title", default="")
     add_training_options(p)
     p.set_defaults(func=run)
+
+
+def _parse_grips(text: str) -> list[int]:
+    from kiip_drake.validate import parse_int
+    return [parse_int(g, what=f"--grips {text!r}: entry", minimum=1) for g in text.split(",")]
 
 
 def run(args) -> int:
@@ -49,7 +55,7 @@ def run(args) -> int:
                              "SCAN...")
         nets = list(NETWORK_CHOICES[::-1]) if "all" in args.network else args.network
         train, test = load_scans(args.train), load_scans(args.test)
-        grips = ([int(g) for g in args.grips.split(",")] if args.grips
+        grips = (_parse_grips(args.grips) if args.grips
                  else [max(d["grasp_index"] for d in train) + 1])
         fg = load_fg(args.fg, any(n != "ol-e2e" for n in nets))
         result = reproduce(train, test, grips, networks=nets, fg=fg,

@@ -4,18 +4,20 @@ or a screenshot of a recorded Meshcat replay (``kiip scan --html``) in headless 
 import sys
 from pathlib import Path
 
+from kiip_drake.validate import input_file_arg, nonnegative_int_arg, output_file_arg
+
 
 def register(subparsers):
     p = subparsers.add_parser(
         "plot", help="PNG of a scan file's grid, or a screenshot of a Meshcat replay (.html)")
-    p.add_argument("input", type=Path, help="a scan file (.npz) or a Meshcat replay (.html)")
-    p.add_argument("--out", type=Path, required=True, help="PNG to write")
+    p.add_argument("input", type=input_file_arg, help="a scan file (.npz) or a Meshcat replay (.html)")
+    p.add_argument("--out", type=output_file_arg(".png"), required=True, help="PNG to write")
     p.add_argument("--title", help="figure title (scan files; default: the object and label)")
     p.add_argument("--occupancy", action="store_true",
                    help="plot the occupancy grid instead of the point counts")
     p.add_argument("--size", default="1280x800", metavar="WxH",
                    help="screenshot size in pixels (replays; default 1280x800)")
-    p.add_argument("--wait-ms", type=int, default=30000, metavar="MS",
+    p.add_argument("--wait-ms", type=nonnegative_int_arg, default=30000, metavar="MS",
                    help="page time before the screenshot (replays; default 30000: the end of "
                         "a 20-pose scan's replay; virtual time, shot in a few seconds)")
     p.set_defaults(func=run)

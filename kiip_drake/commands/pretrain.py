@@ -4,18 +4,20 @@ procedural 10-class corpus) and write its checkpoint."""
 import sys
 from pathlib import Path
 
+from kiip_drake.validate import output_file_arg, positive_int_arg, seed_arg
+
 
 def register(subparsers):
     p = subparsers.add_parser("pretrain", help="pretrain the FG network (ModelNet10 folder or "
                               "the procedural furniture corpus)")
     p.add_argument("--modelnet", type=Path, help="ModelNet10 folder (<class>/train/*.off); "
                    "default: the procedural corpus")
-    p.add_argument("--per-class", type=int, default=60,
+    p.add_argument("--per-class", type=positive_int_arg, default=60,
                    help="procedural corpus instances per class (default 60)")
-    p.add_argument("--max-per-class", type=int, help="ModelNet meshes per class (default all)")
-    p.add_argument("--epochs", type=int, default=None, help="default 20")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, help="checkpoint to write (default $KIIP_FG or "
+    p.add_argument("--max-per-class", type=positive_int_arg, help="ModelNet meshes per class (default all)")
+    p.add_argument("--epochs", type=positive_int_arg, default=None, help="default 20")
+    p.add_argument("--seed", type=seed_arg, default=0)
+    p.add_argument("--out", type=output_file_arg(".pt"), help="checkpoint to write (default $KIIP_FG or "
                    "~/.kiip/fg.pt)")
     p.set_defaults(func=run)
 

@@ -12,6 +12,8 @@ import sys
 import time
 from pathlib import Path
 
+from kiip_drake.validate import output_dir_arg, output_file_arg, positive_int_arg, seed_arg
+
 ROOT = Path(__file__).resolve().parent.parent.parent
 EXPERIMENTS = {
     "household": dict(train="household_learn.yaml", test="household_test.yaml", grips=[8],
@@ -33,19 +35,19 @@ PAPER_SECONDS = {"lego": {"fg-ol": {1: 22.5, 2: 21.5, 4: 20.5, 8: 43.5, 16: 62.5
 def register(subparsers):
     p = subparsers.add_parser("reproduce", help="the paper's experiments in simulation")
     p.add_argument("experiment", choices=sorted(EXPERIMENTS))
-    p.add_argument("--seed", type=int, default=0,
+    p.add_argument("--seed", type=seed_arg, default=0,
                    help="scenario seed offset: training and test scans and training")
-    p.add_argument("--data", type=Path, default=Path("data"),
+    p.add_argument("--data", type=output_dir_arg(), default=Path("data"),
                    help="where the scan datasets are collected (default ./data)")
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--workers", type=positive_int_arg, default=2)
     p.add_argument("--networks", default="fg,fg-ol,ol-e2e",
                    help="comma-separated subset of fg, fg-ol, ol-e2e")
-    p.add_argument("--fg", type=Path, help="pretrained FG checkpoint (default: $KIIP_FG or "
+    p.add_argument("--fg", type=output_file_arg(".pt"), help="pretrained FG checkpoint (default: $KIIP_FG or "
                    "~/.kiip/fg.pt, pretrained on the procedural corpus if missing)")
     p.add_argument("--no-open-set", action="store_true",
                    help="skip the open-set run (each class held out of OL-E2E's training)")
-    p.add_argument("--json", type=Path, help="write the results as JSON")
-    p.add_argument("--plots", type=Path, help="folder for table.md, accuracy_vs_grips.png, "
+    p.add_argument("--json", type=output_file_arg(".json"), help="write the results as JSON")
+    p.add_argument("--plots", type=output_dir_arg(), help="folder for table.md, accuracy_vs_grips.png, "
                    "confusion.png")
     p.set_defaults(func=run)
 

@@ -4,6 +4,7 @@ import sys
 from pathlib import Path
 
 from kiip_drake.commands import progress_printer
+from kiip_drake.validate import output_file_arg, seed_arg
 from kiip_drake.viz import add_meshcat_arguments
 
 
@@ -11,11 +12,12 @@ def register(subparsers):
     p = subparsers.add_parser("scan", help="scan one held object on the simulated HSR")
     p.add_argument("--object", required=True, help="a catalogue name (kiip objects), box:a,b,c | cylinder:r,h | sphere:r "
                    "(metres), or a YAML object file")
-    p.add_argument("--grasp-seed", type=int, default=0)
-    p.add_argument("--noise-seed", type=int, default=0)
+    p.add_argument("--grasp-seed", type=seed_arg, default=0)
+    p.add_argument("--noise-seed", type=seed_arg, default=0)
     p.add_argument("--no-noise", action="store_true", help="ideal depth (no sensor noise)")
     p.add_argument("--protocol", type=Path, help="protocol YAML (keys override the defaults)")
-    p.add_argument("--out", type=Path, required=True, help="scan file to write (.npz)")
+    p.add_argument("--out", type=output_file_arg(".npz"), required=True,
+                   help="scan file to write (.npz); checked before the scan starts")
     add_meshcat_arguments(p)
     hw = p.add_argument_group("hardware (see README 'On the robot')")
     hw.add_argument("--backend", choices=("sim", "lcm", "ros"), default="sim",

@@ -30,6 +30,7 @@ from pydrake.systems.sensors import ImageDepth32F
 from kiip_drake import station as ports
 from kiip_drake.robot import HAND_JOINTS, MEASURED_JOINTS
 from kiip_drake.systems.joint_state import NUM_BODY, STATE_SIZE, split_state
+from kiip_drake.validate import InputError, parse_float, parse_int, seed_arg
 
 
 @dc.dataclass
@@ -47,32 +48,63 @@ class SimRobotFaults:
     seed: int = 0
 
 
+FAULT_FORMS = ("depth-stop:S (seconds >= 0), depth-drop:P (a fraction in [0, 1]), "
+               "depth-encoding:ENC, depth-size:WxH (pixels >= 1), joint-stale:S (seconds >= 0), "
+               "joint-out-of-order, arm-jitter:RAD (radians in (0, 0.5]) or arm-stuck")
+
+
 def parse_fault(text: str, faults: SimRobotFaults) -> SimRobotFaults:
-    """Applies one ``--fault NAME[:VALUE]`` to ``faults``; raises ValueError naming it."""
-    name, _, value = text.partition(":")
+    """Applies one ``--fault NAME[:VALUE]`` to ``faults``; raises ValueError naming it and the
+    accepted forms and ranges (NaN, infinities and out-of-range values are refused)."""
+    name, _, value = str(text).partition(":")
+    what = f"--fault {text!r}: value"
     try:
         if name == "depth-stop":
-            return dc.replace(faults, depth_stop_after_s=float(value))
+            return dc.replace(faults, depth_stop_after_s=parse_float(value, what=what,
+                                                                     minimum=0.0))
         if name == "depth-drop":
-            return dc.replace(faults, depth_drop_fraction=float(value))
-        if name == "depth-encoding" and value:
+            return dc.replace(faults, depth_drop_fraction=parse_float(
+                value, what=what, minimum=0.0, maximum=1.0))
+        if name == "depth-encoding" and value.strip():
             return dc.replace(faults, depth_encoding=value)
         if name == "depth-size":
-            w, h = (int(x) for x in value.lower().split("x"))
+            parts = value.lower().split("x")
+            if len(parts) != 2:
+                raise InputError(f"--fault {text!r}: expected depth-size:WxH, e.g. "
+                                 "depth-size:320x240")
+            w, h = (parse_int(x, what=what, minimum=1, maximum=100_000) for x in parts)
             return dc.replace(faults, depth_size_px=[w, h])
         if name == "joint-stale":
-            return dc.replace(faults, joint_stamp_offset_s=-float(value))
+            return dc.replace(faults, joint_stamp_offset_s=-parse_float(value, what=what,
+                                                                        minimum=0.0))
         if name == "joint-out-of-order" and not value:
             return dc.replace(faults, joint_out_of_order=True)
         if name == "arm-jitter":
-            return dc.replace(faults, arm_jitter_rad=float(value))
+            return dc.replace(faults, arm_jitter_rad=parse_float(
+                value, what=what, minimum=0.0, open_minimum=True, maximum=0.5))
         if name == "arm-stuck" and not value:
             return dc.replace(faults, arm_stuck=True)
-    except ValueError:
-        pass
-    raise ValueError(f"--fault {text!r}: expected depth-stop:S, depth-drop:P, "
-                     "depth-encoding:ENC, depth-size:WxH, joint-stale:S, joint-out-of-order, "
-                     "arm-jitter:RAD or arm-stuck")
+    except InputError as e:
+        raise InputError(f"{e}; --fault takes {FAULT_FORMS}") from None
+    raise InputError(f"--fault {text!r}: unknown fault; expected {FAULT_FORMS}")
+
+
+def fault_arg(text: str) -> str:
+    """argparse ``type=`` of --fault: the text, once ``parse_fault`` accepts it."""
+    try:
+        parse_fault(text, SimRobotFaults())
+    except InputError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
+def duration_arg(text: str) -> float:
+    """argparse ``type=`` of --duration-s: seconds > 0 (``inf``: until a signal)."""
+    try:
+        return parse_float(text, what="--duration-s", minimum=0.0, open_minimum=True,
+                           allow_inf=True)
+    except InputError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 class FaultInjector:
@@ -239,8 +271,8 @@ def register(subparsers):
     which.add_argument("--ros", action="store_true", help="ROS 1 topics (needs a roscore)")
     which.add_argument("--lcm", action="store_true", help="LCM channels")
     p.add_argument("--object", required=True, help="the held object (box:a,b,c | ... )")
-    p.add_argument("--grasp-seed", type=int, default=0)
-    p.add_argument("--noise-seed", type=int, default=0)
+    p.add_argument("--grasp-seed", type=seed_arg, default=0)
+    p.add_argument("--noise-seed", type=seed_arg, default=0)
     p.add_argument("--no-noise", action="store_true", help="ideal depth (no sensor noise)")
     p.add_argument("--protocol", type=Path, help="protocol YAML: the robot starts at its first "
                    "scan pose")
@@ -249,9 +281,9 @@ def register(subparsers):
     p.add_argument("--lcm-url", help="LCM URL (default: the config's)")
     p.add_argument("--depth-encoding", choices=("16UC1", "32FC1"), default="16UC1",
                    help="depth frames in millimetres (16UC1, the Xtion's) or metres (32FC1)")
-    p.add_argument("--duration-s", type=float, default=math.inf,
+    p.add_argument("--duration-s", type=duration_arg, default=math.inf,
                    help="stop after this much robot time (default: until SIGINT/SIGTERM)")
-    p.add_argument("--fault", action="append", default=[],
+    p.add_argument("--fault", action="append", default=[], type=fault_arg,
                    help="inject a fault (repeatable): depth-stop:S, "
                    "depth-drop:P, depth-encoding:ENC, depth-size:WxH, joint-stale:S, "
                    "joint-out-of-order, arm-jitter:RAD, arm-stuck")

@@ -3,6 +3,9 @@
 import sys
 from pathlib import Path
 
+from kiip_drake.commands.learn import add_incomplete_option
+from kiip_drake.validate import input_file_arg, output_file_arg, positive_int_arg, seed_arg
+
 NETWORK_CHOICES = ("ol-e2e", "fg-ol", "fg")
 
 
@@ -10,17 +13,19 @@ def register(subparsers):
     p = subparsers.add_parser("train", help="train a classifier on labelled scan files/folders")
     p.add_argument("scans", nargs="+", type=Path, help="scan files (.npz) or folders of them")
     p.add_argument("--network", choices=NETWORK_CHOICES, default="ol-e2e")
-    p.add_argument("--out", type=Path, required=True, help="checkpoint to write (.pt)")
-    p.add_argument("--fg", type=Path, help="pretrained FG checkpoint for fg / fg-ol "
+    p.add_argument("--out", type=output_file_arg(".pt"), required=True,
+                   help="checkpoint to write (.pt)")
+    p.add_argument("--fg", type=input_file_arg, help="pretrained FG checkpoint for fg / fg-ol "
                    "(default $KIIP_FG or ~/.kiip/fg.pt; see `kiip pretrain`)")
     add_training_options(p)
+    add_incomplete_option(p)
     p.set_defaults(func=run)
 
 
 def add_training_options(p):
-    p.add_argument("--epochs", type=int, help="default per network (ol-e2e 40)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=None,
+    p.add_argument("--epochs", type=positive_int_arg, help="default per network (ol-e2e 40)")
+    p.add_argument("--seed", type=seed_arg, default=0)
+    p.add_argument("--threads", type=positive_int_arg, default=None,
                    help="torch CPU threads (default: 2 on an idle 2-core machine, else 1)")
     p.add_argument("--no-augment", action="store_true",
                    help="no grasp-variation augmentation (roll about y_G, insertion shift)")
@@ -53,12 +58,14 @@ def load_fg(path, needed: bool):
 
 def run(args) -> int:
     from kiip_drake.learning.checkpoint import CheckpointError, save_checkpoint
-    from kiip_drake.learning.datasets import grids_and_labels, load_scans
+    from kiip_drake.learning.datasets import (check_scans_for_learning, grids_and_labels,
+                                              load_scans)
     from kiip_drake.learning.train import train_classifier
     from kiip_drake.scanfile import ScanFileError
 
     try:
         scans = load_scans(args.scans)
+        check_scans_for_learning(scans, allow_incomplete=args.allow_incomplete)
         grids, labels, names = grids_and_labels(scans)
         fg = load_fg(args.fg, args.network != "ol-e2e")
         print(f"training {args.network} on {len(scans)} scans of {len(names)} classes: "

@@ -49,6 +49,36 @@ def load_scans(paths, *, require_label=True) -> list[dict]:
     return number_grasps(scans)
 
 
+# An incomplete scan (one that ended in a fault) may still be learned with
+# ``allow_incomplete`` if it has at least this many views (of the protocol's 20).
+MIN_VIEWS_INCOMPLETE = 10
+
+
+def check_scans_for_learning(scans: list[dict], *, allow_incomplete: bool = False,
+                             min_views: int = MIN_VIEWS_INCOMPLETE) -> None:
+    """Raises ValueError naming the first scan that must not be learned: one with no occupied
+    voxel, or one that is incomplete (``complete`` False: the scan ended in a fault) unless
+    ``allow_incomplete`` and it has at least ``min_views`` views."""
+    if not scans:
+        raise ValueError("no scans to learn from")
+    for i, d in enumerate(scans):
+        name = d.get("path") or f"scan #{i}"
+        if not np.asarray(d["occupancy"]).any():
+            raise ValueError(f"{name}: the scan has no occupied voxel (an empty scan); it "
+                             "cannot be learned")
+        if d.get("complete", True):
+            continue
+        views = len(d.get("stamps", ()))
+        faults = "; ".join(d.get("faults", [])) or "no fault recorded"
+        if not allow_incomplete:
+            raise ValueError(f"{name}: the scan is incomplete ({views} views; {faults}); "
+                             "refusing to learn it (--allow-incomplete accepts incomplete "
+                             f"scans with at least {min_views} views)")
+        if views < min_views:
+            raise ValueError(f"{name}: the scan is incomplete with {views} views, fewer than "
+                             f"the {min_views} that --allow-incomplete needs ({faults})")
+
+
 def number_grasps(scans: list[dict]) -> list[dict]:
     """Sets ``grasp_index`` on scans that lack it: their order among scans of the same label."""
     seen: dict[str, int] = {}

@@ -124,6 +124,10 @@ def _check(grids, labels, class_names):
     missing = sorted(set(range(k)) - set(labels.tolist()))
     if missing:
         raise ValueError(f"classes {[class_names[i] for i in missing]} have no training scans")
+    empty = np.flatnonzero(~(grids > 0).reshape(len(grids), -1).any(axis=1))
+    if len(empty):
+        raise ValueError(f"training grids {empty.tolist()} (of {len(grids)}) have no occupied "
+                         "voxel: an empty scan cannot be learned")
     return (grids > 0).astype(np.uint8), labels
 
 
