@@ -1,10 +1,12 @@
-# Two entry points: `make demo` and `make test`. Both create .venv and install on first use.
+# Two entry points: `make demo` and `make test`. Both first install the system packages they
+# need (system-packages.txt: with apt-get as root, otherwise they print the command and stop),
+# then create .venv and install on first use.
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench venv clean
+.PHONY: demo test bench venv clean system-packages-demo system-packages-test
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -12,15 +14,23 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m pip install --quiet -c constraints.txt -e '.[dev]'
 	touch $(STAMP)
 
+system-packages-demo:
+	@sh scripts/system-packages.sh demo
+
+system-packages-test:
+	@sh scripts/system-packages.sh test
+
 venv: $(STAMP)
 
-demo: $(STAMP)
+# The system packages come first (listed before the venv): a missing one stops make before
+# the minutes of pip install.
+demo: system-packages-demo $(STAMP)
 	$(VENV)/bin/kiip demo
 
-test: $(STAMP)
+test: system-packages-test $(STAMP)
 	$(PY) -m pytest -q
 
-bench: $(STAMP)
+bench: system-packages-demo $(STAMP)
 	$(PY) -m benchmarks.pipeline
 
 clean:
