@@ -171,7 +171,7 @@ class ObjectLibrary:
 
     def _initialize(self):
         """Creates the tables in a new file, or upgrades a schema-1 kiip library."""
-        with self.transaction() as db:
+        with self.transaction(_upgrade=True) as db:
             again = _identify(db, self.path)   # another process may have done it meanwhile
             if again == "kiip":
                 return
@@ -198,11 +198,11 @@ class ObjectLibrary:
         self.close()
 
     @contextlib.contextmanager
-    def transaction(self):
+    def transaction(self, _upgrade=False):
         """All statements inside commit together or not at all (rollback on any exception).
         ``BEGIN IMMEDIATE`` takes the write lock at the start, so a read-modify-write inside
         sees no other writer."""
-        if self.readonly:
+        if self.readonly and not _upgrade:
             raise LibraryError(f"{self.path}: opened read-only")
         self._db.execute("BEGIN IMMEDIATE")
         try:
