@@ -21,6 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from kiip_drake.interrupts import ignore_interrupts_in_worker, workers_born_ignoring_sigint
 from kiip_drake.scanfile import ScanFileError, file_sha256, load_scan, save_scan
 
 MANIFEST = "manifest.json"
@@ -143,7 +144,6 @@ def _scan_item_args(args):
 
 
 def _run_local(todo, scenario_yaml, out_dir, workers, on_done):
-    from kiip_drake.interrupts import ignore_interrupts_in_worker
     if workers <= 1 and len(todo) <= SCANS_PER_WORKER_PROCESS:
         for item in todo:
             on_done(scan_item(item, scenario_yaml, out_dir))
@@ -154,8 +154,10 @@ def _run_local(todo, scenario_yaml, out_dir, workers, on_done):
     # when it replaces a worker (seen here: a collect stalled at 32 of 80 scans).
     ctx = mp.get_context("spawn")
     # Workers ignore Ctrl-C: the parent stops them (Pool.terminate as the block unwinds).
-    with ctx.Pool(workers, maxtasksperchild=SCANS_PER_WORKER_PROCESS,
-                  initializer=ignore_interrupts_in_worker) as pool:
+    with workers_born_ignoring_sigint():
+        pool = ctx.Pool(workers, maxtasksperchild=SCANS_PER_WORKER_PROCESS,
+                        initializer=ignore_interrupts_in_worker)
+    with pool:
         args = [(item, scenario_yaml, out_dir) for item in todo]
         for relpath in pool.imap_unordered(_scan_item_args, args):
             on_done(relpath)

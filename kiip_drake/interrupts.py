@@ -68,6 +68,22 @@ def interrupts_as_exceptions():
             signal.signal(sig, handler)
 
 
+@contextlib.contextmanager
+def workers_born_ignoring_sigint():
+    """Around starting worker processes (``multiprocessing.Pool(...)``): SIGINT is ignored in
+    the parent meanwhile, and an ignored signal stays ignored across fork and exec, so spawned
+    workers ignore Ctrl-C from their first instruction (``ignore_interrupts_in_worker`` only
+    runs once their interpreter is up)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def ignore_interrupts_in_worker():
     """A process-pool ``initializer``: workers ignore SIGINT (a Ctrl-C reaches the whole process
     group) and leave stopping to the parent, which terminates the pool as its ``with`` block
