@@ -346,3 +346,27 @@ def test_collect_with_workers_stops_cleanly_on_sigint(tmp_path):
     data = tmp_path / "data"
     assert not list(data.rglob("*.tmp")) if data.exists() else True
     assert not (data / "manifest.json").exists()
+
+
+def test_kiip_demo_stopped_part_way_leaves_no_temporary_folder(tmp_path):
+    """kiip demo collects its training scans into a temporary folder; SIGTERM while it
+    collects must remove it (and whatever else the run put in $TMPDIR)."""
+    tmpdir = tmp_path / "tmp"
+    tmpdir.mkdir()
+    proc = subprocess.Popen([sys.executable, "-m", "kiip_drake.cli", "demo", "--workers", "1"],
+                            cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True, env=dict(os.environ, TMPDIR=str(tmpdir)))
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and not list(tmpdir.glob("kiip_demo_*/**/*.npz")) \
+                and proc.poll() is None:
+            time.sleep(0.1)
+        assert proc.poll() is None and list(tmpdir.glob("kiip_demo_*")), proc.communicate()
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 143, err
+    assert err.strip().splitlines()[-1] == "kiip demo: interrupted by SIGTERM; stopped"
+    assert list(tmpdir.iterdir()) == []
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tmp"]
