@@ -106,6 +106,10 @@ class Scenario:
         for i, entry in enumerate(self.objects):
             if not entry.name:
                 raise ValueError(f"scenario objects[{i}] has no 'name'")
+            if entry.label and (entry.label != entry.label.strip() or entry.label == "unknown"):
+                raise ValueError(f"scenario objects[{i}] ({entry.name}): label = "
+                                 f"{entry.label!r}, expected a category name without "
+                                 "surrounding spaces, not 'unknown'")
             if entry.grasps < 0:
                 raise ValueError(f"scenario objects[{i}] ({entry.name}): grasps = "
                                  f"{entry.grasps}, expected >= 0")

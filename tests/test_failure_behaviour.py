@@ -370,3 +370,18 @@ def test_kiip_demo_stopped_part_way_leaves_no_temporary_folder(tmp_path):
     assert err.strip().splitlines()[-1] == "kiip demo: interrupted by SIGTERM; stopped"
     assert list(tmpdir.iterdir()) == []
     assert sorted(p.name for p in tmp_path.iterdir()) == ["tmp"]
+
+
+@pytest.mark.parametrize("yaml_text, fragment", [
+    ("objects:\n  - name: lego/tower\n    label: unknown\n", "label = 'unknown'"),
+    ("objects:\n  - name: lego/tower\n    grasps: -1\n", "grasps = -1"),
+    ("grasps_per_object: 0\nobjects:\n  - name: lego/tower\n", "'grasps_per_object' = 0"),
+    ("seed: 1.5\nobjects:\n  - name: lego/tower\n", "'seed' has value 1.5"),
+    ("objects: []\n", "'objects' is empty"),
+    ("grasp_selection: sideways\nobjects:\n  - name: lego/tower\n", "'sideways'"),
+])
+def test_bad_scenario_fields_are_named(tmp_path, yaml_text, fragment):
+    (tmp_path / "s.yaml").write_text(yaml_text)
+    with pytest.raises(ConfigError) as e:
+        load_scenario(tmp_path / "s.yaml")
+    assert fragment in str(e.value) and "s.yaml" in str(e.value)

@@ -353,3 +353,13 @@ def test_two_learners_on_one_library_lose_no_category(tmp_path):
         assert [m["class_names"] for m in lib.models()] == [["cube", "cylinder", "sphere"]] * 2
         cylinder = np.stack([d["occupancy"] for d in scans_of(2, 4, 99)])
         assert lib.latest_model().predict(cylinder).answers().count("cylinder") >= 3
+
+
+def test_a_scan_of_another_grid_size_is_refused(tmp_path):
+    with ObjectLibrary(tmp_path / "lib.sqlite") as lib:
+        lib.add_scans("cube", scans_of(0, 2, 0))
+        small = {"occupancy": np.ones((20,) * 3, np.uint8), "path": "small.npz"}
+        with pytest.raises(LibraryError, match=r"small.npz: a 20\^3 grid, but the library "
+                                               r"holds 30\^3 grids"):
+            lib.add_scans("ball", [small])
+        assert lib.categories() == [("cube", 2)]

@@ -271,6 +271,8 @@ class ObjectLibrary:
         with self.transaction() as db:
             created = self._category_id(label, create=False) is None
             cid = self._category_id(label, create=True)
+            row = db.execute("SELECT grid_size FROM scans LIMIT 1").fetchone()
+            grid_size = None if row is None else int(row[0])
             for i, d in enumerate(scans):
                 name = d.get("path", f"#{i}")
                 occ = np.asarray(d["occupancy"])
@@ -279,6 +281,10 @@ class ObjectLibrary:
                 if occ.shape != (n,) * 3 or counts.shape != occ.shape:
                     raise LibraryError(f"scan {name}: occupancy {occ.shape} and "
                                        f"counts {counts.shape} must be equal cubes")
+                if grid_size is not None and n != grid_size:
+                    raise LibraryError(f"scan {name}: a {n}^3 grid, but the library holds "
+                                       f"{grid_size}^3 grids; nothing was added")
+                grid_size = n
                 if not occ.any():
                     raise LibraryError(f"scan {name}: no occupied voxel (an empty scan); "
                                        "nothing was added")
