@@ -198,6 +198,11 @@ def seed_arg(text) -> int:
     return _argtype(lambda t: parse_int(t, minimum=0, maximum=MAX_SEED))(text)
 
 
+def finite_float_arg(text) -> float:
+    """``type=`` for an angle or offset: any finite number."""
+    return _argtype(lambda t: parse_float(t))(text)
+
+
 def positive_float_arg(text) -> float:
     return _argtype(lambda t: parse_float(t, minimum=0.0, open_minimum=True))(text)
 
@@ -216,5 +221,6 @@ positive_int_arg.__name__ = "integer >= 1"
 nonnegative_int_arg.__name__ = "integer >= 0"
 seed_arg.__name__ = "seed"
 positive_float_arg.__name__ = "number > 0"
+finite_float_arg.__name__ = "number"
 nonnegative_float_arg.__name__ = "number >= 0"
 input_file_arg.__name__ = "input file"

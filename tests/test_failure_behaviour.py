@@ -95,6 +95,8 @@ SCAN = [
     (["--out", "s.npz", "--realtime-rate", "nan"], "'nan': expected a finite number"),
     (["--out", "s.npz", "--meshcat-port", "70000"], "'70000'"),
     (["--out", "s.npz", "--protocol", "missing.yaml"], "missing.yaml"),
+    (["--out", "s.npz", "--backend", "lcm", "--gripper-rad", "nan"], "'nan'"),
+    (["--out", "s.npz", "--backend", "lcm", "--replay", "nolog.lcm"], "nolog.lcm"),
 ]
 
 
@@ -385,3 +387,16 @@ def test_bad_scenario_fields_are_named(tmp_path, yaml_text, fragment):
     with pytest.raises(ConfigError) as e:
         load_scenario(tmp_path / "s.yaml")
     assert fragment in str(e.value) and "s.yaml" in str(e.value)
+
+
+def test_an_atomic_write_interrupted_keeps_the_old_file(tmp_path, monkeypatch):
+    from kiip_drake.atomic import write_text_atomic
+    path = write_text_atomic(tmp_path / "report.json", "old")
+
+    def killed(fd):
+        raise Interrupted(signal.SIGTERM)
+    monkeypatch.setattr(os, "fsync", killed)
+    with pytest.raises(Interrupted):
+        write_text_atomic(path, "new")
+    monkeypatch.undo()
+    assert path.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["report.json"]

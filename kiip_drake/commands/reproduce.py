@@ -129,8 +129,8 @@ def run(args) -> int:
                                       title=f"{row.network} {row.grips} grips"))
         print("wrote " + ", ".join(str(p) for p in written))
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({**result.to_json(), "open_set": [
+        from kiip_drake.atomic import write_text_atomic
+        write_text_atomic(args.json, json.dumps({**result.to_json(), "open_set": [
             dc.asdict(r) for r in open_rows]}, indent=1) + "\n")
         print(f"wrote {args.json}")
     return 0

@@ -4,7 +4,7 @@ import sys
 from pathlib import Path
 
 from kiip_drake.commands import progress_printer
-from kiip_drake.validate import output_file_arg, seed_arg
+from kiip_drake.validate import finite_float_arg, output_file_arg, seed_arg
 from kiip_drake.viz import add_meshcat_arguments
 
 
@@ -28,7 +28,7 @@ def register(subparsers):
     hw.add_argument("--replay", type=Path,
                     help="replay a recording instead of the live robot: an LCM log (lcm) or a "
                     "ROS 1 bag (ros)")
-    hw.add_argument("--gripper-rad", type=float,
+    hw.add_argument("--gripper-rad", type=finite_float_arg,
                     help="command hand_motor_joint to this angle (default: leave the grip)")
     p.set_defaults(func=run)
 
