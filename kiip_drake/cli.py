@@ -37,9 +37,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """Runs one command. Bad arguments exit with 2 (argparse) before any work starts; SIGINT
-    and SIGTERM stop the command with one line on stderr and exit code 128 + the signal (130,
-    143), after its ``finally`` blocks have removed temporary files and folders."""
+    """Runs one command; returns its exit code. Bad arguments return 2 (argparse's message is
+    printed) before any work starts; SIGINT and SIGTERM stop the command with one line on
+    stderr and exit code 128 + the signal (130, 143), after its ``finally`` blocks have
+    removed temporary files and folders."""
     parser = build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
     if not argv:
@@ -47,7 +48,10 @@ def main(argv=None) -> int:
         return 0
     with interrupts_as_exceptions():
         try:
-            args = parser.parse_args(argv)
+            try:
+                args = parser.parse_args(argv)
+            except SystemExit as e:     # a usage error (printed) or --help: its exit code
+                return e.code if isinstance(e.code, int) else 2
             if getattr(args, "func", None) is None:
                 parser.print_help()
                 return 2

@@ -174,8 +174,7 @@ def test_kiip_sim_robot_lcm_publishes_in_real_time(capsys):
     err = capsys.readouterr().err
     assert "lcm robot holding box:0.05,0.03,0.07" in err and "stopped at t=0.50 s" in err
     assert time.perf_counter() - t0 > 0.5
-    with pytest.raises(SystemExit):
-        main(["sim-robot", "--object", SPEC])            # --ros or --lcm is required
+    assert main(["sim-robot", "--object", SPEC]) == 2    # --ros or --lcm is required
     assert main(["sim-robot", "--lcm", "--lcm-url", "memq://", "--object", SPEC,
                  "--fault", "warp-drive"]) == 2
     assert "--fault 'warp-drive'" in capsys.readouterr().err

@@ -124,7 +124,7 @@ def test_kiip_plot_scan_file(tmp_path, capsys):
     assert f"wrote {out}" in capsys.readouterr().out
     assert_png(out, 1320, 836)
     assert main(["plot", str(tmp_path / "missing.npz"), "--out", str(out)]) == 2
-    assert "no such scan file" in capsys.readouterr().err
+    assert "missing.npz': no such file" in capsys.readouterr().err
 
 
 @pytest.mark.skipif(find_chromium() is None, reason="no Chromium (apt-get install chromium)")
