@@ -148,8 +148,10 @@ def test_kiip_run_and_demo_reject_a_bad_realtime_rate_before_running(tmp_path, c
     scenario.write_text(SCENARIO)
     assert main(["run", str(scenario), "--html", str(tmp_path / "x.html"),
                  "--realtime-rate", "-1"]) == 2
-    assert "--realtime-rate -1.0 must be >= 0" in capsys.readouterr().err
+    assert "argument --realtime-rate: value '-1': expected a number >= 0" in \
+        capsys.readouterr().err
     assert not (tmp_path / "x.html").exists()
     # kiip demo takes the same options, checked before it learns anything.
     assert main(["demo", "--meshcat", "--realtime-rate", "-1"]) == 2
-    assert "kiip demo: error: --realtime-rate -1.0 must be >= 0" in capsys.readouterr().err
+    assert "kiip demo: error: argument --realtime-rate: value '-1': expected a number >= 0" in \
+        capsys.readouterr().err
