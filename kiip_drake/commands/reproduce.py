@@ -37,7 +37,7 @@ def register(subparsers):
     p.add_argument("experiment", choices=sorted(EXPERIMENTS))
     p.add_argument("--seed", type=seed_arg, default=0,
                    help="scenario seed offset: training and test scans and training")
-    p.add_argument("--data", type=output_dir_arg(), default=Path("data"),
+    p.add_argument("--data", type=output_dir_arg(), default="data",
                    help="where the scan datasets are collected (default ./data)")
     p.add_argument("--workers", type=positive_int_arg, default=2)
     p.add_argument("--networks", default="fg,fg-ol,ol-e2e",
