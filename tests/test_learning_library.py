@@ -307,6 +307,13 @@ def test_kiip_library_and_forget(tmp_path, capsys, monkeypatch):
                            (["forget", "--scan", str(files["cube"][0])], "is not in")):
         assert main([*argv, "--library", lib]) == 2
         assert fragment in capsys.readouterr().err
+    with ObjectLibrary(lib) as db:                # scans added without retraining
+        db.add_scans("cube", scans_of(0, 2, 9))
+    assert main(["library", "--library", lib]) == 0
+    assert "(STALE: trained on version 5)" in capsys.readouterr().out
+    assert main(["classify", "--library", lib, str(files["cube"][1])]) == 0
+    assert "warning: model #4 was trained on library version 5, the library is at version 6" \
+        in capsys.readouterr().err
     assert main(["forget", "--label", "cylinder", "--library", lib]) == 0
     assert "no classifier (4 old model(s) removed" in capsys.readouterr().out
 
