@@ -153,17 +153,24 @@ class ObjectLibrary:
             else:
                 kind = "empty"
                 self.path.parent.mkdir(parents=True, exist_ok=True)
+            if readonly and kind == "empty":
+                raise LibraryError(f"{self.path}: an empty SQLite file, no object library yet "
+                                   "(`kiip learn --label NAME SCAN...` creates one)")
             if readonly and kind == "legacy":
                 readonly_connection = False   # one-time upgrade of kiip's own older file
             else:
                 readonly_connection = readonly
             self._db = _connect(self.path, readonly=readonly_connection)
-            if not readonly_connection:
-                self._db.execute("PRAGMA journal_mode=WAL")
-                self._db.execute("PRAGMA synchronous=FULL")
-            self._db.execute("PRAGMA foreign_keys=ON")
-            if kind != "kiip":
-                self._initialize()
+            try:
+                if not readonly_connection:
+                    self._db.execute("PRAGMA journal_mode=WAL")
+                    self._db.execute("PRAGMA synchronous=FULL")
+                self._db.execute("PRAGMA foreign_keys=ON")
+                if kind != "kiip":
+                    self._initialize()
+            except BaseException:
+                self._db.close()
+                raise
         except sqlite3.DatabaseError as e:
             raise LibraryError(f"{self.path}: not a readable kiip object library ({e})") from e
         except OSError as e:
