@@ -15,6 +15,8 @@ import sys
 import time
 from pathlib import Path
 
+from kiip_drake.validate import output_dir_arg, output_file_arg, positive_int_arg, seed_arg
+
 ROOT = Path(__file__).resolve().parent.parent.parent
 EXPERIMENTS = {
     "household": dict(train="household_learn.yaml", test="household_test.yaml", grips=[8],
@@ -36,11 +38,11 @@ PAPER_SECONDS = {"lego": {"fg-ol": {1: 22.5, 2: 21.5, 4: 20.5, 8: 43.5, 16: 62.5
 def register(subparsers):
     p = subparsers.add_parser("reproduce", help="the paper's experiments in simulation")
     p.add_argument("experiment", choices=sorted(EXPERIMENTS))
-    p.add_argument("--seed", type=int, default=0,
+    p.add_argument("--seed", type=seed_arg, default=0,
                    help="scenario seed offset: training and test scans and training")
-    p.add_argument("--data", type=Path, default=Path("data"),
+    p.add_argument("--data", type=output_dir_arg(), default="data",
                    help="where the scan datasets are collected (default ./data)")
-    p.add_argument("--workers", type=int, default=2,
+    p.add_argument("--workers", type=positive_int_arg, default=2,
                    help="parallel scans (processes, or Ray CPUs of a local Ray instance)")
     p.add_argument("--backend", choices=("local", "ray"), default="local",
                    help="where the scans are collected (training runs here either way)")
@@ -49,12 +51,12 @@ def register(subparsers):
                         "Ray instance for the run)")
     p.add_argument("--networks", default="fg,fg-ol,ol-e2e",
                    help="comma-separated subset of fg, fg-ol, ol-e2e")
-    p.add_argument("--fg", type=Path, help="pretrained FG checkpoint (default: $KIIP_FG or "
+    p.add_argument("--fg", type=output_file_arg(".pt"), help="pretrained FG checkpoint (default: $KIIP_FG or "
                    "~/.kiip/fg.pt, pretrained on the procedural corpus if missing)")
     p.add_argument("--no-open-set", action="store_true",
                    help="skip the open-set run (each class held out of OL-E2E's training)")
-    p.add_argument("--json", type=Path, help="write the results as JSON")
-    p.add_argument("--plots", type=Path, help="folder for table.md, accuracy_vs_grips.png, "
+    p.add_argument("--json", type=output_file_arg(".json"), help="write the results as JSON")
+    p.add_argument("--plots", type=output_dir_arg(), help="folder for table.md, accuracy_vs_grips.png, "
                    "confusion.png")
     p.set_defaults(func=run)
 
@@ -158,8 +160,8 @@ def run(args) -> int:
                                       title=f"{row.network} {row.grips} grips"))
         print("wrote " + ", ".join(str(p) for p in written))
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({**result.to_json(), "open_set": [
+        from kiip_drake.atomic import write_text_atomic
+        write_text_atomic(args.json, json.dumps({**result.to_json(), "open_set": [
             dc.asdict(r) for r in open_rows]}, indent=1) + "\n")
         print(f"wrote {args.json}")
     return 0
