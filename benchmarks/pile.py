@@ -56,11 +56,11 @@ def _classifier(spec: str, data_dir: str | None):
 
 def run_seed(seed: int, spec: str, data_dir: str | None, verbose: bool) -> dict:
     """One episode (in a worker process): the report, the truth check and the times."""
-    from kiip_drake.task.report import print_table
-    from kiip_drake.task.episode import run_episode
-from kiip_drake.task.report import truth_disagreements
-    from kiip_drake.scenario import load_scenario
     import io
+
+    from kiip_drake.scenario import load_scenario
+    from kiip_drake.task.episode import run_episode
+    from kiip_drake.task.report import print_table, truth_disagreements
 
     clf, desc = _classifier(spec, data_dir)
     scenario = load_scenario(PILE)

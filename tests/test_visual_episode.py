@@ -1,6 +1,7 @@
-"""``kiip run --meshcat --html`` on a one-object pile: the episode's HTML replay holds the robot,
-the pile and the scan's KIIP grid, its animation switches between the pick and the scan Diagram
-at the scan's episode times, and headless Chromium sees the robot and the grid on the live page.
+"""``kiip run --meshcat --html`` on a one-object pile: the episode's HTML replay (one Diagram,
+one clock) holds the robot, the pile and the scan's KIIP grid, the scan's content is shown from
+the scan's start and its camera and hand content hidden at its end, the grid's views appear
+within the scan, and headless Chromium sees the robot and the grid on the live page.
 
 The pixel check is test_visual_browser's: screenshots of the same page with the robot, the grid,
 or both hidden."""
@@ -84,26 +85,25 @@ def test_kiip_run_writes_an_html_replay_of_the_robot_the_pile_and_the_kiip_grid(
     assert "MeshCat" in page
     objects, tracks = html_scene(page)
     for link in ("base_link", "arm_lift_link", "hand_palm_link", "head_tilt_link"):
-        # The robot of the pick Diagram and of the scan Diagram, and their motion.
+        # The robot of the task Diagram, and its motion.
         assert any(p.startswith(f"/drake/pile/hsrb/{link}/") for p in objects), link
-        assert any(p.startswith(f"/drake/scan/hsrb/{link}/") for p in objects), link
-        assert f"/drake/pile/hsrb/{link}" in tracks and f"/drake/scan/hsrb/{link}" in tracks
+        assert f"/drake/pile/hsrb/{link}" in tracks
+    assert not any(p.startswith("/drake/scan") for p in objects)     # no second Diagram
     assert any(p.startswith("/drake/pile/table") for p in objects)
     assert any(p.startswith("/drake/pile/obj0/") for p in objects)
     grids = [p for p in objects if p.startswith("/kiip/scans/01/inspect/grid/voxels/")]
     assert len(grids) == 4                          # the grid after each of the 4 views
     assert "/kiip/scans/01/inspect/label/answer" in objects
-    # The recording switches to the scan Diagram's robot at the scan's episode times (the
-    # scan Diagram's clock starts at 0; the recording's is the episode's).
+    # The scan's camera content is shown from the scan's start and hidden at its end, on the
+    # episode's one clock.
     fps = 1.0 / viz.config.scan.publish_period_s
     scan = viz.scans[0]
-    (name, keys), = [t for t in tracks["/drake/scan"] if t[0].endswith("visible")]
+    (name, keys), = [t for t in tracks["/kiip/scans/01/camera"] if t[0].endswith("visible")]
     frames = [(k["time"], k["value"]) for k in keys]
-    assert frames[0][1] is False
     shown = [t for t, v in frames if v is True]
-    hidden = [t for t, v in frames[1:] if v is False]
+    hidden = [t for t, v in frames if v is False]
     assert shown and abs(shown[0] - scan.start_s * fps) <= 1
-    assert hidden and abs(hidden[0] - scan.end_s * fps) <= 1
+    assert hidden and abs(hidden[-1] - scan.end_s * fps) <= 1
     assert scan.start_s > 5.0                       # after the pile, the look and the pick
     # The grid's views appear within the scan.
     voxel_frames = [k["time"] for p, ts in tracks.items()
@@ -137,9 +137,13 @@ def test_the_live_page_after_the_episode_shows_the_robot_and_the_last_grid(episo
         for path in hidden:
             meshcat.SetProperty(path, "visible", True)
 
+    # A first page load, not compared: the answer's billboard texture can take longer to load
+    # than one screenshot's virtual time on a loaded machine.
+    take("warm_up", [])
     for key, hidden in (("full", []), ("no_robot", robot), ("no_grid", grid),
                         ("background", ["/drake", "/kiip"])):
         take(key, hidden)
+    shots.pop("warm_up")
     check_robot_and_grid(**shots)
 
 

@@ -3,16 +3,19 @@ structures from 8 scans of each (kinematic-fidelity scans, as ``kiip collect`` m
 then clears a pile of their rebuilt versions (dynamic fidelity: pick, scan, classify, bin) and
 prints the per-object table."""
 
+import contextlib
 import json
 import sys
-import tempfile
 import time
 from pathlib import Path
 
+from kiip_drake.atomic import write_text_atomic
+from kiip_drake.interrupts import temporary_directory
 from kiip_drake.learning.pile_learning import LEARN, PILE, learn
 from kiip_drake.scenario import load_scenario
 from kiip_drake.task.episode import run_episode
 from kiip_drake.task.report import print_table
+from kiip_drake.validate import output_dir_arg, output_file_arg, positive_int_arg, seed_arg
 from kiip_drake.viz import add_meshcat_arguments
 from kiip_drake.viz.episode_meshcat import episode_session_from_args
 
@@ -21,13 +24,14 @@ def register(subparsers):
     p = subparsers.add_parser("demo", help="learn five LEGO structures from 8 scans each, then "
                               "clear a pile of their rebuilt versions (also: kiip with no "
                               "arguments)")
-    p.add_argument("--seed", type=int, default=0, help="pile seed")
-    p.add_argument("--scans-per-object", type=int, default=8)
-    p.add_argument("--data", type=Path, default=None,
+    p.add_argument("--seed", type=seed_arg, default=0, help="pile seed")
+    p.add_argument("--scans-per-object", type=positive_int_arg, default=8)
+    p.add_argument("--data", type=output_dir_arg(), default=None,
                    help="folder for the training scans (reused when it holds them; default: "
                         "a temporary folder)")
-    p.add_argument("--workers", type=int, default=2, help="parallel training scans")
-    p.add_argument("--json", type=Path, default=None, help="write the episode report here")
+    p.add_argument("--workers", type=positive_int_arg, default=2, help="parallel training scans")
+    p.add_argument("--json", type=output_file_arg(".json"), default=None,
+                   help="write the episode report here")
     add_meshcat_arguments(p)        # --meshcat, --html: the pile episode in Meshcat
     p.set_defaults(func=run)
 
@@ -39,15 +43,14 @@ def run(args) -> int:
         print(f"kiip demo: error: {e}", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
-    tmp = None
-    data = args.data
-    if data is None:
-        tmp = tempfile.TemporaryDirectory(prefix="kiip_demo_")
-        data = Path(tmp.name)
-    print(f"1. learning {LEARN.name}: {args.scans_per_object} scans per structure "
-          f"(kinematic fidelity) -> {data}", file=sys.stderr)
-    clf, info = learn(LEARN, data, scans_per_object=args.scans_per_object,
-                      workers=args.workers)
+    with contextlib.ExitStack() as stack:
+        data = args.data
+        if data is None:     # removed on the way out, also on SIGINT / SIGTERM (cli.main)
+            data = stack.enter_context(temporary_directory(prefix="kiip_demo_"))
+        print(f"1. learning {LEARN.name}: {args.scans_per_object} scans per structure "
+              f"(kinematic fidelity) -> {data}", file=sys.stderr)
+        clf, info = learn(LEARN, Path(data), scans_per_object=args.scans_per_object,
+                          workers=args.workers)
     print(f"   {info['scans']} scans of {len(info['classes'])} classes in "
           f"{info['collect_s']:.0f} s; OL-E2E ({info['input_frame']} frame) trained in "
           f"{info['fit_s']:.2f} s, training accuracy {info['train_accuracy']:.2f}", file=sys.stderr)
@@ -59,10 +62,8 @@ def run(args) -> int:
                              viz=viz.viz)
     print_table(result)
     if args.json:
-        args.json.write_text(json.dumps(result.to_json(), indent=1))
+        write_text_atomic(args.json, json.dumps(result.to_json(), indent=1))
     print(f"demo wall time {time.perf_counter() - t0:.0f} s")
-    if tmp is not None:
-        tmp.cleanup()
     viz.hold()
     t = result.totals()
     return 0 if t["cleared"] == t["objects"] else 1

@@ -3,34 +3,40 @@ per-object table: true label, predicted label, confidence, grasp attempts, scan 
 
 import json
 import sys
-import tempfile
 from pathlib import Path
 
+from kiip_drake.atomic import write_text_atomic
 from kiip_drake.config import ConfigError
 from kiip_drake.dataset import load_dataset
 from kiip_drake.learning.pile_learning import fit_classifier, learn
-from kiip_drake.pile.classify import all_unknown
+from kiip_drake.interrupts import temporary_directory
+from kiip_drake.learning.checkpoint import load_checkpoint
+from kiip_drake.pile.classify import all_unknown, from_trained_model
 from kiip_drake.scenario import load_scenario
 from kiip_drake.station.factory import check_task_station
 from kiip_drake.task.episode import run_episode
 from kiip_drake.task.report import print_table
 from kiip_drake.viz import add_meshcat_arguments
+from kiip_drake.validate import input_file_arg, output_file_arg, positive_int_arg, seed_arg
 from kiip_drake.viz.episode_meshcat import episode_session_from_args
 
 
 def register(subparsers):
     p = subparsers.add_parser("run", help="clear a scenario's pile: pick, scan, classify, bin")
-    p.add_argument("scenario", type=Path, help="scenario YAML with a 'pile:' section")
-    p.add_argument("--seed", type=int, default=None, help="pile seed (default: the "
+    p.add_argument("scenario", type=input_file_arg, help="scenario YAML with a 'pile:' section")
+    p.add_argument("--seed", type=seed_arg, default=None, help="pile seed (default: the "
                    "scenario's seed)")
-    p.add_argument("--json", type=Path, default=None, help="write the episode report here")
+    p.add_argument("--json", type=output_file_arg(".json"), default=None,
+                   help="write the episode report here")
     add_meshcat_arguments(p)        # --meshcat, --html: the episode in Meshcat
     g = p.add_mutually_exclusive_group()
     g.add_argument("--train-data", type=Path, default=None,
                    help="a kiip collect folder: train OL-E2E on its scans")
-    g.add_argument("--learn", type=Path, default=None,
+    g.add_argument("--model", type=input_file_arg, default=None,
+                   help="a checkpoint from kiip train (e.g. OL-E2E) to classify with")
+    g.add_argument("--learn", type=input_file_arg, default=None,
                    help="a learning scenario: collect its scans first, then fit on them")
-    p.add_argument("--scans-per-object", type=int, default=8, help="with --learn")
+    p.add_argument("--scans-per-object", type=positive_int_arg, default=8, help="with --learn")
     p.add_argument("--quiet", action="store_true", help="no event log on stderr")
     p.set_defaults(func=run)
 
@@ -56,24 +62,29 @@ def run(args) -> int:
         print(f"kiip run: error: {e}", file=sys.stderr)
         return 2
     classify = all_unknown
-    if args.train_data or args.learn:
+    if args.model:
+        try:
+            classify = from_trained_model(load_checkpoint(args.model))
+        except ValueError as e:         # CheckpointError: missing, corrupt, pickled, ...
+            print(f"kiip run: error: --model {args.model}: {e}", file=sys.stderr)
+            return 2
+    elif args.train_data or args.learn:
         if args.train_data:
             scans = [d for d in load_dataset(args.train_data) if d["complete"]]
             classify, _ = fit_classifier(scans)
         else:
-            with tempfile.TemporaryDirectory(prefix="kiip_learn_") as tmp:
-                classify, _ = learn(args.learn, Path(tmp),
-                                    scans_per_object=args.scans_per_object)
+            with temporary_directory(prefix="kiip_learn_") as tmp:
+                classify, _ = learn(args.learn, tmp, scans_per_object=args.scans_per_object)
     else:
-        print("kiip run: no classifier given (--learn / --train-data): every object goes to "
-              "the discard bin", file=sys.stderr)
+        print("kiip run: no classifier given (--model / --learn / --train-data): every object "
+              "goes to the discard bin", file=sys.stderr)
     seed = scenario.seed if args.seed is None else args.seed
     with viz.running():
         result = run_episode(scenario, seed=seed, classify=classify, name=str(args.scenario),
                              log=None if args.quiet else sys.stderr, viz=viz.viz)
     print_table(result)
     if args.json:
-        args.json.write_text(json.dumps(result.to_json(), indent=1))
+        write_text_atomic(args.json, json.dumps(result.to_json(), indent=1))
         print(f"wrote {args.json}")
     viz.hold()
     return 0

@@ -175,6 +175,7 @@ class TaskPlanner(LoopHandlers, LeafSystem):
         self.forced_miss = set(forced_miss_attempts)
         self.log = log
         self._wall = {}
+        self._base_goal = np.zeros(3)
         self.q_perceive_home = perceive_pose(self.ik, pile)
         self.q_bins_view = bins_view_pose(self.ik, pile, camera_info) \
             if camera_info is not None else self.q_perceive_home
@@ -288,6 +289,7 @@ class TaskPlanner(LoopHandlers, LeafSystem):
             m = self._measure(context)
             s.base_pose = m.odometry[:3].copy()
             self.ik.base_pose = s.base_pose
+            self._base_goal = s.base_hold
             for _ in range(50):
                 if not s.queue or not self._step(s, m, context):
                     break
@@ -366,6 +368,7 @@ class TaskPlanner(LoopHandlers, LeafSystem):
         goal = np.asarray(a.path[-1], float)
         if dec.base_arrived(m.odometry[:3], goal) and np.all(np.abs(m.odometry[3:6]) < 0.02):
             s.base_motion, s.base_hold = None, goal
+            self._base_goal = goal
             return True, a
         if t > a.end_s + a.timeout_s:
             self._fault(s, m, f"base goal not reached: odometry at "
@@ -450,7 +453,9 @@ class TaskPlanner(LoopHandlers, LeafSystem):
 
     @property
     def base_home(self) -> bool:
-        return bool(np.allclose(self.ik.base_pose, 0.0, atol=0.01))
+        """Whether the base was last sent home (and arrived there: MoveBase checks the
+        odometry); poses for IK and the camera use the measured odometry itself."""
+        return bool(np.allclose(self._base_goal, 0.0, atol=1e-6))
 
     def _open_q(self, q):
         return with_hand(q, OPEN_HAND_RAD)

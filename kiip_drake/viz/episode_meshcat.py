@@ -135,6 +135,8 @@ class EpisodeMeshcat:
 
     def episode_starting(self, world):
         world.simulator.set_target_realtime_rate(self.realtime_rate)
+        # The KIIP view draws its static content where it starts (before any scan): hidden.
+        self._visible(f"{SCANS_ROOT}/00", False, 0.0, before=False)
 
     def on_step(self, world):
         """After a simulator step: a new scan gets its own path; a finished one hides its
