@@ -41,6 +41,9 @@ class KinematicJointDriver(LeafSystem):
             raise ValueError(f"initial_q has shape {q0.shape}, expected ({NUM_MEASURED},)")
         self.body_command_input = self.DeclareVectorInputPort("body_position_commanded", NUM_BODY)
         self.hand_command_input = self.DeclareVectorInputPort("hand_position_commanded", 1)
+        self._max_step = self._vmax * self._period
+        self._cmd = np.empty(NUM_MEASURED)                  # scratch of _update
+        self._x_next = np.empty(2 * NUM_MEASURED + 1)      # scratch of _update
         x0 = np.concatenate([np.clip(q0, self._lower, self._upper), np.zeros(NUM_MEASURED), [0.0]])
         self._xd = self.DeclareDiscreteState(BasicVector(x0))
         self.state_output = self.DeclareStateOutputPort("state_measured", self._xd)
@@ -51,19 +54,25 @@ class KinematicJointDriver(LeafSystem):
         assert STATE_SIZE == len(x0)
 
     def _update(self, context, discrete_state):
+        # Runs every period of the whole simulation (~1800 times a scan): np.minimum/maximum
+        # instead of np.clip (same values, a third of the call overhead), one output buffer.
         x = context.get_discrete_state(self._xd).get_value()
         q = x[:NUM_MEASURED]
-        cmd = np.concatenate([self.body_command_input.Eval(context),
-                              self.hand_command_input.Eval(context)])
-        bad = ~np.isfinite(cmd)
-        if bad.any():
+        cmd = self._cmd
+        cmd[:NUM_BODY] = self.body_command_input.Eval(context)
+        cmd[NUM_BODY:] = self.hand_command_input.Eval(context)
+        if not np.isfinite(cmd).all():
+            bad = ~np.isfinite(cmd)
             raise ValueError(f"commanded position of {self._names[int(np.argmax(bad))]} is "
                              f"{cmd[bad][0]}")
-        cmd = np.clip(cmd, self._lower, self._upper)
-        step = np.clip(cmd - q, -self._vmax * self._period, self._vmax * self._period)
-        new_q = q + step
-        discrete_state.get_mutable_vector(self._xd).SetFromVector(
-            np.concatenate([new_q, step / self._period, [context.get_time()]]))
+        np.minimum(np.maximum(cmd, self._lower, out=cmd), self._upper, out=cmd)
+        out = self._x_next
+        step = np.subtract(cmd, q, out=out[NUM_MEASURED:2 * NUM_MEASURED])
+        np.minimum(np.maximum(step, -self._max_step, out=step), self._max_step, out=step)
+        np.add(q, step, out=out[:NUM_MEASURED])
+        step /= self._period
+        out[-1] = context.get_time()
+        discrete_state.get_mutable_vector(self._xd).SetFromVector(out)
 
     def _calc_positions(self, context, output):
         q = context.get_discrete_state(self._xd).get_value()[:NUM_MEASURED]
