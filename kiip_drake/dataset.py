@@ -260,12 +260,25 @@ def write_manifest(scenario, out: Path, items) -> dict:
 
 def load_dataset(path) -> list[dict]:
     """The scans of a collected dataset folder (via its manifest), each a load_scan dict with
-    the manifest row under ``"manifest"``."""
+    the manifest row under ``"manifest"``. A folder that is not a whole dataset raises
+    ScanFileError naming it and what is missing."""
     path = Path(path)
-    manifest = json.loads((path / MANIFEST).read_text())
+    if not path.is_dir():
+        raise ScanFileError(f"{path}: no such dataset folder (make one with `kiip collect "
+                            "SCENARIO --out FOLDER`)")
+    try:
+        manifest = json.loads((path / MANIFEST).read_text())
+        rows = manifest["scans"]
+        files = [row["file"] for row in rows]
+    except FileNotFoundError:
+        raise ScanFileError(f"{path}: not a kiip dataset folder (no {MANIFEST}: an interrupted "
+                            "`kiip collect` writes it when re-run to the end)") from None
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ScanFileError(f"{path / MANIFEST}: not a readable dataset manifest "
+                            f"({type(e).__name__}: {e})") from None
     scans = []
-    for row in manifest["scans"]:
-        d = load_scan(path / row["file"])
+    for row, rel in zip(rows, files):
+        d = load_scan(path / rel)
         d["manifest"] = row
         scans.append(d)
     return scans

@@ -19,6 +19,7 @@ station: !Sim               # the station backend: !Sim, !Lcm or !Ros
 ```
 """
 
+import argparse
 import dataclasses as dc
 import typing
 import zlib
@@ -142,6 +143,17 @@ def load_scenario(path) -> Scenario:
     except ValueError as e:
         raise ConfigError(f"{path}: {e}") from None
     return scenario
+
+
+def scenario_arg(text) -> Path:
+    """argparse ``type=`` for a scenario file: it is loaded and validated while the arguments
+    are parsed, so a bad scenario (one that a command would only load part-way through, e.g.
+    ``kiip run --learn``) stops the command before any work. Returns the path."""
+    try:
+        load_scenario(text)
+    except ConfigError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return Path(text)
 
 
 def scan_seeds(scenario_seed: int, object_name: str, grasp_index: int) -> tuple[int, int]:

@@ -112,6 +112,21 @@ def check_input_file(value, *, what="input file") -> Path:
     return path
 
 
+def check_input_dir(value, *, what="input folder", must_hold=None, kind="folder") -> Path:
+    """``value`` as an existing folder (holding the file ``must_hold``, if given)."""
+    text = str(value)
+    path = Path(text).expanduser()
+    if not text.strip():
+        raise InputError(f"{what} {text!r}: expected a {kind}, got an empty path")
+    if not path.exists():
+        raise InputError(f"{what} {text!r}: no such {kind}")
+    if not path.is_dir():
+        raise InputError(f"{what} {text!r} is a file: expected a {kind}")
+    if must_hold and not (path / must_hold).is_file():
+        raise InputError(f"{what} {text!r}: no {must_hold} in it: expected a {kind}")
+    return path
+
+
 def parse_int(text, *, what="value", minimum=None, maximum=None) -> int:
     try:
         n = int(str(text).strip())
@@ -183,6 +198,17 @@ def input_file_arg(text):
     return _argtype(lambda t: check_input_file(t, what="path"))(text)
 
 
+def input_dir_arg(text):
+    """``type=`` for a folder that must exist."""
+    return _argtype(lambda t: check_input_dir(t, what="path"))(text)
+
+
+def dataset_dir_arg(text):
+    """``type=`` for a ``kiip collect`` dataset folder (one that holds its manifest.json)."""
+    return _argtype(lambda t: check_input_dir(t, what="path", must_hold="manifest.json",
+                                              kind="dataset folder (kiip collect --out)"))(text)
+
+
 def positive_int_arg(text) -> int:
     """``type=`` for counts such as ``--workers`` and ``--epochs``: an integer >= 1."""
     return _argtype(lambda t: parse_int(t, minimum=1))(text)
@@ -224,3 +250,5 @@ positive_float_arg.__name__ = "number > 0"
 finite_float_arg.__name__ = "number"
 nonnegative_float_arg.__name__ = "number >= 0"
 input_file_arg.__name__ = "input file"
+input_dir_arg.__name__ = "input folder"
+dataset_dir_arg.__name__ = "dataset folder"

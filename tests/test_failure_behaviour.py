@@ -5,6 +5,7 @@ behaviour")."""
 
 import hashlib
 import os
+import re
 import signal
 import sqlite3
 import subprocess
@@ -225,6 +226,67 @@ OTHERS = [
 @pytest.mark.parametrize("argv, fragment", OTHERS, ids=[" ".join(a) for a, _ in OTHERS])
 def test_other_commands_bad_input(ws, capsys, argv, fragment):
     check_table(ws, capsys, argv, fragment)
+
+
+PILE_SCENARIO = str(Path(__file__).resolve().parent.parent / "scenarios" / "lego_clutter.yaml")
+RUN = [
+    (["missing.yaml"], "'missing.yaml': no such file"),
+    (["scenario.yaml"], "has no 'pile:' section"),
+    ([PILE_SCENARIO, "--json", "adir"], "'adir' is an existing folder"),
+    ([PILE_SCENARIO, "--json", "report.txt"], "ending in .json"),
+    ([PILE_SCENARIO, "--seed", "-1"], "'-1'"),
+    ([PILE_SCENARIO, "--scans-per-object", "0"], "'0'"),
+    ([PILE_SCENARIO, "--model", "afile.npz"], "afile.npz"),
+    ([PILE_SCENARIO, "--model", "absent.pt"], "'absent.pt': no such file"),
+    ([PILE_SCENARIO, "--html", "afile.npz/x.html"], "'afile.npz' is not a folder"),
+]
+DEMO = [
+    (["--data", "afile.npz"], "'afile.npz' is an existing file"),
+    (["--workers", "0"], "'0'"),
+    (["--seed", "x"], "'x'"),
+    (["--json", "adir"], "'adir' is an existing folder"),
+    (["--realtime-rate", "inf"], "'inf': expected a finite number"),
+]
+
+
+@pytest.mark.parametrize("args, fragment", RUN, ids=[" ".join(a)[-40:] for a, _ in RUN])
+def test_run_bad_input(ws, capsys, args, fragment):
+    check_table(ws, capsys, ["run", *args], fragment)
+
+
+@pytest.mark.parametrize("args, fragment", DEMO, ids=[" ".join(a) for a, _ in DEMO])
+def test_demo_bad_input(ws, capsys, args, fragment):
+    check_table(ws, capsys, ["demo", *args], fragment)
+
+
+def test_dataset_and_scenario_arguments_are_checked_while_parsing(ws):
+    """The validators behind --train-data and --learn style options, and load_dataset's
+    errors on a folder that is not a dataset."""
+    import argparse
+
+    from kiip_drake.dataset import load_dataset
+    from kiip_drake.scanfile import ScanFileError
+    from kiip_drake.scenario import scenario_arg
+    from kiip_drake.validate import dataset_dir_arg
+
+    p = argparse.ArgumentParser(exit_on_error=False)
+    p.add_argument("--data", type=dataset_dir_arg)
+    p.add_argument("--learn", type=scenario_arg)
+    for argv, fragment in ((["--data", "nothere"], "'nothere': no such dataset folder"),
+                           (["--data", "adir"], "'adir': no manifest.json in it"),
+                           (["--data", "afile.npz"], "'afile.npz' is a file"),
+                           (["--learn", "negseed.yaml"], "scenario field 'seed' = -3"),
+                           (["--learn", "nothere.yaml"], "nothere.yaml: cannot read")):
+        with pytest.raises(argparse.ArgumentError, match=re.escape(fragment)):
+            p.parse_args(argv)
+    assert p.parse_args(["--learn", "scenario.yaml"]).learn == Path("scenario.yaml")
+    with pytest.raises(ScanFileError, match="nothere: no such dataset folder"):
+        load_dataset(ws / "nothere")
+    with pytest.raises(ScanFileError, match="adir: not a kiip dataset folder"):
+        load_dataset(ws / "adir")
+    (ws / "adir" / "manifest.json").write_text("{\"scans\": [{}]}")
+    with pytest.raises(ScanFileError, match="not a readable dataset manifest"):
+        load_dataset(ws / "adir")
 
 
 def test_kiip_without_arguments_prints_help_and_does_not_start_the_demo(capsys, monkeypatch):
