@@ -82,8 +82,10 @@ def scan_item(item: ScanItem, scenario_yaml: str, out_dir: str) -> str:
     from kiip_drake.scenario import grasp_kind
 
     scenario = _scenario_from_yaml(scenario_yaml)
-    station = dc.replace(scenario.station, noise=dc.replace(scenario.station.noise,
-                                                            seed=item.noise_seed))
+    # In-hand scans are kinematic-fidelity scans even for a pile scenario whose station is
+    # dynamic (its `station:` serves `kiip run`; see scenarios/lego_clutter.yaml).
+    station = dc.replace(scenario.station, fidelity="kinematic",
+                         noise=dc.replace(scenario.station.noise, seed=item.noise_seed))
     kind, family = grasp_kind(scenario.grasp_selection, item.grasp_index)
     obj = get_object(item.name)
     grasp = (sample_top_down_grasp(obj, HsrKinematics(), np.random.default_rng(item.grasp_seed))
