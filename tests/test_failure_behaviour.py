@@ -462,3 +462,23 @@ def test_an_atomic_write_interrupted_keeps_the_old_file(tmp_path, monkeypatch):
         write_text_atomic(path, "new")
     monkeypatch.undo()
     assert path.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["report.json"]
+
+
+def test_kiip_reproduce_stops_cleanly_on_sigterm_while_collecting(tmp_path):
+    proc = _kiip(["reproduce", "lego", "--data", "data", "--workers", "1", "--networks",
+                  "ol-e2e", "--no-open-set"], tmp_path)
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and not list((tmp_path / "data").glob("*/*/*.npz")) \
+                and proc.poll() is None:
+            time.sleep(0.05)
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 143, err
+    assert err.strip().splitlines()[-1] == "kiip reproduce: interrupted by SIGTERM; stopped"
+    assert "Traceback" not in err
+    assert not list(tmp_path.rglob("*.tmp"))       # complete scans only: a re-run resumes
+    assert not list(tmp_path.rglob("manifest.json"))
