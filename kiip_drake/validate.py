@@ -238,6 +238,17 @@ def nonnegative_float_arg(text) -> float:
     return _argtype(lambda t: parse_float(t, minimum=0.0))(text)
 
 
+def size_arg(text) -> tuple[int, int]:
+    """``type=`` for an image size ``WxH`` in pixels (each in [1, 16384]); returns (W, H)."""
+    def parse(t):
+        parts = str(t).lower().split("x")
+        if len(parts) != 2:
+            raise InputError(f"value {t!r}: expected WxH in pixels, e.g. 1280x800")
+        return tuple(parse_int(x, what=f"value {t!r}: size", minimum=1, maximum=16384)
+                     for x in parts)
+    return _argtype(parse)(text)
+
+
 def port_arg(text) -> int:
     """``type=`` for a TCP port: an integer in [1, 65535]."""
     return _argtype(lambda t: parse_int(t, minimum=1, maximum=65535))(text)
@@ -248,6 +259,7 @@ nonnegative_int_arg.__name__ = "integer >= 0"
 seed_arg.__name__ = "seed"
 positive_float_arg.__name__ = "number > 0"
 finite_float_arg.__name__ = "number"
+size_arg.__name__ = "WxH"
 nonnegative_float_arg.__name__ = "number >= 0"
 input_file_arg.__name__ = "input file"
 input_dir_arg.__name__ = "input folder"

@@ -209,6 +209,8 @@ OTHERS = [
     (["plot", "good.npz", "--out", "g.jpg"], "ending in .png"),
     (["plot", "absent.npz", "--out", "g.png"], "'absent.npz': no such file"),
     (["plot", "good.npz", "--out", "g.png", "--wait-ms", "-5"], "'-5'"),
+    (["plot", "good.npz", "--out", "g.png", "--size", "0x0"], "'0x0': size '0'"),
+    (["plot", "good.npz", "--out", "g.png", "--size", "big"], "'big': expected WxH"),
     (["pretrain", "--per-class", "0"], "'0'"),
     (["pretrain", "--out", "adir"], "'adir' is an existing folder"),
     (["evaluate", "--model", "absent.pt", "good.npz"], "'absent.pt': no such file"),

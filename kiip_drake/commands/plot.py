@@ -4,7 +4,7 @@ or a screenshot of a recorded Meshcat replay (``kiip scan --html``) in headless 
 import sys
 from pathlib import Path
 
-from kiip_drake.validate import input_file_arg, nonnegative_int_arg, output_file_arg
+from kiip_drake.validate import input_file_arg, nonnegative_int_arg, output_file_arg, size_arg
 
 
 def register(subparsers):
@@ -15,7 +15,7 @@ def register(subparsers):
     p.add_argument("--title", help="figure title (scan files; default: the object and label)")
     p.add_argument("--occupancy", action="store_true",
                    help="plot the occupancy grid instead of the point counts")
-    p.add_argument("--size", default="1280x800", metavar="WxH",
+    p.add_argument("--size", type=size_arg, default="1280x800", metavar="WxH",
                    help="screenshot size in pixels (replays; default 1280x800)")
     p.add_argument("--wait-ms", type=nonnegative_int_arg, default=30000, metavar="MS",
                    help="page time before the screenshot (replays; default 30000: the end of "
@@ -29,12 +29,7 @@ def run(args) -> int:
         if suffix in (".html", ".htm"):
             from kiip_drake.viz.browser import BrowserError, screenshot
             try:
-                w, h = (int(x) for x in args.size.lower().split("x"))
-            except ValueError:
-                print(f"kiip plot: error: --size {args.size!r} is not WxH", file=sys.stderr)
-                return 2
-            try:
-                out = screenshot(args.input, args.out, size=(w, h),
+                out = screenshot(args.input, args.out, size=args.size,
                                  virtual_time_ms=args.wait_ms)
             except BrowserError as e:
                 print(f"kiip plot: error: {e}", file=sys.stderr)
