@@ -187,6 +187,12 @@ def test_a_sqlite_file_that_is_not_a_kiip_library_is_refused_untouched(tmp_path,
                  ["library"], ["forget", "--label", "cube"]):
         assert main([*argv, "--library", str(foreign)]) == 2
         assert "not a kiip object library" in capsys.readouterr().err
+        os.environ["KIIP_LIBRARY"] = str(foreign)    # the same through the environment
+        try:
+            assert main(argv) == 2
+        finally:
+            del os.environ["KIIP_LIBRARY"]
+        assert f"{foreign}: not a kiip object library" in capsys.readouterr().err
     (tmp_path / "scans" / scan.name).unlink()
     (tmp_path / "scans").rmdir()
     assert file_bytes(foreign) == before       # nothing added: no kiip tables, no WAL files
