@@ -112,6 +112,21 @@ def check_input_file(value, *, what="input file") -> Path:
     return path
 
 
+def check_input_dir(value, *, what="input folder", must_hold=None, kind="folder") -> Path:
+    """``value`` as an existing folder (holding the file ``must_hold``, if given)."""
+    text = str(value)
+    path = Path(text).expanduser()
+    if not text.strip():
+        raise InputError(f"{what} {text!r}: expected a {kind}, got an empty path")
+    if not path.exists():
+        raise InputError(f"{what} {text!r}: no such {kind}")
+    if not path.is_dir():
+        raise InputError(f"{what} {text!r} is a file: expected a {kind}")
+    if must_hold and not (path / must_hold).is_file():
+        raise InputError(f"{what} {text!r}: no {must_hold} in it: expected a {kind}")
+    return path
+
+
 def parse_int(text, *, what="value", minimum=None, maximum=None) -> int:
     try:
         n = int(str(text).strip())
@@ -183,6 +198,17 @@ def input_file_arg(text):
     return _argtype(lambda t: check_input_file(t, what="path"))(text)
 
 
+def input_dir_arg(text):
+    """``type=`` for a folder that must exist."""
+    return _argtype(lambda t: check_input_dir(t, what="path"))(text)
+
+
+def dataset_dir_arg(text):
+    """``type=`` for a ``kiip collect`` dataset folder (one that holds its manifest.json)."""
+    return _argtype(lambda t: check_input_dir(t, what="path", must_hold="manifest.json",
+                                              kind="dataset folder (kiip collect --out)"))(text)
+
+
 def positive_int_arg(text) -> int:
     """``type=`` for counts such as ``--workers`` and ``--epochs``: an integer >= 1."""
     return _argtype(lambda t: parse_int(t, minimum=1))(text)
@@ -212,6 +238,17 @@ def nonnegative_float_arg(text) -> float:
     return _argtype(lambda t: parse_float(t, minimum=0.0))(text)
 
 
+def size_arg(text) -> tuple[int, int]:
+    """``type=`` for an image size ``WxH`` in pixels (each in [1, 16384]); returns (W, H)."""
+    def parse(t):
+        parts = str(t).lower().split("x")
+        if len(parts) != 2:
+            raise InputError(f"value {t!r}: expected WxH in pixels, e.g. 1280x800")
+        return tuple(parse_int(x, what=f"value {t!r}: size", minimum=1, maximum=16384)
+                     for x in parts)
+    return _argtype(parse)(text)
+
+
 def port_arg(text) -> int:
     """``type=`` for a TCP port: an integer in [1, 65535]."""
     return _argtype(lambda t: parse_int(t, minimum=1, maximum=65535))(text)
@@ -222,5 +259,8 @@ nonnegative_int_arg.__name__ = "integer >= 0"
 seed_arg.__name__ = "seed"
 positive_float_arg.__name__ = "number > 0"
 finite_float_arg.__name__ = "number"
+size_arg.__name__ = "WxH"
 nonnegative_float_arg.__name__ = "number >= 0"
 input_file_arg.__name__ = "input file"
+input_dir_arg.__name__ = "input folder"
+dataset_dir_arg.__name__ = "dataset folder"
