@@ -22,8 +22,7 @@ from kiip_drake.viz.episode_meshcat import episode_session_from_args
 
 def register(subparsers):
     p = subparsers.add_parser("demo", help="learn five LEGO structures from 8 scans each, then "
-                              "clear a pile of their rebuilt versions (also: kiip with no "
-                              "arguments)")
+                              "clear a pile of their rebuilt versions (make demo)")
     p.add_argument("--seed", type=seed_arg, default=0, help="pile seed")
     p.add_argument("--scans-per-object", type=positive_int_arg, default=8)
     p.add_argument("--data", type=output_dir_arg(), default=None,

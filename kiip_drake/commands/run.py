@@ -8,16 +8,18 @@ from pathlib import Path
 from kiip_drake.atomic import write_text_atomic
 from kiip_drake.config import ConfigError
 from kiip_drake.dataset import load_dataset
+from kiip_drake.scanfile import ScanFileError
 from kiip_drake.learning.pile_learning import fit_classifier, learn
 from kiip_drake.interrupts import temporary_directory
 from kiip_drake.learning.checkpoint import load_checkpoint
 from kiip_drake.pile.classify import all_unknown, from_trained_model
-from kiip_drake.scenario import load_scenario
+from kiip_drake.scenario import load_scenario, scenario_arg
 from kiip_drake.station.factory import check_task_station
 from kiip_drake.task.episode import run_episode
 from kiip_drake.task.report import print_table
 from kiip_drake.viz import add_meshcat_arguments
-from kiip_drake.validate import input_file_arg, output_file_arg, positive_int_arg, seed_arg
+from kiip_drake.validate import (dataset_dir_arg, input_file_arg, output_file_arg,
+                                 positive_int_arg, seed_arg)
 from kiip_drake.viz.episode_meshcat import episode_session_from_args
 
 
@@ -30,11 +32,11 @@ def register(subparsers):
                    help="write the episode report here")
     add_meshcat_arguments(p)        # --meshcat, --html: the episode in Meshcat
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--train-data", type=Path, default=None,
+    g.add_argument("--train-data", type=dataset_dir_arg, default=None,
                    help="a kiip collect folder: train OL-E2E on its scans")
     g.add_argument("--model", type=input_file_arg, default=None,
                    help="a checkpoint from kiip train (e.g. OL-E2E) to classify with")
-    g.add_argument("--learn", type=input_file_arg, default=None,
+    g.add_argument("--learn", type=scenario_arg, default=None,
                    help="a learning scenario: collect its scans first, then fit on them")
     p.add_argument("--scans-per-object", type=positive_int_arg, default=8, help="with --learn")
     p.add_argument("--quiet", action="store_true", help="no event log on stderr")
@@ -70,7 +72,15 @@ def run(args) -> int:
             return 2
     elif args.train_data or args.learn:
         if args.train_data:
-            scans = [d for d in load_dataset(args.train_data) if d["complete"]]
+            try:
+                scans = [d for d in load_dataset(args.train_data) if d["complete"]]
+            except ScanFileError as e:
+                print(f"kiip run: error: --train-data {args.train_data}: {e}", file=sys.stderr)
+                return 2
+            if not scans:
+                print(f"kiip run: error: --train-data {args.train_data}: no complete scan to "
+                      "learn from", file=sys.stderr)
+                return 2
             classify, _ = fit_classifier(scans)
         else:
             with temporary_directory(prefix="kiip_learn_") as tmp:
