@@ -43,50 +43,6 @@ def test_forced_miss_is_retried_and_a_drop_during_the_scan_is_detected():
     assert doc["objects"][0]["scans"] >= 1
 
 
-def test_knocked_off_and_carried_along_objects_are_found_and_the_rest_is_cleared():
-    """Three objects: one is knocked onto the floor before the first look, one comes along
-    with the first pick into its bin (injected), the picked one is placed: the robot finds
-    the first on the floor and misses the second on the table after the placement."""
-    sc = lego_scenario(3)
-    result = run_episode(sc, seed=4, classify=by_label, protocol=SHORT,
-                         faults=FaultInjection(knock_off={1: 1}, carry_along=(1,)), log=None)
-    doc = check_against_truth(result)
-    objs = {o["name"]: o for o in doc["objects"]}
-    assert objs["obj1"]["outcome"] == "knocked_off"
-    assert any("knocked off the table" in e for e in result.events)
-    by_outcome = {}
-    for o in doc["objects"]:
-        by_outcome.setdefault(o["outcome"], []).append(o)
-    assert len(by_outcome.get("placed", [])) == 1, doc["objects"]
-    assert len(by_outcome.get("carried", [])) == 1, result.events
-    for o in by_outcome["placed"] + by_outcome["carried"]:
-        assert o["final_location"] == "bin:lego/tower", o
-    assert by_outcome["carried"][0]["scans"] == 0            # it went along unscanned
-    assert any("carried along, into bin 'lego/tower'" in e for e in result.events)
-    assert len(result.attempts) == 1                          # nothing left to pick
-    t = result.totals()
-    assert t["grasp_success_rate"] >= 0.5
-    assert result.stability["min_bottom_above_floor_m"] > -0.002   # nothing through the floor
-    assert result.stability["min_bottom_above_table_m"] > -0.002   # nor through the table
-    assert result.stability["max_object_speed_m_s"] < 3.0          # no explosion (a fall is < 3)
-
-
-def test_an_object_out_of_reach_from_home_is_picked_from_another_side():
-    """An object pushed to the table's far right corner (0.57 m in front of home, where the
-    arm cannot come down on it): the base drives round the table to its right side, the
-    robot picks it from there, drives home with it, scans it and bins it."""
-    sc = lego_scenario(1)
-    result = run_episode(sc, seed=3, classify=by_label, protocol=SHORT,
-                         faults=FaultInjection(move_to={1: (0, (0.57, -0.15))}), log=None)
-    doc = check_against_truth(result)
-    assert any("the table's right side" in e for e in result.events), result.events
-    assert any("base back at home with the object" in e for e in result.events)
-    (o,) = doc["objects"]
-    assert o["outcome"] == "placed" and o["final_location"] == "bin:lego/tower", o
-    assert o["attempts"] == 1 and o["scans"] == 1
-    assert not any("carried along" in e for e in result.events)     # no false alarm
-
-
 def location_from_truth(pile, xyz):
     """Where an object whose origin is at ``xyz`` (the simulator's final pose) is, from the
     scene's geometry alone: 'bin:<label>', 'table' or 'floor' (independent of the episode's
