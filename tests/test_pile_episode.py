@@ -1,7 +1,6 @@
 """The pick-observe-classify episode on small piles with a short scan protocol: a forced grasp
-miss is detected and retried, an object dropped during the scan is detected, an object knocked
-off the table is found on the floor, and the JSON report agrees with the simulator's ground
-truth; ``kiip run --json`` on a small pile reports per-object outcomes that agree with where the
+miss is detected and retried, an object dropped during the scan is detected, and the JSON report
+agrees with the simulator's ground truth (disturbances: test_pile_episode_disturbances.py); ``kiip run --json`` on a small pile reports per-object outcomes that agree with where the
 simulator has the objects. (The 3-seed, 5-object check is ``python -m benchmarks.pile``.)"""
 
 import json
