@@ -72,12 +72,49 @@ class RosStationConfig:
     master_check_period_s: float = 0.5
     camera: HardwareCameraConfig = dc.field(default_factory=HardwareCameraConfig)
     matching: StampMatchingConfig = dc.field(default_factory=StampMatchingConfig)
+    # --- the task's ports (station.ros_task: base, odometry, grasp, hand state) -------------
+    odometry_topic: str = "/hsrb/odom"                               # nav_msgs/Odometry
+    base_command_topic: str = "/hsrb/omni_base_controller/command"   # JointTrajectory
+    # The omni base controller's virtual joints (rosparam .../base_coordinates): x, y, yaw.
+    base_joints: list[str] = dc.field(default_factory=lambda: ["odom_x", "odom_y", "odom_t"])
+    grasp_action: str = "/hsrb/gripper_controller/grasp"   # tmc_control_msgs/GripperApplyEffort
+    hand_joint: str = "hand_motor_joint"
+    # goal.effort = grasp_effort_sign * hand.effort_commanded: the HSR closes on a negative
+    # effort (hsrb_interface's grasp), the station's port is a positive closing effort.
+    grasp_effort_sign: float = -1.0
+    # Base trajectory goals: duration from the distance to go at these speeds (times
+    # trajectory_speed_fraction), at least min_trajectory_duration_s.
+    base_speed_mps: float = 0.2
+    base_yaw_rate_radps: float = 0.5
+    # The task ports' receiver polls its messages at this period, s.
+    task_poll_period_s: float = 0.01
+    # Faults: no odometry within this long of start, or none for this long, s.
+    odometry_startup_timeout_s: float = 5.0
+    odometry_timeout_s: float = 0.5
+    # Faults: a grasp goal whose status the action server has not reported within this long
+    # (no server, or one that ignores it), or that has no result within the second, s.
+    grasp_answer_timeout_s: float = 1.0
+    grasp_result_timeout_s: float = 5.0
 
     def validate(self):
         for name in ("joint_state_topic", "depth_topic", "arm_command_topic",
-                     "head_command_topic", "gripper_command_topic", "node_name"):
+                     "head_command_topic", "gripper_command_topic", "node_name",
+                     "odometry_topic", "base_command_topic", "grasp_action", "hand_joint"):
             if not getattr(self, name):
                 raise ValueError(f"RosStationConfig.{name} must not be empty")
+        if len(self.base_joints) != 3 or not all(self.base_joints):
+            raise ValueError(f"RosStationConfig.base_joints={self.base_joints!r}: expected the "
+                             "base controller's three joints (x, y, yaw)")
+        if self.grasp_effort_sign not in (-1.0, 1.0):
+            raise ValueError(f"grasp_effort_sign={self.grasp_effort_sign} must be -1 or 1")
+        for name in ("base_speed_mps", "base_yaw_rate_radps", "odometry_startup_timeout_s",
+                     "odometry_timeout_s", "grasp_answer_timeout_s", "grasp_result_timeout_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"RosStationConfig.{name}={value!r} must be a positive number")
+        if not 0.001 <= self.task_poll_period_s <= self.command_period_s:
+            raise ValueError(f"task_poll_period_s={self.task_poll_period_s} must be in [0.001, "
+                             f"command_period_s={self.command_period_s}] s")
         if not 0.005 <= self.command_period_s <= 1.0:
             raise ValueError(f"command_period_s={self.command_period_s} must be in [0.005, 1] s")
         if not 0.0 < self.trajectory_speed_fraction <= 1.0:
@@ -424,17 +461,13 @@ class RosTrajectoryCommander(LeafSystem):
                                self._duration(target[sl], q[sl], self._vmax[sl]))
 
 
-def MakeRosStation(config: RosStationConfig | None = None, *, bag_path=None, interface=None,
-                   name="ros_station") -> HardwareStation:
-    """Builds the ROS station: live over rospy (initialising this process's node; the master
-    must answer within ``master_wait_s``), or replaying ``bag_path``. ``interface`` reuses a
-    RosInterface (its subscriptions) made with the same config, e.g. for several scans in one
-    process; it is then not closed with the station. Exports ``station.STATION_PORTS`` plus
-    ``station.fault`` and ``station.stats``; call the returned station's ``close()`` when done."""
-    config = config or RosStationConfig()
-    config.validate()
+def add_ros_scan_systems(builder, config: RosStationConfig, *, bag_path=None, interface=None,
+                         sink=None):
+    """Adds the scan's systems of a ROS station to ``builder``: the stamp matcher (fed by a live
+    RosInterface, ``interface``, or the bag at ``bag_path``) and the trajectory commander
+    (publishing through ``sink``, the source by default). Returns (matcher, commander,
+    source)."""
     camera_info = config.camera.camera_info()
-    builder = DiagramBuilder()
     matcher = builder.AddNamedSystem("stamp_matcher", RosStampMatcher(camera_info, config))
     if bag_path is not None:
         source = RosBagSource(bag_path, config, matcher.check_frame)
@@ -447,14 +480,30 @@ def MakeRosStation(config: RosStationConfig | None = None, *, bag_path=None, int
     kin = HsrKinematics()
     _, _, vmax = measured_joint_limits(kin.plant, kin.model_instance)
     commander = builder.AddNamedSystem("trajectory_commander", RosTrajectoryCommander(
-        source, command_period_s=config.command_period_s,
+        sink or source, command_period_s=config.command_period_s,
         speed_fraction=config.trajectory_speed_fraction,
         min_duration_s=config.min_trajectory_duration_s, velocity_limits=vmax))
     builder.Connect(matcher.latest_joint_output, commander.latest_input)
+    return matcher, commander, source
+
+
+def MakeRosStation(config: RosStationConfig | None = None, *, bag_path=None, interface=None,
+                   name="ros_station") -> HardwareStation:
+    """Builds the ROS station: live over rospy (initialising this process's node; the master
+    must answer within ``master_wait_s``), or replaying ``bag_path``. ``interface`` reuses a
+    RosInterface (its subscriptions) made with the same config, e.g. for several scans in one
+    process; it is then not closed with the station. Exports ``station.STATION_PORTS`` plus
+    ``station.fault`` and ``station.stats``; call the returned station's ``close()`` when done.
+    (``ros_task.MakeRosTaskStation`` adds the task's ports.)"""
+    config = config or RosStationConfig()
+    config.validate()
+    builder = DiagramBuilder()
+    matcher, commander, source = add_ros_scan_systems(builder, config, bag_path=bag_path,
+                                                      interface=interface)
     export_station_ports(builder, matcher, commander.body_input, commander.hand_input)
     diagram = builder.Build()
     diagram.set_name(name)
-    return HardwareStation(diagram, camera_info, matcher, config,
+    return HardwareStation(diagram, config.camera.camera_info(), matcher, config,
                            close=(lambda: None) if interface is not None else source.close)
 
 

@@ -545,13 +545,14 @@ class HardwareStation:
         return self.matcher.stats_output.Eval(ctx).as_dict()
 
 
-def export_station_ports(builder, matcher, arm_input, hand_input):
+def export_station_ports(builder, matcher, arm_input, hand_input, fault_output=None):
     """Exports a hardware station's ports: the commands into ``arm_input`` / ``hand_input``,
-    ``station.STATION_PORTS`` from the matcher, and the hardware diagnostics."""
+    ``station.STATION_PORTS`` from the matcher, and the hardware diagnostics (``station.fault``
+    from ``fault_output``, the matcher's by default)."""
     ports.export_body_command_inputs(builder, arm_input)
     builder.ExportInput(hand_input, ports.HAND_POSITION_COMMANDED)
     builder.ExportOutput(matcher.state_output, ports.ARM_STATE_MEASURED)
     builder.ExportOutput(matcher.depth_output, ports.DEPTH_IMAGE)
     builder.ExportOutput(matcher.stamp_output, ports.DEPTH_STAMP)
-    builder.ExportOutput(matcher.fault_output, STATION_FAULT)
+    builder.ExportOutput(fault_output or matcher.fault_output, STATION_FAULT)
     builder.ExportOutput(matcher.stats_output, STATION_STATS)

@@ -1,0 +1,429 @@
+"""The ROS station's task ports (``station.TASK_PORTS`` beyond the scan's), over the HSR's own
+topics and actions (topic names in ``RosStationConfig``; the defaults are the HSR's):
+
+* ``base.pose_commanded`` (x, y, yaw in the odometry frame): trajectory_msgs/JointTrajectory
+  goals over the omni base controller's virtual joints (``base_joints``: odom_x, odom_y,
+  odom_t) on ``/hsrb/omni_base_controller/command``, one point, re-sent every
+  ``command_period_s`` with time_from_start from the distance to go (at
+  ``trajectory_speed_fraction`` of ``base_speed_mps`` / ``base_yaw_rate_radps``; the yaw goal is
+  unwrapped to the nearest turn), nothing before the first odometry;
+* ``base.odometry`` [x, y, yaw, vx, vy, wz, stamp] from ``/hsrb/odom`` (nav_msgs/Odometry):
+  the pose's yaw from its quaternion, the twist (in the child frame, base_footprint, as ROS
+  publishes it) rotated into the odometry frame, as the dynamic station reports it; the header
+  stamp. NaN before the first message;
+* ``hand.effort_commanded`` (N*m, 0 = position control): while it is positive a goal of the
+  grasp action ``/hsrb/gripper_controller/grasp`` (tmc_control_msgs/GripperApplyEffort, effort
+  ``grasp_effort_sign`` * the port's: the HSR closes on a negative effort) is held, re-sent
+  when the effort changes, and ``hand.position_commanded`` is not published (the grasp
+  controller has the hand); back at 0 the goal is cancelled and the position command, on the
+  gripper command topic, opens the hand;
+* ``hand.state_measured`` [q, v, effort, stamp] of ``hand_joint`` from ``/hsrb/joint_states``
+  (NaN before the first).
+
+The action client speaks actionlib's protocol itself (Debian has no python3-actionlib here):
+it publishes ``<action>/goal`` and ``<action>/cancel`` and follows ``<action>/status`` and
+``<action>/result``; the message classes are generated (``station.ros_msgs``).
+
+Named faults, on the station's ``station.fault`` (the first of the stamp matcher's and these,
+``station (ros): ...``): no odometry within ``odometry_startup_timeout_s`` of start or for
+``odometry_timeout_s`` (stale odometry); a grasp goal the action server does not report within
+``grasp_answer_timeout_s`` (no server: no status ever published, or one that ignores the goal),
+or has no result within ``grasp_result_timeout_s``, or rejects; a negative or NaN effort.
+After a fault the base is held where the odometry last put it, and the grasp is left as it is
+(dropping a held object is not a safe stop).
+
+The receiver (``RosTaskBridge``) keeps all of its state in one abstract state changed by a
+periodic unrestricted update every ``task_poll_period_s``: ``step`` is a pure function of the
+old state, the poll's time and messages and the commanded effort (tests drive it by hand); the
+goals and cancels it asks for are sent after it, in the update.
+"""
+
+import collections
+import dataclasses as dc
+import math
+import threading
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+
+from kiip_drake import station as ports
+from kiip_drake.station._rospy_path import import_ros
+from kiip_drake.station.ros import (RosInterface, RosStationConfig, add_ros_scan_systems,
+                                    ensure_node, make_trajectory)
+from kiip_drake.station.stamp_matching import HardwareStation, _Immutable, export_station_ports
+
+PENDING, ACTIVE, PREEMPTED, SUCCEEDED, ABORTED, REJECTED = range(6)
+STATUS_NAMES = ("PENDING", "ACTIVE", "PREEMPTED", "SUCCEEDED", "ABORTED", "REJECTED",
+                "PREEMPTING", "RECALLING", "RECALLED", "LOST")
+TERMINAL = {PREEMPTED, SUCCEEDED, ABORTED, REJECTED, 8, 9}
+
+
+# --- message codecs ---------------------------------------------------------------------------
+
+def yaw_of(qx, qy, qz, qw) -> float:
+    """The rotation about z of a quaternion (the ZYX yaw)."""
+    return math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+
+def decode_odometry(msg) -> np.ndarray:
+    """nav_msgs/Odometry -> [x, y, yaw, vx, vy, wz, stamp], the velocities in the odometry
+    frame (ROS gives the twist in the child frame)."""
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    yaw = yaw_of(q.x, q.y, q.z, q.w)
+    lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([p.x, p.y, yaw, c * lin.x - s * lin.y, s * lin.x + c * lin.y, ang.z,
+                     msg.header.stamp.to_sec()])
+
+
+def decode_hand(msg, joint: str):
+    """sensor_msgs/JointState -> [q, v, effort, stamp] of ``joint``, or None without it (v and
+    effort NaN when the message has none)."""
+    try:
+        i = list(msg.name).index(joint)
+    except ValueError:
+        return None
+    if i >= len(msg.position):
+        return None
+    v = msg.velocity[i] if i < len(msg.velocity) else math.nan
+    e = msg.effort[i] if i < len(msg.effort) else math.nan
+    return np.array([msg.position[i], v, e, msg.header.stamp.to_sec()])
+
+
+def base_goal(target, odometry, config: RosStationConfig):
+    """(positions, duration_s) of the base trajectory goal to ``target`` (x, y, yaw) from the
+    odometry: the yaw unwrapped to within pi of the measured one."""
+    x, y, yaw = (float(v) for v in target)
+    yaw0 = float(odometry[2])
+    yaw = yaw0 + math.remainder(yaw - yaw0, 2.0 * math.pi)
+    f = config.trajectory_speed_fraction
+    dist = math.hypot(x - odometry[0], y - odometry[1])
+    duration = max(config.min_trajectory_duration_s, dist / (f * config.base_speed_mps),
+                   abs(yaw - yaw0) / (f * config.base_yaw_rate_radps))
+    return [x, y, yaw], duration
+
+
+# --- the receiver's state and its pure step ---------------------------------------------------
+
+@dc.dataclass(frozen=True)
+class GraspGoal(_Immutable):
+    """The grasp goal the station holds: its id, the port's effort (N*m), when it was sent
+    (Diagram time), the server's last status of it (-1 none yet) and its result, if any:
+    (effort, stalled)."""
+
+    goal_id: str
+    effort: float
+    sent_s: float
+    status: int = -1
+    result: tuple | None = None
+
+
+@dc.dataclass(frozen=True)
+class TaskState(_Immutable):
+    start_s: float | None = None
+    odometry: np.ndarray | None = None
+    last_odometry_s: float | None = None
+    hand: np.ndarray | None = None
+    goal: GraspGoal | None = None
+    goals_sent: int = 0
+    server_seen: bool = False        # a status message of the action has arrived
+    fault: str = ""
+
+
+def _grasp_events(goal: GraspGoal | None, events, server_seen: bool):
+    """Applies the action's status and result messages to ``goal``."""
+    for event in events:
+        if event[0] == "status":
+            server_seen = True
+            for goal_id, status in event[1]:
+                if goal is not None and goal_id == goal.goal_id and goal.result is None:
+                    goal = dc.replace(goal, status=int(status))
+        elif event[0] == "result":
+            server_seen = True
+            _, goal_id, status, effort, stalled = event
+            if goal is not None and goal_id == goal.goal_id:
+                goal = dc.replace(goal, status=int(status), result=(effort, bool(stalled)))
+    return goal, server_seen
+
+
+def _grasp_fault(goal: GraspGoal | None, t: float, server_seen: bool, config) -> str:
+    if goal is None:
+        return ""
+    what = (f"grasp action {config.grasp_action}: goal {goal.goal_id} (effort "
+            f"{goal.effort:g} N*m)")
+    waited = t - goal.sent_s
+    if goal.status < 0 and goal.result is None and waited > config.grasp_answer_timeout_s:
+        why = ("no action server (no status ever published on "
+               f"{config.grasp_action}/status)" if not server_seen else
+               "the action server never listed it")
+        return (f"{what} not answered within {config.grasp_answer_timeout_s} s "
+                f"(grasp_answer_timeout_s): {why}")
+    if goal.result is None and waited > config.grasp_result_timeout_s:
+        status = STATUS_NAMES[goal.status] if 0 <= goal.status < len(STATUS_NAMES) else "?"
+        return (f"{what} has no result within {config.grasp_result_timeout_s} s "
+                f"(grasp_result_timeout_s; last status {status})")
+    if goal.status == REJECTED:
+        return f"{what} was rejected by the action server"
+    return ""
+
+
+def _odometry_fault(s: TaskState, t: float, start: float, config) -> str:
+    if s.last_odometry_s is None:
+        if t - start > config.odometry_startup_timeout_s:
+            return (f"no odometry on {config.odometry_topic} within "
+                    f"{config.odometry_startup_timeout_s} s of start")
+        return ""
+    if t - s.last_odometry_s > config.odometry_timeout_s:
+        return (f"odometry on {config.odometry_topic} stale: none for "
+                f"{t - s.last_odometry_s:.2f} s (odometry_timeout_s = "
+                f"{config.odometry_timeout_s})")
+    return ""
+
+
+def step(s: TaskState, t: float, odometries, hands, events, errors, effort: float,
+         config: RosStationConfig, effort_tolerance: float = 1e-6):
+    """One poll at Diagram time ``t``: (new state, actions), the actions ("send", goal_id,
+    effort N*m of the port) and ("cancel", goal_id) for the caller to carry out."""
+    start = t if s.start_s is None else s.start_s
+    if s.fault:
+        return dc.replace(s, start_s=start), []
+    odometry, last_odometry = s.odometry, s.last_odometry_s
+    if odometries:
+        odometry, last_odometry = odometries[-1], t
+    hand = hands[-1] if hands else s.hand
+    goal, server_seen = _grasp_events(s.goal, events, s.server_seen)
+    actions, sent, fault = [], s.goals_sent, ""
+    for e in errors:
+        fault = fault or str(e)
+    if not (math.isfinite(effort) and effort >= 0):
+        fault = fault or (f"hand.effort_commanded is {effort}, expected a closing effort >= 0 "
+                          "N*m (0 = position control)")
+    elif effort > 0 and (goal is None or abs(goal.effort - effort) > effort_tolerance):
+        sent += 1
+        goal = GraspGoal(f"kiip_grasp_{sent}_{t:.3f}", float(effort), t)
+        actions.append(("send", goal.goal_id, goal.effort))
+    elif effort == 0 and goal is not None:
+        if goal.result is None:
+            actions.append(("cancel", goal.goal_id))
+        goal = None
+    new = dc.replace(s, start_s=start, odometry=odometry, last_odometry_s=last_odometry,
+                     hand=hand, goal=goal, goals_sent=sent, server_seen=server_seen)
+    fault = (fault or _odometry_fault(new, t, start, config)
+             or _grasp_fault(goal, t, server_seen, config))
+    return dc.replace(new, fault=f"station (ros): {fault}" if fault else ""), actions
+
+
+# --- the rospy side ---------------------------------------------------------------------------
+
+class RosTaskInterface:
+    """Subscribes the odometry, the joint states (for the hand) and the grasp action's status
+    and result, decoding into queues; publishes base goals and the action's goals and cancels.
+    ``grasp_engaged`` is true while a grasp goal is held (the gripper's position command is
+    then not published)."""
+
+    def __init__(self, config: RosStationConfig):
+        rospy = ensure_node(config.node_name, config.master_wait_s)
+        nav, sensor, traj, tmc, actionlib = import_ros(
+            "nav_msgs.msg", "sensor_msgs.msg", "trajectory_msgs.msg", "tmc_control_msgs.msg",
+            "actionlib_msgs.msg")
+        self._rospy, self._config = rospy, config
+        self._traj, self._tmc, self._actionlib = traj, tmc, actionlib
+        self._odometry, self._hands, self._events = (collections.deque() for _ in range(3))
+        self._errors = collections.deque()
+        self.grasp_engaged = False
+        self._lock = threading.Lock()
+        ns = config.grasp_action
+        self._subs = [
+            rospy.Subscriber(config.odometry_topic, nav.Odometry, self._on_odometry,
+                             queue_size=100, tcp_nodelay=True),
+            rospy.Subscriber(config.joint_state_topic, sensor.JointState, self._on_joints,
+                             queue_size=200, tcp_nodelay=True),
+            rospy.Subscriber(f"{ns}/status", actionlib.GoalStatusArray, self._on_status,
+                             queue_size=20),
+            rospy.Subscriber(f"{ns}/result", tmc.GripperApplyEffortActionResult,
+                             self._on_result, queue_size=20)]
+        self._base_pub = rospy.Publisher(config.base_command_topic, traj.JointTrajectory,
+                                         queue_size=5)
+        self._goal_pub = rospy.Publisher(f"{ns}/goal", tmc.GripperApplyEffortActionGoal,
+                                         queue_size=10)
+        self._cancel_pub = rospy.Publisher(f"{ns}/cancel", actionlib.GoalID, queue_size=10)
+
+    def _on_odometry(self, msg):
+        try:
+            self._odometry.append(decode_odometry(msg))
+        except Exception as e:  # noqa: BLE001 -- a malformed message must become a fault
+            self._errors.append(f"undecodable odometry on {self._config.odometry_topic}: {e}")
+
+    def _on_joints(self, msg):
+        hand = decode_hand(msg, self._config.hand_joint)
+        if hand is not None:
+            self._hands.append(hand)
+
+    def _on_status(self, msg):
+        self._events.append(("status", [(s.goal_id.id, s.status) for s in msg.status_list]))
+
+    def _on_result(self, msg):
+        self._events.append(("result", msg.status.goal_id.id, msg.status.status,
+                             msg.result.effort, msg.result.stalled))
+
+    def drain(self):
+        take = lambda q: [q.popleft() for _ in range(len(q))]  # noqa: E731
+        return (take(self._odometry), take(self._hands), take(self._events),
+                take(self._errors))
+
+    def send_goal(self, goal_id: str, effort: float):
+        msg = self._tmc.GripperApplyEffortActionGoal()
+        now = self._rospy.Time.now()
+        msg.header.stamp = msg.goal_id.stamp = now
+        msg.goal_id.id = goal_id
+        msg.goal.effort = self._config.grasp_effort_sign * effort
+        self._goal_pub.publish(msg)
+
+    def cancel(self, goal_id: str):
+        msg = self._actionlib.GoalID()
+        msg.stamp, msg.id = self._rospy.Time.now(), goal_id
+        self._cancel_pub.publish(msg)
+
+    def publish_base(self, positions, duration_s):
+        self._base_pub.publish(make_trajectory(
+            self._traj.JointTrajectory, self._traj.JointTrajectoryPoint, self._rospy,
+            self._config.base_joints, positions, duration_s))
+
+    def close(self):
+        for x in self._subs + [self._base_pub, self._goal_pub, self._cancel_pub]:
+            x.unregister()
+
+
+class GripperGate:
+    """The trajectory commander's sink for a task station: the gripper's position goals are
+    dropped while the grasp action holds the hand."""
+
+    def __init__(self, sink, task: RosTaskInterface):
+        self._sink, self._task = sink, task
+
+    def publish(self, group, names, positions, duration_s):
+        if group == "gripper" and self._task.grasp_engaged:
+            return
+        self._sink.publish(group, names, positions, duration_s)
+
+
+# --- the Drake side ---------------------------------------------------------------------------
+
+class RosTaskBridge(LeafSystem):
+    """The task ports of the ROS station, on a RosTaskInterface (see the module's docstring).
+
+    .. pydrake_system::
+
+        name: RosTaskBridge
+        input_ports:
+        - base_pose_commanded
+        - hand_effort_commanded
+        output_ports:
+        - odometry
+        - hand_state
+        - fault
+    """
+
+    def __init__(self, source, config: RosStationConfig):
+        super().__init__()
+        self._source, self._config = source, config
+        self._index = self.DeclareAbstractState(AbstractValue.Make(TaskState()))
+        ticket = {self.abstract_state_ticket(self._index)}
+        self.base_input = self.DeclareVectorInputPort("base_pose_commanded", 3)
+        self.effort_input = self.DeclareVectorInputPort("hand_effort_commanded", 1)
+        self.odometry_output = self.DeclareVectorOutputPort(
+            "odometry", 7, lambda c, o: o.SetFromVector(self._or_nan(self._get(c).odometry, 7)),
+            prerequisites_of_calc=ticket)
+        self.hand_output = self.DeclareVectorOutputPort(
+            "hand_state", 4, lambda c, o: o.SetFromVector(self._or_nan(self._get(c).hand, 4)),
+            prerequisites_of_calc=ticket)
+        self.fault_output = self.DeclareAbstractOutputPort(
+            "fault", lambda: AbstractValue.Make(""),
+            lambda c, o: o.set_value(self._get(c).fault), prerequisites_of_calc=ticket)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(config.task_poll_period_s, 0.0,
+                                                    self._update)
+        self.DeclarePeriodicPublishEvent(config.command_period_s, 0.0, self._publish_base)
+
+    @staticmethod
+    def _or_nan(value, n):
+        return np.full(n, np.nan) if value is None else value
+
+    def _get(self, context) -> TaskState:
+        return context.get_abstract_state(self._index).get_value()
+
+    def _update(self, context, state):
+        effort = (float(self.effort_input.Eval(context)[0])
+                  if self.effort_input.HasValue(context) else 0.0)
+        new, actions = step(self._get(context), context.get_time(), *self._source.drain(),
+                            effort, self._config)
+        for action in actions:
+            if action[0] == "send":
+                self._source.send_goal(action[1], action[2])
+            else:
+                self._source.cancel(action[1])
+        self._source.grasp_engaged = new.goal is not None
+        state.get_mutable_abstract_state(self._index).set_value(new)
+
+    def _publish_base(self, context):
+        s = self._get(context)
+        if s.odometry is None:
+            return
+        if s.fault:   # hold the base where the odometry last put it
+            target = s.odometry[:3]
+        elif self.base_input.HasValue(context):
+            target = self.base_input.Eval(context)
+        else:
+            return
+        if np.all(np.isfinite(target)):
+            self._source.publish_base(*base_goal(target, s.odometry, self._config))
+
+
+class FirstFault(LeafSystem):
+    """``station.fault`` of a station with several receivers: the first non-empty of its
+    ``n`` string inputs ("" while all are healthy)."""
+
+    def __init__(self, n: int):
+        super().__init__()
+        self.fault_inputs = [self.DeclareAbstractInputPort(f"fault_{i}", AbstractValue.Make(""))
+                             for i in range(n)]
+        self.DeclareAbstractOutputPort("fault", lambda: AbstractValue.Make(""), self._calc)
+
+    def _calc(self, context, output):
+        faults = [p.Eval(context) for p in self.fault_inputs]
+        output.set_value(next((f for f in faults if f), ""))
+
+
+def MakeRosTaskStation(config: RosStationConfig | None = None, *, name="ros_task_station"):
+    """The live ROS station with the task's ports: ``station.TASK_PORTS``, ``station.fault``
+    (the stamp matcher's or the task bridge's) and ``station.stats``. Publishes the gripper's
+    position command (``command_gripper`` on) except while a grasp goal is held. Call the
+    returned station's ``close()`` when done."""
+    config = dc.replace(config or RosStationConfig(), command_gripper=True)
+    config.validate()
+    builder = DiagramBuilder()
+    task = RosTaskInterface(config)
+    scan = RosInterface(config)
+    matcher, commander, _ = add_ros_scan_systems(builder, config, interface=scan,
+                                                 sink=GripperGate(scan, task))
+    bridge = builder.AddNamedSystem("task_bridge", RosTaskBridge(task, config))
+    faults = builder.AddNamedSystem("first_fault", FirstFault(2))
+    builder.Connect(matcher.fault_output, faults.fault_inputs[0])
+    builder.Connect(bridge.fault_output, faults.fault_inputs[1])
+    export_station_ports(builder, matcher, commander.body_input, commander.hand_input,
+                         fault_output=faults.get_output_port(0))
+    builder.ExportInput(bridge.base_input, ports.BASE_POSE_COMMANDED)
+    builder.ExportInput(bridge.effort_input, ports.HAND_EFFORT_COMMANDED)
+    builder.ExportOutput(bridge.odometry_output, ports.BASE_ODOMETRY)
+    builder.ExportOutput(bridge.hand_output, ports.HAND_STATE_MEASURED)
+    diagram = builder.Build()
+    diagram.set_name(name)
+
+    def close():
+        scan.close()
+        task.close()
+
+    station = HardwareStation(diagram, config.camera.camera_info(), matcher, config,
+                              close=close)
+    station.bridge = bridge
+    return station
