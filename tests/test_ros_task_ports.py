@@ -411,3 +411,40 @@ def test_live_stale_odometry_is_a_named_fault_and_the_base_holds(live):
     st.run(0.35)
     assert len(robot.base) > n
     np.testing.assert_allclose(robot.base[-1].points[0].positions, ODOM[:3], atol=1e-9)
+
+
+# --- the task station factory -----------------------------------------------------------------
+
+def test_a_ros_scenario_can_serve_the_task_and_lcm_not_yet(tmp_path):
+    from kiip_drake.config import ConfigError
+    from kiip_drake.scenario import load_scenario
+    from kiip_drake.station.factory import check_task_station
+    from kiip_drake.station.lcm import LcmStationConfig
+
+    good = tmp_path / "ros.yaml"
+    objects = "objects:\n  - name: box:0.04,0.03,0.05\n"
+    good.write_text(objects + "station: !Ros {odometry_timeout_s: 0.7}\n")
+    scenario = load_scenario(good)
+    assert scenario.station.odometry_timeout_s == 0.7
+    check_task_station(scenario.station)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(objects + "station: !Ros {base_joints: [odom_x]}\n")
+    with pytest.raises((ConfigError, ValueError), match=r"base_joints=\['odom_x'\]"):
+        check_task_station(load_scenario(bad).station)
+    with pytest.raises(ValueError, match="station !Lcm: .* not yet the task's base"):
+        check_task_station(LcmStationConfig())
+
+
+def test_the_factory_builds_the_ros_task_station_with_every_task_port(ros_env):
+    from kiip_drake.station.factory import make_task_station
+
+    station = make_task_station(_config(), scene=None, time_step_s=0.002, noise_seed=0,
+                                initial_q=None)
+    try:
+        d = station.diagram
+        inputs = {d.get_input_port(i).get_name() for i in range(d.num_input_ports())}
+        outputs = {d.get_output_port(i).get_name() for i in range(d.num_output_ports())}
+        assert inputs | outputs == set(ports.TASK_PORTS) | {STATION_FAULT, "station.stats"}
+        assert not outputs & set(ports.SIM_ONLY_PORTS) and station.realtime_rate == 1.0
+    finally:
+        station.close()

@@ -6,8 +6,8 @@ python3-rospy, python3-sensor-msgs, python3-trajectory-msgs, python3-rosbag). Th
 is still imported from the venv; only what the venv lacks (rospy and its dependencies) comes from
 Debian. The message packages Debian lacks (actionlib_msgs, nav_msgs, control_msgs,
 tmc_control_msgs; see ``ros_msgs``) are generated with genpy on first use into a cache
-directory, which is appended after Debian's directory, so a package Debian does have wins. Nothing else in kiip_drake touches
-``sys.path``.
+directory, which is appended after Debian's directory, so a package Debian does have wins.
+Nothing else in kiip_drake touches ``sys.path``.
 """
 
 import importlib

@@ -539,6 +539,9 @@ class HardwareStation:
     matcher: StampMatcher
     config: object
     close: object = lambda: None
+    # The robot moves in real time: a Simulator running this station must be paced at this
+    # rate (Simulator.set_target_realtime_rate), or its timeouts mean nothing.
+    realtime_rate: float = 1.0
 
     def stats(self, root_context) -> dict:
         ctx = self.matcher.GetMyContextFromRoot(root_context)
