@@ -117,6 +117,31 @@ def test_the_base_goal_unwraps_the_yaw_and_times_the_slowest_axis():
     assert base_goal(ODOM[:3], ODOM, CFG)[1] == CFG.min_trajectory_duration_s
 
 
+def test_a_base_goal_not_reached_by_its_deadline_is_a_named_fault():
+    # From ODOM (1, -0.5, pi/2) to (1.3, -0.1, pi/2): 0.5 m at 0.1 m/s = 5 s, deadline
+    # 1.5 x 5 + 3 = 10.5 s after it was first commanded (at t = 1).
+    target = [1.3, -0.1, math.pi / 2]
+    s = _with_odometry()
+    for t in (1.0, 6.0, 11.5):
+        s, _ = step(s, t, [ODOM], [], [], [], 0.0, CFG, base_target=target)
+        assert s.fault == "" and s.base_deadline_s == pytest.approx(11.5)
+    s, _ = step(s, 11.51, [ODOM], [], [], [], 0.0, CFG, base_target=target)
+    assert s.fault == ("station (ros): base goal (1.300, -0.100, 1.571) not reached by its "
+                       "deadline (1.5 x its duration + 3.0 s): the odometry on /hsrb/odom is at "
+                       "(1.000, -0.500, 1.571), 0.500 m and 0.000 rad away "
+                       "(base_goal_tolerance_m = 0.05, base_goal_tolerance_rad = 0.05)")
+    # Reached within the tolerances (4 cm, 0.04 rad; the yaw across the +-pi seam): no
+    # deadline any more; a new target gets a new one.
+    there = np.r_[1.3, -0.14, -math.pi + 0.02, ODOM[3:]]
+    s = step(TaskState(), 0.0, [there], [], [], [], 0.0, CFG)[0]
+    s, _ = step(s, 1.0, [there], [], [], [], 0.0, CFG, base_target=[1.3, -0.1, math.pi - 0.02])
+    assert s.base_deadline_s is None
+    s, _ = step(s, 30.0, [there], [], [], [], 0.0, CFG, base_target=[1.3, -0.1, math.pi - 0.02])
+    assert s.fault == ""
+    s, _ = step(s, 31.0, [there], [], [], [], 0.0, CFG, base_target=[1.3, -0.5, math.pi - 0.02])
+    assert s.base_deadline_s == pytest.approx(31.0 + 1.5 * 3.6 + 3.0)
+
+
 class _Msg:
     def __init__(self, **kw):
         self.__dict__.update(kw)
@@ -448,3 +473,14 @@ def test_the_factory_builds_the_ros_task_station_with_every_task_port(ros_env):
         assert not outputs & set(ports.SIM_ONLY_PORTS) and station.realtime_rate == 1.0
     finally:
         station.close()
+
+
+def test_live_base_goal_not_reached_is_a_named_fault_and_the_base_holds(live):
+    robot, st = live("answer", base_goal_slack_s=0.2)
+    st.set(ports.BASE_POSE_COMMANDED, [1.0, -0.4, math.pi / 2])   # 0.1 m: 1 s -> 1.7 s
+    took = st.run_until_fault(3.0)
+    assert "base goal (1.000, -0.400, 1.571) not reached by its deadline" in \
+        st.out(STATION_FAULT)
+    assert 1.7 <= took < 2.0, took
+    st.run(0.25)
+    np.testing.assert_allclose(robot.base[-1].points[0].positions, ODOM[:3], atol=1e-9)

@@ -95,6 +95,12 @@ class RosStationConfig:
     # (no server, or one that ignores it), or that has no result within the second, s.
     grasp_answer_timeout_s: float = 1.0
     grasp_result_timeout_s: float = 5.0
+    # Faults: a base pose commanded and held that the odometry has not come within these
+    # tolerances of by base_goal_time_factor times its goal's duration plus base_goal_slack_s.
+    base_goal_tolerance_m: float = 0.05
+    base_goal_tolerance_rad: float = 0.05
+    base_goal_time_factor: float = 1.5
+    base_goal_slack_s: float = 3.0
 
     def validate(self):
         for name in ("joint_state_topic", "depth_topic", "arm_command_topic",
@@ -108,7 +114,9 @@ class RosStationConfig:
         if self.grasp_effort_sign not in (-1.0, 1.0):
             raise ValueError(f"grasp_effort_sign={self.grasp_effort_sign} must be -1 or 1")
         for name in ("base_speed_mps", "base_yaw_rate_radps", "odometry_startup_timeout_s",
-                     "odometry_timeout_s", "grasp_answer_timeout_s", "grasp_result_timeout_s"):
+                     "odometry_timeout_s", "grasp_answer_timeout_s", "grasp_result_timeout_s",
+                     "base_goal_tolerance_m", "base_goal_tolerance_rad", "base_goal_time_factor",
+                     "base_goal_slack_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"RosStationConfig.{name}={value!r} must be a positive number")

@@ -28,7 +28,10 @@ Named faults, on the station's ``station.fault`` (the first of the stamp matcher
 ``station (ros): ...``): no odometry within ``odometry_startup_timeout_s`` of start or for
 ``odometry_timeout_s`` (stale odometry); a grasp goal the action server does not report within
 ``grasp_answer_timeout_s`` (no server: no status ever published, or one that ignores the goal),
-or has no result within ``grasp_result_timeout_s``, or rejects; a negative or NaN effort.
+or has no result within ``grasp_result_timeout_s``, or rejects; a base pose commanded and held
+that the odometry does not reach (within ``base_goal_tolerance_m`` / ``_rad``) by
+``base_goal_time_factor`` times its goal's duration plus ``base_goal_slack_s``; a negative or
+NaN effort.
 After a fault the base is held where the odometry last put it, and the grasp is left as it is
 (dropping a held object is not a safe stop).
 
@@ -128,6 +131,8 @@ class TaskState(_Immutable):
     goal: GraspGoal | None = None
     goals_sent: int = 0
     server_seen: bool = False        # a status message of the action has arrived
+    base_target: tuple | None = None   # the base pose commanded (x, y, yaw)
+    base_deadline_s: float | None = None   # by when the odometry must reach it (None: reached)
     fault: str = ""
 
 
@@ -181,9 +186,36 @@ def _odometry_fault(s: TaskState, t: float, start: float, config) -> str:
     return ""
 
 
+def _track_base_goal(s: TaskState, t: float, target, config):
+    """(base_target, base_deadline_s, fault) after this poll: a new commanded pose gets a
+    deadline from its goal's duration; a pose reached within the tolerances has none."""
+    if s.odometry is None or target is None or not np.all(np.isfinite(target)):
+        return s.base_target, s.base_deadline_s, ""
+    target = tuple(float(v) for v in target)
+    deadline = s.base_deadline_s
+    if target != s.base_target:
+        _, duration = base_goal(target, s.odometry, config)
+        deadline = t + config.base_goal_time_factor * duration + config.base_goal_slack_s
+    x, y, yaw = s.odometry[:3]
+    off_m = math.hypot(target[0] - x, target[1] - y)
+    off_rad = abs(math.remainder(target[2] - yaw, 2.0 * math.pi))
+    if off_m <= config.base_goal_tolerance_m and off_rad <= config.base_goal_tolerance_rad:
+        return target, None, ""
+    if deadline is not None and t > deadline:
+        return target, deadline, (
+            f"base goal ({target[0]:.3f}, {target[1]:.3f}, {target[2]:.3f}) not reached by "
+            f"its deadline ({config.base_goal_time_factor} x its duration + "
+            f"{config.base_goal_slack_s} s): the odometry on {config.odometry_topic} is at "
+            f"({x:.3f}, {y:.3f}, {yaw:.3f}), {off_m:.3f} m and {off_rad:.3f} rad away "
+            f"(base_goal_tolerance_m = {config.base_goal_tolerance_m}, "
+            f"base_goal_tolerance_rad = {config.base_goal_tolerance_rad})")
+    return target, deadline, ""
+
+
 def step(s: TaskState, t: float, odometries, hands, events, errors, effort: float,
-         config: RosStationConfig, effort_tolerance: float = 1e-6):
-    """One poll at Diagram time ``t``: (new state, actions), the actions ("send", goal_id,
+         config: RosStationConfig, base_target=None, effort_tolerance: float = 1e-6):
+    """One poll at Diagram time ``t`` with the commanded grasp ``effort`` and base pose
+    ``base_target`` (None: not connected): (new state, actions), the actions ("send", goal_id,
     effort N*m of the port) and ("cancel", goal_id) for the caller to carry out."""
     start = t if s.start_s is None else s.start_s
     if s.fault:
@@ -211,7 +243,10 @@ def step(s: TaskState, t: float, odometries, hands, events, errors, effort: floa
                      hand=hand, goal=goal, goals_sent=sent, server_seen=server_seen)
     fault = (fault or _odometry_fault(new, t, start, config)
              or _grasp_fault(goal, t, server_seen, config))
-    return dc.replace(new, fault=f"station (ros): {fault}" if fault else ""), actions
+    target, deadline, base_fault = _track_base_goal(new, t, base_target, config)
+    fault = fault or base_fault
+    return dc.replace(new, base_target=target, base_deadline_s=deadline,
+                      fault=f"station (ros): {fault}" if fault else ""), actions
 
 
 # --- the rospy side ---------------------------------------------------------------------------
@@ -355,8 +390,10 @@ class RosTaskBridge(LeafSystem):
     def _update(self, context, state):
         effort = (float(self.effort_input.Eval(context)[0])
                   if self.effort_input.HasValue(context) else 0.0)
+        target = (self.base_input.Eval(context) if self.base_input.HasValue(context)
+                  else None)
         new, actions = step(self._get(context), context.get_time(), *self._source.drain(),
-                            effort, self._config)
+                            effort, self._config, base_target=target)
         for action in actions:
             if action[0] == "send":
                 self._source.send_goal(action[1], action[2])
