@@ -190,7 +190,7 @@ class FakeHsr:
             "tmc_control_msgs.msg", "actionlib_msgs.msg")
         rospy, self._tmc, self._al = self.rospy, tmc, al
         self._nav, self._sensor, self._joints = nav, sensor, list(MEASURED_JOINTS)
-        self.mode, self.publishing = mode, True
+        self.mode, self.publishing, self.joint_states = mode, True, True
         self.goals, self.cancels, self.base, self.gripper = [], [], [], []
         self._status = {}
         self._stop = threading.Event()
@@ -236,7 +236,8 @@ class FakeHsr:
         js.velocity = [0.0] * 7 + [-0.05]
         js.effort = [0.0] * 7 + [0.3]
         self._pubs[0].publish(odom)
-        self._pubs[1].publish(js)
+        if self.joint_states:
+            self._pubs[1].publish(js)
 
     def _publish_status(self):
         if self.mode == "none":
@@ -484,3 +485,13 @@ def test_live_base_goal_not_reached_is_a_named_fault_and_the_base_holds(live):
     assert 1.7 <= took < 2.0, took
     st.run(0.25)
     np.testing.assert_allclose(robot.base[-1].points[0].positions, ODOM[:3], atol=1e-9)
+
+
+def test_live_joint_states_stopping_is_the_stamp_matchers_fault_on_station_fault(live):
+    robot, st = live("answer")
+    st.run(0.3)
+    robot.joint_states = False
+    took = st.run_until_fault(2.0)
+    assert st.out(STATION_FAULT).startswith("station (ros): no joint state on "
+                                            "/hsrb/joint_states for 1.0")
+    assert 1.0 <= took < 1.3, took
