@@ -19,8 +19,8 @@ import pytest
 from kiip_drake import station as ports
 from kiip_drake.station.ros import RosStationConfig
 from kiip_drake.station.ros_task import (
-    ACTIVE, REJECTED, SUCCEEDED, GraspGoal, TaskState, base_goal, decode_hand, decode_odometry,
-    step)
+    ACTIVE, PREEMPTED, REJECTED, SUCCEEDED, GraspGoal, TaskState, base_goal, decode_hand,
+    decode_odometry, step)
 from kiip_drake.station.stamp_matching import STATION_FAULT, StampMatchingConfig
 
 pytestmark = pytest.mark.skipif(shutil.which("roscore") is None,
@@ -159,6 +159,17 @@ def test_odometry_twist_is_rotated_into_the_odometry_frame():
               "hand_motor_joint"], position=[0.1, 0.6], velocity=[0.0, -0.05], effort=[])
     np.testing.assert_array_equal(decode_hand(js, "hand_motor_joint"), [0.6, -0.05, np.nan, 3.0])
     assert decode_hand(js, "wrist_roll_joint") is None
+
+
+def test_odometry_encodes_and_decodes_back():
+    from kiip_drake.station._rospy_path import import_ros
+    from kiip_drake.station.ros_task import encode_odometry
+
+    rospy, nav = import_ros("rospy", "nav_msgs.msg")
+    msg = encode_odometry(nav.Odometry, rospy, 7.0, 1.0, -0.5, math.pi / 2, 0.0, 0.1, 0.2)
+    # Facing +y, moving along +y: forward in the base frame.
+    assert (msg.twist.twist.linear.x, msg.twist.twist.linear.y) == pytest.approx((0.1, 0.0))
+    np.testing.assert_allclose(decode_odometry(msg), ODOM, atol=1e-12)
 
 
 def test_config_errors_name_the_bad_value():
@@ -323,6 +334,9 @@ class Live:
                             (ports.HAND_EFFORT_COMMANDED, [0.0])):
             d.GetInputPort(name).FixValue(self.sctx, value)
         self.sim.Initialize()
+
+    def bridge_context(self):
+        return self.station.bridge.GetMyContextFromRoot(self.ctx)
 
     def set(self, name, value):
         self.station.diagram.GetInputPort(name).FixValue(self.sctx, value)
@@ -495,3 +509,99 @@ def test_live_joint_states_stopping_is_the_stamp_matchers_fault_on_station_fault
     assert st.out(STATION_FAULT).startswith("station (ros): no joint state on "
                                             "/hsrb/joint_states for 1.0")
     assert 1.0 <= took < 1.3, took
+
+
+# --- the station against the simulated robot's transports -------------------------------------
+
+class KinematicHsr:
+    """A kinematic HSR behind RosTaskRobotTransport and RosRobotTransport at 50 Hz: the base
+    moves to the newest goal at the speed its duration implies; while a grasp goal is held the
+    hand closes at 1 rad/s until it meets an object at 0.2 rad (it then stalls: the goal
+    succeeds with the goal's effort), otherwise it follows the gripper's position command."""
+
+    def __init__(self, config):
+        from kiip_drake.robot import MEASURED_JOINTS
+        from kiip_drake.station.ros import RosRobotTransport
+        from kiip_drake.station.ros_task import RosTaskRobotTransport
+
+        self.task = RosTaskRobotTransport(config)
+        self.body = RosRobotTransport(config)
+        self.names = list(MEASURED_JOINTS)
+        self.pose, self.q_hand, self.stalls = np.array([1.0, -0.5, math.pi / 2]), 1.0, 0
+        self._goal, self._goal_t = None, 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        t = time.monotonic()
+        while not self._stop.wait(0.02):
+            now = time.monotonic()
+            self.step(now, now - t)
+            t = now
+
+    def step(self, now, dt):
+        goal = self.task.latest_base_goal()
+        velocity = np.zeros(3)
+        if goal is not None:
+            if goal is not self._goal:
+                self._goal, self._goal_t = goal, now
+            target, duration = np.asarray(goal[0]), goal[1]
+            left = max(duration - (now - self._goal_t), dt)
+            velocity = (target - self.pose) / left
+            self.pose = self.pose + velocity * min(dt, left)
+        effort = self.task.grasp_command()
+        if effort > 0:
+            self.q_hand = max(0.2, self.q_hand - dt)
+            if self.q_hand == 0.2 and self.task.grasp_goal_held():
+                self.task.finish_grasp(effort, stalled=True)
+                self.stalls += 1
+        else:
+            self.q_hand = self.body.latest_command().get("hand_motor_joint", self.q_hand)
+        stamp = self.task._rospy.Time.now().to_sec()
+        self.task.publish_odometry(stamp, *self.pose, *velocity)
+        motor = self.task._config.grasp_effort_sign * effort   # the HSR's sign: closing < 0
+        self.body.publish_joint_state(stamp, self.names, [0.0] * 7 + [self.q_hand],
+                                      [0.0] * 8, [0.0] * 7 + [motor])
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(2)
+        self.task.close()
+        self.body.close()
+
+
+def test_the_station_against_the_simulated_robots_transports(ros_env):
+    config = _config()
+    robot = KinematicHsr(config)
+    st = Live(config)
+    try:
+        _wait(lambda: robot.task._odom_pub.get_num_connections() > 0
+              and robot.task._status_pub.get_num_connections() > 0
+              and st.station.bridge._source._goal_pub.get_num_connections() > 0, 10,
+              "not connected")
+        st.set(ports.BASE_POSE_COMMANDED, [1.2, -0.5, math.pi / 2])   # 0.2 m: 2 s at 0.1 m/s
+        st.run(3.0)
+        np.testing.assert_allclose(st.out(ports.BASE_ODOMETRY)[:3], [1.2, -0.5, math.pi / 2],
+                                   atol=0.01)
+        st.set(ports.HAND_EFFORT_COMMANDED, [0.4])   # closes 0.8 rad at 1 rad/s, then stalls
+        st.run(1.2)
+        hand = st.out(ports.HAND_STATE_MEASURED)
+        np.testing.assert_allclose(hand[[0, 2]], [0.2, -0.4])
+        assert robot.stalls == 1 and robot.task.goals_received == 1
+        assert st.station.bridge._get(st.bridge_context()).goal.result == (-0.4, True)
+        st.set(ports.HAND_EFFORT_COMMANDED, [0.0])   # the goal has ended: opened, no cancel
+        st.run(0.5)
+        assert st.out(ports.HAND_STATE_MEASURED)[0] == pytest.approx(1.0)
+        assert robot.task.cancels_received == 0 and st.out(STATION_FAULT) == ""
+        st.set(ports.HAND_EFFORT_COMMANDED, [0.3])   # opened before it stalls: cancelled
+        st.run(0.3)
+        st.set(ports.HAND_EFFORT_COMMANDED, [0.0])
+        st.run(0.5)
+        assert robot.task.cancels_received == 1 and robot.stalls == 1
+        assert list(robot.task._status.values()) == [SUCCEEDED, PREEMPTED]
+        assert st.out(ports.HAND_STATE_MEASURED)[0] == pytest.approx(1.0)
+        assert st.out(STATION_FAULT) == ""
+    finally:
+        st.station.close()
+        robot.close()

@@ -551,12 +551,14 @@ class RosRobotTransport:
         with self._lock:
             return dict(self._command)
 
-    def publish_joint_state(self, stamp_s, names, q, v):
+    def publish_joint_state(self, stamp_s, names, q, v, effort=None):
         msg = self._msgs.JointState()
         msg.header.stamp = self._rospy.Time.from_sec(stamp_s)
         msg.name = list(names)
         msg.position = [float(x) for x in q]
         msg.velocity = [float(x) for x in v]
+        if effort is not None:   # the motors' efforts (the hand's tells a grip), N*m or N
+            msg.effort = [float(x) for x in effort]
         self._joint_pub.publish(msg)
 
     def publish_depth(self, stamp_s, seq, depth_m, encoding=None):

@@ -464,3 +464,154 @@ def MakeRosTaskStation(config: RosStationConfig | None = None, *, name="ros_task
                               close=close)
     station.bridge = bridge
     return station
+
+
+# --- the simulated robot's side of the task topics -------------------------------------------
+
+def encode_odometry(Odometry, rospy, stamp_s, x, y, yaw, vx, vy, wz,
+                    frame_id="odom", child_frame_id="base_footprint"):
+    """nav_msgs/Odometry of a planar pose and its velocity in the odometry frame (the twist is
+    written in the child frame, as ROS has it): ``decode_odometry``'s inverse."""
+    msg = Odometry()
+    msg.header.stamp = rospy.Time.from_sec(stamp_s)
+    msg.header.frame_id, msg.child_frame_id = frame_id, child_frame_id
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    p.x, p.y = float(x), float(y)
+    q.z, q.w = math.sin(0.5 * yaw), math.cos(0.5 * yaw)
+    c, s = math.cos(yaw), math.sin(yaw)
+    lin = msg.twist.twist.linear
+    lin.x, lin.y = c * vx + s * vy, -s * vx + c * vy
+    msg.twist.twist.angular.z = float(wz)
+    return msg
+
+
+class RosTaskRobotTransport:
+    """The robot's side of the task topics, for a simulated HSR (``kiip sim-robot``; with
+    RosRobotTransport for the joint states, depth and arm / head / gripper commands): publishes
+    the odometry, keeps the newest base goal, and serves the grasp action (status at 5 Hz, as
+    actionlib's servers; a new goal preempts the held one; a cancel preempts it; the simulation
+    ends a goal with ``finish_grasp``). As on the HSR, the grip outlives its goal: the hand
+    keeps squeezing with the goal's effort (``grasp_command``) until a cancel or a position
+    command on the gripper command topic takes it over."""
+
+    def __init__(self, config: RosStationConfig, *, node_name="kiip_sim_robot",
+                 status_period_s=0.2):
+        rospy = ensure_node(node_name, config.master_wait_s)
+        nav, traj, tmc, al = import_ros("nav_msgs.msg", "trajectory_msgs.msg",
+                                        "tmc_control_msgs.msg", "actionlib_msgs.msg")
+        self._rospy, self._config, self._nav, self._tmc, self._al = rospy, config, nav, tmc, al
+        self._lock = threading.Lock()
+        self._base = None          # (positions, duration_s) of the newest base goal
+        self._goal = None          # (goal_id, effort as on the station's port)
+        self._grip = 0.0           # the effort the hand squeezes with (port sign), 0: released
+        self._status = {}          # goal_id -> status, the goals the server has seen
+        self.goals_received, self.cancels_received = 0, 0
+        ns = config.grasp_action
+        self._odom_pub = rospy.Publisher(config.odometry_topic, nav.Odometry, queue_size=50,
+                                         tcp_nodelay=True)
+        self._status_pub = rospy.Publisher(f"{ns}/status", al.GoalStatusArray, queue_size=10)
+        self._result_pub = rospy.Publisher(f"{ns}/result", tmc.GripperApplyEffortActionResult,
+                                           queue_size=10)
+        self._subs = [
+            rospy.Subscriber(config.base_command_topic, traj.JointTrajectory, self._on_base,
+                             queue_size=10),
+            rospy.Subscriber(f"{ns}/goal", tmc.GripperApplyEffortActionGoal, self._on_goal,
+                             queue_size=10),
+            rospy.Subscriber(f"{ns}/cancel", al.GoalID, self._on_cancel, queue_size=10),
+            rospy.Subscriber(config.gripper_command_topic, traj.JointTrajectory,
+                             self._on_gripper_position, queue_size=10)]
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._status_loop, args=(status_period_s,),
+                                        daemon=True, name="kiip-grasp-status")
+        self._thread.start()
+
+    def _on_base(self, msg):
+        if not msg.points:
+            return
+        by_name = dict(zip(msg.joint_names, msg.points[-1].positions))
+        if all(j in by_name for j in self._config.base_joints):
+            with self._lock:
+                self._base = ([by_name[j] for j in self._config.base_joints],
+                              msg.points[-1].time_from_start.to_sec())
+
+    def _on_goal(self, msg):
+        with self._lock:
+            self.goals_received += 1
+            if self._goal is not None:
+                self._end(PREEMPTED, 0.0, False)
+            self._goal = (msg.goal_id.id, self._config.grasp_effort_sign * msg.goal.effort)
+            self._grip = self._goal[1]
+            self._status[msg.goal_id.id] = ACTIVE
+        self._publish_status()
+
+    def _on_cancel(self, msg):
+        with self._lock:
+            self.cancels_received += 1
+            if self._goal is not None and msg.id in (self._goal[0], ""):
+                self._end(PREEMPTED, 0.0, False)
+                self._grip = 0.0
+
+    def _on_gripper_position(self, msg):
+        with self._lock:
+            if self._goal is None:   # a position command takes the hand over from the grip
+                self._grip = 0.0
+
+    def _end(self, status, effort, stalled):
+        """Ends the held goal with a result (under the lock)."""
+        goal_id = self._goal[0]
+        msg = self._tmc.GripperApplyEffortActionResult()
+        msg.header.stamp = msg.status.goal_id.stamp = self._rospy.Time.now()
+        msg.status.goal_id.id, msg.status.status = goal_id, status
+        msg.result.effort, msg.result.stalled = float(effort), bool(stalled)
+        self._status[goal_id] = status
+        self._goal = None
+        self._result_pub.publish(msg)
+
+    def _status_loop(self, period_s):
+        while not self._stop.wait(period_s):
+            self._publish_status()
+
+    def _publish_status(self):
+        msg = self._al.GoalStatusArray()
+        msg.header.stamp = self._rospy.Time.now()
+        with self._lock:
+            for goal_id, status in list(self._status.items())[-10:]:
+                s = self._al.GoalStatus()
+                s.goal_id.id, s.status = goal_id, status
+                msg.status_list.append(s)
+        self._status_pub.publish(msg)
+
+    def latest_base_goal(self):
+        """(x, y, yaw) and duration_s of the newest base goal, or None before any."""
+        with self._lock:
+            return self._base
+
+    def grasp_command(self) -> float:
+        """The effort the hand squeezes with, as on the station's port (N*m > 0): a held
+        goal's, or a finished goal's until it is released; 0 when it is not gripping."""
+        with self._lock:
+            return float(self._grip)
+
+    def grasp_goal_held(self) -> bool:
+        """True while a grasp goal is held (not yet finished, preempted or cancelled)."""
+        with self._lock:
+            return self._goal is not None
+
+    def finish_grasp(self, effort_Nm: float, stalled: bool) -> bool:
+        """Ends the held goal as SUCCEEDED with the hand's effort (the port's sign) and whether
+        it stalled on an object; False when no goal is held."""
+        with self._lock:
+            if self._goal is None:
+                return False
+            self._end(SUCCEEDED, self._config.grasp_effort_sign * effort_Nm, stalled)
+            return True
+
+    def publish_odometry(self, stamp_s, x, y, yaw, vx, vy, wz):
+        self._odom_pub.publish(encode_odometry(self._nav.Odometry, self._rospy, stamp_s, x, y,
+                                               yaw, vx, vy, wz))
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(2.0)
+        for x in self._subs + [self._odom_pub, self._status_pub, self._result_pub]:
+            x.unregister()
