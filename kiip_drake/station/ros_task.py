@@ -59,7 +59,6 @@ from kiip_drake.station.stamp_matching import HardwareStation, _Immutable, expor
 PENDING, ACTIVE, PREEMPTED, SUCCEEDED, ABORTED, REJECTED = range(6)
 STATUS_NAMES = ("PENDING", "ACTIVE", "PREEMPTED", "SUCCEEDED", "ABORTED", "REJECTED",
                 "PREEMPTING", "RECALLING", "RECALLED", "LOST")
-TERMINAL = {PREEMPTED, SUCCEEDED, ABORTED, REJECTED, 8, 9}
 
 
 # --- message codecs ---------------------------------------------------------------------------
