@@ -15,6 +15,7 @@ from kiip_drake.learning.checkpoint import load_checkpoint
 from kiip_drake.pile.classify import all_unknown, from_trained_model
 from kiip_drake.scenario import load_scenario, scenario_arg
 from kiip_drake.station.factory import check_task_station
+from kiip_drake.station.sim import SimStationConfig
 from kiip_drake.task.episode import run_episode
 from kiip_drake.task.report import print_table
 from kiip_drake.viz import add_meshcat_arguments
@@ -55,6 +56,11 @@ def run(args) -> int:
         return 2
     try:
         check_task_station(scenario.station)
+        if not isinstance(scenario.station, SimStationConfig):
+            raise ValueError("the task Diagram builds on the ROS station's task ports, but "
+                             "running a pile episode against the robot (wall-clock pacing, a "
+                             "safe stop on station.fault, no ground-truth observer) is not "
+                             "finished; a pile episode runs on !Sim {fidelity: dynamic}")
     except ValueError as e:
         print(f"kiip run: error: {args.scenario}: {e}", file=sys.stderr)
         return 2

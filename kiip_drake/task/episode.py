@@ -70,6 +70,11 @@ class TaskWorld:
             forced_miss_attempts=faults.miss_attempts, log=log, viz=viz)
         s = self.systems
         self.station, self.planner, self.objects = s.station, s.planner, s.objects
+        if not hasattr(self.station, "initialize"):
+            raise ValueError("TaskWorld runs simulated stations (a pile is dropped and the "
+                             "ground truth observed); on the robot's ports the task Diagram "
+                             "needs a runner paced by the wall clock that stops on "
+                             "station.fault, which is not finished")
         self.diagram = s.diagram
         self.simulator = Simulator(self.diagram)
         self.context = self.simulator.get_mutable_context()
