@@ -122,17 +122,16 @@ def test_reproduce_on_ray_gives_the_results_of_a_local_run(tiny, tmp_path):
     quiet = lambda msg: None  # noqa: E731
     runs = {}
     for backend in ("local", "ray"):
-        data = tmp_path / backend
-        train = _dataset(d / "tiny.yaml", 0, data, 2, quiet, backend=backend)
-        # Seed offset 2 (scenario seed 5): at seed 4 no random grasp of lego/tower fits.
-        test = _dataset(d / "tiny.yaml", 2, data, 2, quiet, backend=backend)
-        result = reproduce(train, test, [1, 2], networks=["ol-e2e"],
+        # Seed offset 2 (scenario seed 5; at seed 4 no random grasp of lego/tower fits). The
+        # scans are also the test set: what is compared is the two runs, not the accuracy.
+        scans = _dataset(d / "tiny.yaml", 2, tmp_path / backend, 2, quiet, backend=backend)
+        result = reproduce(scans, scans, [2], networks=["ol-e2e"],
                            config=TrainConfig(seed=0, min_steps=50, threads=1), log=quiet)
         rows = [{k: v for k, v in row.items() if not k.endswith("_seconds")}   # wall times
                 for row in result.to_json()["rows"]]
-        runs[backend] = (train + test, rows)
+        runs[backend] = (scans, rows)
     (local_scans, local_result), (ray_scans, ray_result) = runs["local"], runs["ray"]
-    assert len(local_scans) == 10
+    assert len(local_scans) == 5 and local_result[0]["num_train"] == 4   # 2 grips each
     for a, b in zip(local_scans, ray_scans, strict=True):
         assert (a["label"], a["grasp_index"]) == (b["label"], b["grasp_index"])
         np.testing.assert_array_equal(a["occupancy"], b["occupancy"])
