@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F
 
 from kiip_drake.station.depth_noise import AddDepthNoise, DepthNoise, DepthNoiseConfig
@@ -468,8 +468,6 @@ class _CountedImage:
     """A depth image source that counts how often it is evaluated (a render)."""
 
     def __init__(self, depth):
-        from pydrake.systems.framework import LeafSystem
-
         self.renders = 0
         counter = self
 

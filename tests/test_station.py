@@ -10,6 +10,7 @@ from kiip_drake import station as ports
 from kiip_drake.objects import parse_object_spec
 from kiip_drake.objects.grasp import Grasp
 from kiip_drake.robot import CAMERA_FRAME, GRIPPER_FRAME, HsrKinematics
+from kiip_drake.scan import build_sim_scan, run_scan
 from kiip_drake.station.sim import MakeSimStation, SimStationConfig
 
 Q0 = np.array([0.2, -1.57, -1.57, -1.57, 0.0, -0.28, -0.99, 0.3])
@@ -105,7 +106,6 @@ def test_camera_sees_the_held_object_where_the_kinematics_put_it():
 
 
 def _scan_counting_renders(render_every_frame):
-    from kiip_drake.scan import build_sim_scan, run_scan
     scan = build_sim_scan(object_model=parse_object_spec("box:0.05,0.03,0.07"), grasp_seed=1,
                           station_config=SimStationConfig(render_every_frame=render_every_frame))
     noise = scan.station.noise

@@ -5,9 +5,10 @@ import pytest
 import torch
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.perception import BaseField, Fields, PointCloud
+from pydrake.perception import BaseField, DepthImageToPointCloud, Fields, PointCloud
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
+from pydrake.systems.sensors import PixelType
 
 from kiip_drake.robot import CAMERA_FRAME, GRIPPER_FRAME, HsrKinematics
 from kiip_drake.systems.classifier import Classifier
@@ -65,8 +66,6 @@ def test_window_cloud_hand_computed():
 
 
 def test_window_cloud_is_bit_identical_to_drakes(kin):
-    from pydrake.perception import DepthImageToPointCloud
-    from pydrake.systems.sensors import PixelType
     info = camera_info_of(head_camera_config())
     rng = np.random.default_rng(7)
     depth = rng.uniform(0.3, 3.0, (480, 640)).astype(np.float32)
