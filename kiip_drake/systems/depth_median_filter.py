@@ -170,10 +170,11 @@ class DepthMedianFilter(LeafSystem):
     and ``view_roi_px`` = [u0, v0, u1, v1) where that window lies in the image (what
     DepthWindowToPointCloud deprojects); ``depth_image_32f`` is the same median as a full-size
     image, NaN outside the window (for viewers; nothing in the scan pipeline evaluates it, so it
-    costs nothing unless asked for); ``joint_positions`` the mean measured q over the frames, ``view_stamp`` their
-    mean stamp, and ``views_completed`` grows by one. Before the first view the window is
-    empty (0x0 at [0, 0, 0, 0]) and the full image all NaN. A new view starts only after the capture
-    window has closed and reopened. Frames of the wrong size raise ValueError naming both sizes.
+    costs nothing unless asked for); ``joint_positions`` the mean measured q over the frames,
+    ``view_stamp`` their mean stamp, and ``views_completed`` grows by one. Before the first view
+    the window is empty (0x0 at [0, 0, 0, 0]) and the full image all NaN; an empty window is
+    0x0 at its corner. A new view starts only after the capture window has closed and reopened.
+    Frames of the wrong size raise ValueError naming both sizes.
     """
 
     def __init__(self, camera_info, *, frames_per_pose=10, min_valid_samples=5,
