@@ -184,7 +184,9 @@ def make_scans(jobs, *, out_dir=None, workers: int | None = None,
     workers = workers or min(2, os.cpu_count() or 1)
     todo = [j for j in jobs if out_dir is None or not (Path(out_dir) / j.file_name()).exists()]
     if workers > 1 and len(todo) > 1:
-        with multiprocessing.get_context("fork").Pool(min(workers, len(todo))) as pool:
+        # spawn, not fork: a fork of a process with threads (pytest-xdist's execnet, torch)
+        # can deadlock in the child; each worker also gets fresh Drake/VTK state.
+        with multiprocessing.get_context("spawn").Pool(min(workers, len(todo))) as pool:
             done = pool.starmap(_run_job, [(j, out_dir, skip_faulted) for j in todo])
         if out_dir is None:
             return number_grasps([d for d in done if d is not None])

@@ -73,10 +73,10 @@ class PileConfig:
     max_rescans: int = 1
     # The episode gives up after this many grasp attempts in all.
     max_total_attempts: int = 25
-    # Kinematic shortcut: while an object is scanned, the objects left on the table are taken
-    # out of the simulation (parked in free fall far away, no contacts) and put back exactly
-    # where they rested afterwards; a scan is ~18 s of robot time, and resting contacts are
-    # most of a step's cost.
+    # Simulation shortcut, never seen by the robot (task.episode.PileParking): while an object
+    # is scanned, the objects resting away from the hand are taken out of the contact
+    # simulation (in free fall far away) and put back exactly where they rested afterwards; a
+    # scan is ~19 s of robot time, and resting contacts are most of a step's cost.
     park_pile_during_scan: bool = True
     # Dynamic station settings.
     time_step_s: float = 0.002

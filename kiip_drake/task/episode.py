@@ -31,6 +31,11 @@ from kiip_drake.task.diagram import build_task_diagram
 from kiip_drake.task.motion_plan import floor_views
 from kiip_drake.task.report import EpisodeResult, join_report
 
+# Objects whose origin is this close to the gripper's stay in the simulation during a scan
+# (PileParking): the held object and anything that came up with it, m.
+PARK_CLEARANCE_M = 0.15
+# How often the episode's monitor looks at the planner's status (its update period), s.
+STATUS_PERIOD_S = 1.0 / 30.0
 # The longest an episode may take, s of robot time.
 MAX_EPISODE_S = 3600.0
 _ZERO_V = SpatialVelocity(np.zeros(3), np.zeros(3))
@@ -210,6 +215,53 @@ class Disturbances:
         event(f"(injected) {world.objects[i].name} came along and falls into bin {b.label!r}")
 
 
+class PileParking:
+    """A simulation shortcut, invisible to the robot (PileConfig.park_pile_during_scan): while
+    the planner scans an object (the arm is up at the scan pose, away from the table), the
+    objects resting away from the hand -- origin more than PARK_CLEARANCE_M from the
+    gripper's, and not the one squeezed between the fingers -- are taken out of the contact
+    simulation (put in free fall far away) and put back exactly where they rested, at rest,
+    when the scan ends. A 19 s scan is ~10^4 steps, and the pile's resting contacts are most
+    of a step's cost. Nothing on the robot's side reads it (the camera's crop during a scan
+    holds only the hand and what it holds); the ground-truth observer skips the parked
+    objects' physics checks meanwhile."""
+
+    def __init__(self, world: TaskWorld, enabled: bool):
+        self.enabled = enabled
+        self.active = False
+        self.saved: dict = {}
+        self._gripper = world.station.plant.GetBodyByName("hand_palm_link")
+
+    def due(self, world: TaskWorld) -> bool:
+        return self.enabled and world.status().scanning != self.active
+
+    def apply(self, world: TaskWorld, event) -> None:
+        observer = world.systems.observer
+        if self.active:
+            for i, X in self.saved.items():
+                world.put_object(i, X)
+            if self.saved:
+                event(f"(simulation) {len(self.saved)} objects back in the contact "
+                      "simulation where they rested")
+            self.saved, self.active = {}, False
+            observer.parked = set()
+            return
+        plant = world.station.plant
+        p_WG = plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(world.context),
+                                         self._gripper).translation()
+        held = world.held_truth()
+        for i, X in enumerate(world.station.object_poses(world.context)):
+            if i == held or np.linalg.norm(X.translation() - p_WG) < PARK_CLEARANCE_M:
+                continue
+            self.saved[i] = X
+            world.put_object(i, RigidTransform([50.0 + 2.0 * i, 50.0, 500.0]))
+        self.active = True
+        observer.parked = set(self.saved)
+        if self.saved:
+            event(f"(simulation) {len(self.saved)} objects resting away from the hand taken "
+                  "out of the contact simulation during the scan")
+
+
 def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | None = None,
                 faults: FaultInjection | None = None, log=sys.stderr, perception=None,
                 grasp_config=None, name: str = "", viz=None) -> EpisodeResult:
@@ -245,13 +297,20 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
         viz.episode_starting(world)
     world.planner.begin(world.planner.GetMyMutableContextFromRoot(world.context))
     disturb = Disturbances(faults, world)
+    parking = PileParking(world, pile.park_pile_during_scan)
+
+    next_check = [0.0]
 
     def monitor(root):
+        # The planner's status changes only in its updates (30 Hz): look at most that often.
+        if root.get_time() < next_check[0]:
+            return EventStatus.DidNothing()
+        next_check[0] = root.get_time() + 0.5 * STATUS_PERIOD_S
         if viz is not None:
             viz.on_step(world)
         if world.status().done:
             return EventStatus.ReachedTermination(world.planner, "task done")
-        if disturb.due(world):
+        if disturb.due(world) or parking.due(world):
             return EventStatus.ReachedTermination(world.planner, "disturbance")
         return EventStatus.DidNothing()
 
@@ -262,6 +321,10 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
         world.simulator.AdvanceTo(t_end)
         if disturb.due(world):
             disturb.apply(world, event)
+        if parking.due(world):
+            parking.apply(world, event)
+    if parking.active:
+        parking.apply(world, event)
     world.simulator.clear_monitor()
     world.simulator.AdvanceTo(world.time_s + 0.3)
     w_task = time.perf_counter() - w_task

@@ -59,6 +59,9 @@ class TruthObserver(LeafSystem):
         self._bodies = [int(b) for b in object_body_indices]
         self._lowest = lowest_z_of
         self._pile = pile
+        # Objects the simulation has taken out of play for a while (task.episode.PileParking):
+        # their physics is not checked meanwhile.
+        self.parked: set = set()
         self.status_input = self.DeclareAbstractInputPort("task_status",
                                                           AbstractValue.Make(status_model))
         self.held_input = self.DeclareVectorInputPort("held_object", 1)
@@ -99,6 +102,8 @@ class TruthObserver(LeafSystem):
         c, s = np.asarray(self._pile.table_center_m), np.asarray(self._pile.table_size_m)
         top = self._pile.table_height_m
         for i, b in enumerate(self._bodies):
+            if i in self.parked:
+                continue
             X = poses[b]
             speed = float(np.linalg.norm(vels[b].translational()))
             st["max_object_speed_m_s"] = max(st["max_object_speed_m_s"], speed)

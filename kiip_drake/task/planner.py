@@ -176,6 +176,7 @@ class TaskPlanner(LoopHandlers, LeafSystem):
         self.log = log
         self._wall = {}
         self._base_goal = np.zeros(3)
+        self._q_memo = (None, None)
         self.q_perceive_home = perceive_pose(self.ik, pile)
         self.q_bins_view = bins_view_pose(self.ik, pile, camera_info) \
             if camera_info is not None else self.q_perceive_home
@@ -242,7 +243,12 @@ class TaskPlanner(LoopHandlers, LeafSystem):
         return context.get_abstract_state(self._s).get_value()
 
     def _q_cmd(self, context) -> np.ndarray:
-        return _command_q(self._get(context), context.get_time())
+        # The arm, head and hand outputs share one trajectory evaluation per time.
+        s, t = self._get(context), context.get_time()
+        key = (t, id(s.motion), id(s.hold_q))
+        if self._q_memo[0] != key:
+            self._q_memo = (key, _command_q(s, t))
+        return self._q_memo[1]
 
     def _base_cmd(self, context) -> np.ndarray:
         s = self._get(context)
