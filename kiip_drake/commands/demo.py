@@ -9,16 +9,13 @@ import sys
 import time
 from pathlib import Path
 
-from kiip_drake.atomic import write_text_atomic
-from kiip_drake.interrupts import temporary_directory
-from kiip_drake.learning.pile_learning import LEARN, PILE, learn
-from kiip_drake.scenario import load_scenario
-from kiip_drake.task.episode import run_episode
-from kiip_drake.task.report import print_table
 from kiip_drake.validate import output_dir_arg, output_file_arg, positive_int_arg, seed_arg
 from kiip_drake.viz import add_meshcat_arguments
-from kiip_drake.viz.episode_meshcat import episode_session_from_args
 
+# The scenarios (also learning.pile_learning's); the heavy modules are imported in run().
+ROOT = Path(__file__).resolve().parents[2]
+LEARN = ROOT / "scenarios" / "lego_learn.yaml"
+PILE = ROOT / "scenarios" / "lego_clutter.yaml"
 
 def register(subparsers):
     p = subparsers.add_parser("demo", help="learn five LEGO structures from 8 scans each, then "
@@ -36,8 +33,16 @@ def register(subparsers):
 
 
 def run(args) -> int:
+    from kiip_drake.atomic import write_text_atomic
+    from kiip_drake.interrupts import temporary_directory
+    from kiip_drake.learning.pile_learning import learn
+    from kiip_drake.scenario import load_scenario
+    from kiip_drake.task.episode import run_episode
+    from kiip_drake.task.report import print_table
+    from kiip_drake.viz import episode_meshcat
+
     try:
-        viz = episode_session_from_args(args)   # a no-op session without --meshcat / --html
+        viz = episode_meshcat.episode_session_from_args(args)   # a no-op without the options
     except ValueError as e:
         print(f"kiip demo: error: {e}", file=sys.stderr)
         return 2

@@ -3,26 +3,15 @@ per-object table: true label, predicted label, confidence, grasp attempts, scan 
 
 import json
 import sys
-from pathlib import Path
 
-from kiip_drake.atomic import write_text_atomic
-from kiip_drake.config import ConfigError
-from kiip_drake.dataset import load_dataset
-from kiip_drake.scanfile import ScanFileError
-from kiip_drake.learning.pile_learning import fit_classifier, learn
-from kiip_drake.interrupts import temporary_directory
-from kiip_drake.learning.checkpoint import load_checkpoint
-from kiip_drake.pile.classify import all_unknown, from_trained_model
-from kiip_drake.scenario import load_scenario, scenario_arg
-from kiip_drake.station.factory import check_task_station
-from kiip_drake.station.sim import SimStationConfig
-from kiip_drake.task.episode import run_episode
-from kiip_drake.task.report import print_table
-from kiip_drake.viz import add_meshcat_arguments
+from kiip_drake.scenario import scenario_arg
 from kiip_drake.validate import (dataset_dir_arg, input_file_arg, output_file_arg,
                                  positive_int_arg, seed_arg)
-from kiip_drake.viz.episode_meshcat import episode_session_from_args
+from kiip_drake.viz import add_meshcat_arguments
 
+# The heavy modules (the task Diagram, torch) are imported when the command runs, not when the
+# CLI starts: every `kiip` command registers this parser, and a `kiip scan` on the robot should
+# not pay for them.
 
 def register(subparsers):
     p = subparsers.add_parser("run", help="clear a scenario's pile: pick, scan, classify, bin")
@@ -45,6 +34,21 @@ def register(subparsers):
 
 
 def run(args) -> int:
+    from kiip_drake.atomic import write_text_atomic
+    from kiip_drake.config import ConfigError
+    from kiip_drake.dataset import load_dataset
+    from kiip_drake.interrupts import temporary_directory
+    from kiip_drake.learning.checkpoint import load_checkpoint
+    from kiip_drake.learning.pile_learning import fit_classifier, learn
+    from kiip_drake.pile.classify import all_unknown, from_trained_model
+    from kiip_drake.scanfile import ScanFileError
+    from kiip_drake.scenario import load_scenario
+    from kiip_drake.station.factory import check_task_station
+    from kiip_drake.station.sim import SimStationConfig
+    from kiip_drake.task.episode import run_episode
+    from kiip_drake.task.report import print_table
+    from kiip_drake.viz import episode_meshcat
+
     try:
         scenario = load_scenario(args.scenario)
     except ConfigError as e:
@@ -65,7 +69,7 @@ def run(args) -> int:
         print(f"kiip run: error: {args.scenario}: {e}", file=sys.stderr)
         return 2
     try:
-        viz = episode_session_from_args(args)   # a no-op session without --meshcat / --html
+        viz = episode_meshcat.episode_session_from_args(args)   # a no-op without the options
     except ValueError as e:
         print(f"kiip run: error: {e}", file=sys.stderr)
         return 2
