@@ -12,17 +12,15 @@ import dataclasses as dc
 
 import numpy as np
 
-from kiip_drake.motion import HAND, HEAD_PAN, HEAD_TILT, MotionError
+from kiip_drake.motion import HAND, MotionError
 from kiip_drake.pile import reach
-from kiip_drake.pile.config import DISCARD
 from kiip_drake.pile.grasp import expected_approach, grasp_candidates
 from kiip_drake.pile.perception import (bin_voxels, new_voxels, perceive, topmost_segment,
                                         vanished_objects)
 from kiip_drake.task import decisions as dec
 from kiip_drake.task.actions import (AwaitScan, CloseHand, Look, MoveBase, OpenHand, PlayArm,
                                      Then, Wait)
-from kiip_drake.task.memory import (AttemptRecord, CarriedReport, FloorSighting, GiveUp, Item,
-                                    Region)
+from kiip_drake.task.memory import AttemptRecord, CarriedReport, FloorSighting, GiveUp, Item
 from kiip_drake.task.motion_plan import (floor_clusters, floor_views, look_pose,
                                          occupied_points_W,
                                          place_poses, scan_raised_q, with_hand)
@@ -334,15 +332,13 @@ class LoopHandlers:
         k, aimed = s.cur["attempt"], s.cur["bin"]
         new = self._see_bins(s, s.last_look["cloud"])
         where = dec.placement_seen(new, aimed) if s.cur["placed"] else None
-        if not s.cur["placed"]:
-            pass
-        elif where == aimed:
+        if where == aimed:
             self._event(s, m, f"placement checked: {new[aimed]} new voxels seen in bin "
                         f"{aimed!r}")
         elif where is not None:
             self._event(s, m, f"placement: the object was aimed at bin {aimed!r} but is seen "
                         f"in bin {where!r} ({new[where]} new voxels)")
-        else:
+        elif s.cur["placed"]:
             self._event(s, m, f"PLACEMENT FAILED: nothing new seen in bin {aimed!r} "
                         f"({new[aimed]} new voxels; others: {new}); looking for it on the "
                         "table and floor")

@@ -25,7 +25,6 @@ import time
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.math import RigidTransform
 from pydrake.systems.framework import InputPortIndex, LeafSystem
 from pydrake.systems.sensors import ImageDepth32F
 
@@ -310,7 +309,6 @@ class TaskPlanner(LoopHandlers, LeafSystem):
         """Carries out the plan's first step; True when it is finished (go on with the next
         one in this event)."""
         a, rest = s.queue[0], s.queue[1:]
-        t = m.t
         if isinstance(a, Then):
             s.queue = rest
             self._ctx = context
