@@ -17,8 +17,8 @@ from pydrake.systems.analysis import Simulator
 from kiip_drake.objects import parse_object_spec
 from kiip_drake.protocol import KiipProtocol
 from kiip_drake.scan import build_sim_scan
-from kiip_drake.viz.browser import (changed_pixels, find_chromium, load_rgb, saturation,
-                                    screenshot)
+from kiip_drake.viz.browser import (BrowserError, changed_pixels, find_chromium, load_rgb,
+                                    saturation, settled_screenshot)
 from kiip_drake.viz.scan_meshcat import KiipMeshcat, ROOT, start_meshcat
 
 if find_chromium() is None:
@@ -71,6 +71,24 @@ def _four_shots(take, meshcat, tmp_path, tag):
     return shots
 
 
+def test_a_settled_screenshot_waits_for_a_page_that_agrees_with_itself(tmp_path):
+    still = tmp_path / "still.html"
+    still.write_text("<body style='margin:0;background:rgb(200,40,40)'></body>")
+    png = settled_screenshot(still, tmp_path / "still.png", size=(64, 48), virtual_time_ms=100)
+    assert png == tmp_path / "still.png" and sorted(p.name for p in tmp_path.iterdir()) == [
+        "still.html", "still.png"]                   # the tries are not left behind
+    assert (load_rgb(png) == [200, 40, 40]).all()
+    # A page that is different at every load (a random colour) never settles: a named error.
+    flicker = tmp_path / "flicker.html"
+    flicker.write_text("<body style='margin:0'><script>document.body.style.background = "
+                       "`rgb(${Math.random() * 255},${Math.random() * 255},0)`</script></body>")
+    with pytest.raises(BrowserError, match=r"flicker.html did not settle: consecutive "
+                                           r"screenshots differ in \[\d+, \d+\] pixels"):
+        settled_screenshot(flicker, tmp_path / "flicker.png", size=(64, 48), max_shots=3,
+                           virtual_time_ms=100)
+    assert not list(tmp_path.glob("flicker*.png"))
+
+
 @pytest.fixture(scope="module")
 def meshcat():
     return start_meshcat()
@@ -88,7 +106,7 @@ def test_live_meshcat_page_during_a_scan_shows_the_robot_and_the_grid(meshcat, t
     assert 2 <= viz.visualizer.views_drawn < n          # mid-scan
 
     def take(png):
-        return screenshot(meshcat.web_url(), png, size=SIZE, virtual_time_ms=3000)
+        return settled_screenshot(meshcat.web_url(), png, size=SIZE, virtual_time_ms=3000)
     shots = _four_shots(take, meshcat, tmp_path, "live")
     check_robot_and_grid(**shots)
 
@@ -126,8 +144,8 @@ def test_exported_html_replays_the_scan_without_a_server(tmp_path):
             page.write_text(variants[key])
         else:
             page = html                     # the exported file itself, unchanged
-        return screenshot(page, tmp_path / f"html_{key}.png", size=SIZE,
-                          virtual_time_ms=int(1000 * replay_s) + 3000)
+        return settled_screenshot(page, tmp_path / f"html_{key}.png", size=SIZE,
+                                  virtual_time_ms=int(1000 * replay_s) + 3000)
 
     with ThreadPoolExecutor(2) as pool:          # independent pages: two at a time
         shots = dict(zip(variants, pool.map(take, variants)))

@@ -13,7 +13,7 @@ import pytest
 
 from kiip_drake.cli import main
 from kiip_drake.viz import episode_meshcat
-from kiip_drake.viz.browser import find_chromium, screenshot
+from kiip_drake.viz.browser import find_chromium, settled_screenshot
 
 SCENARIO = """\
 description: one rebuilt LEGO structure on the table (tests/test_visual_episode.py)
@@ -132,18 +132,17 @@ def test_the_live_page_after_the_episode_shows_the_robot_and_the_last_grid(episo
     def take(key, hidden):
         for path in hidden:
             meshcat.SetProperty(path, "visible", False)
-        shots[key] = screenshot(viz.url, tmp / f"live_{key}.png", size=SIZE,
-                                virtual_time_ms=3000)
+        shots[key] = settled_screenshot(viz.url, tmp / f"live_{key}.png", size=SIZE,
+                                        virtual_time_ms=3000)
         for path in hidden:
             meshcat.SetProperty(path, "visible", True)
 
-    # A first page load, not compared: the answer's billboard texture can take longer to load
-    # than one screenshot's virtual time on a loaded machine.
-    take("warm_up", [])
+    # Each shot is taken until the page has settled: the answer's billboard texture can take
+    # longer to load than one screenshot's virtual time on a loaded machine, and a picture
+    # without it would count the billboard as the grid.
     for key, hidden in (("full", []), ("no_robot", robot), ("no_grid", grid),
                         ("background", ["/drake", "/kiip"])):
         take(key, hidden)
-    shots.pop("warm_up")
     check_robot_and_grid(**shots)
 
 

@@ -80,6 +80,34 @@ def screenshot(target, png, *, size=(1280, 800), virtual_time_ms: int = 4000,
     raise BrowserError(f"{exe} wrote no screenshot of {target}: " + "; ".join(problems))
 
 
+def settled_screenshot(target, png, *, max_shots: int = 4, tolerance: float = 0.001,
+                       **kwargs) -> Path:
+    """A screenshot of a page that has finished loading: ``target`` is shot again (each time a
+    fresh browser, see :func:`screenshot`) until two consecutive shots differ in at most
+    ``tolerance`` of their pixels, and the last is kept at ``png``. A page whose meshes or
+    textures arrive after one shot's virtual time (a loaded machine) gives two different
+    pictures; comparing such a shot with another page's would count the late content as a
+    difference between the pages. Raises BrowserError when ``max_shots`` shots never agree."""
+    png = Path(png)
+    previous, changes = None, []
+    tries = [png.with_name(f"{png.stem}.try{i}{png.suffix}") for i in range(max(2, max_shots))]
+    try:
+        for shot in tries:
+            rgb = load_rgb(screenshot(target, shot, **kwargs))
+            if previous is not None:
+                changed = int(changed_pixels(previous, rgb).sum())
+                changes.append(changed)
+                if changed <= tolerance * rgb.shape[0] * rgb.shape[1]:
+                    shot.replace(png)
+                    return png
+            previous = rgb
+    finally:
+        for shot in tries:
+            shot.unlink(missing_ok=True)
+    raise BrowserError(f"{target} did not settle: consecutive screenshots differ in {changes} "
+                       f"pixels (tolerance {tolerance:.3%} of the image)")
+
+
 def _kill_group(proc: subprocess.Popen) -> None:
     """Kills the process group that ``proc`` leads (started with start_new_session)."""
     try:
