@@ -30,7 +30,8 @@ from pydrake.systems.sensors import ImageDepth32F
 from kiip_drake import station as ports
 from kiip_drake.robot import HAND_JOINTS, MEASURED_JOINTS
 from kiip_drake.systems.joint_state import NUM_BODY, STATE_SIZE, split_state
-from kiip_drake.validate import InputError, parse_float, parse_int, seed_arg
+from kiip_drake.validate import (InputError, input_file_arg, output_file_arg, parse_float,
+                                 parse_int, seed_arg)
 
 
 @dc.dataclass
@@ -270,7 +271,19 @@ def register(subparsers):
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--ros", action="store_true", help="ROS 1 topics (needs a roscore)")
     which.add_argument("--lcm", action="store_true", help="LCM channels")
-    p.add_argument("--object", required=True, help="the held object (box:a,b,c | ... )")
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--object", help="the held object (box:a,b,c | ... ): the in-hand scan")
+    what.add_argument("--scenario", type=input_file_arg,
+                      help="a scenario with a 'pile:' section: the whole pile task (--ros "
+                      "only; kiip_drake/task/sim_robot.py)")
+    p.add_argument("--seed", type=seed_arg, default=None,
+                   help="with --scenario: the pile seed (default: the scenario's seed)")
+    p.add_argument("--truth-json", type=output_file_arg(".json"), default=None,
+                   help="with --scenario: on exit (SIGINT/SIGTERM, --duration-s) write where "
+                   "every object ended up (ground truth) here")
+    p.add_argument("--realtime-rate", type=nonnegative_float_arg, default=1.0,
+                   help="with --scenario: run at most this fast relative to the wall clock "
+                   "(0: as fast as possible; default 1)")
     p.add_argument("--grasp-seed", type=seed_arg, default=0)
     p.add_argument("--noise-seed", type=seed_arg, default=0)
     p.add_argument("--no-noise", action="store_true", help="ideal depth (no sensor noise)")
@@ -305,7 +318,63 @@ def run(args) -> int:
             signal.signal(sig, handler)
 
 
+def nonnegative_float_arg(text: str) -> float:
+    """argparse ``type=`` of --realtime-rate: a finite number >= 0."""
+    try:
+        return parse_float(text, what="--realtime-rate", minimum=0.0)
+    except InputError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def _run(args, stop) -> int:
+    if args.scenario is not None:
+        return _run_pile(args, stop)
+    for name in ("seed", "truth_json"):
+        if getattr(args, name) is not None:
+            print(f"kiip sim-robot: error: --{name.replace('_', '-')} needs --scenario",
+                  file=sys.stderr)
+            return 2
+    return _run_held_object(args, stop)
+
+
+def _run_pile(args, stop) -> int:
+    """``--scenario``: the whole pile task's simulated robot (task.sim_robot)."""
+    from kiip_drake.config import ConfigError, load_typed
+    from kiip_drake.scenario import load_scenario
+
+    if not args.ros:
+        print("kiip sim-robot: error: --scenario runs behind the ROS task station only "
+              "(--ros); over LCM the task's base and gripper ports do not exist yet",
+              file=sys.stderr)
+        return 2
+    if args.fault or args.protocol or args.no_noise:
+        print("kiip sim-robot: error: --fault, --protocol and --no-noise are for the held "
+              "object (--object); the pile's scenario sets its protocol and noise",
+              file=sys.stderr)
+        return 2
+    from kiip_drake.station.ros import RosStationConfig
+    from kiip_drake.task.sim_robot import serve_pile
+    try:
+        scenario = load_scenario(args.scenario)
+        if scenario.pile is None:
+            raise ValueError(f"{args.scenario} has no 'pile:' section")
+        config = (load_typed(RosStationConfig, path=args.station_config)
+                  if args.station_config else RosStationConfig())
+        config.validate()
+    except (ConfigError, ValueError, FileNotFoundError) as e:
+        print(f"kiip sim-robot: error: {e}", file=sys.stderr)
+        return 2
+    seed = scenario.seed if args.seed is None else args.seed
+    try:
+        return serve_pile(scenario, seed=seed, config=config, stop=stop,
+                          truth_path=args.truth_json, realtime_rate=args.realtime_rate,
+                          duration_s=args.duration_s, depth_encoding=args.depth_encoding)
+    except (ValueError, RuntimeError, ImportError) as e:
+        print(f"kiip sim-robot: error: {e}", file=sys.stderr)
+        return 2
+
+
+def _run_held_object(args, stop) -> int:
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
 

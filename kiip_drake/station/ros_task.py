@@ -52,9 +52,10 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from kiip_drake import station as ports
 from kiip_drake.station._rospy_path import import_ros
-from kiip_drake.station.ros import (RosInterface, RosStationConfig, add_ros_scan_systems,
-                                    ensure_node, make_trajectory)
+from kiip_drake.station.ros import (ARM_JOINTS, HEAD_JOINTS, RosInterface, RosStationConfig,
+                                    add_ros_scan_systems, ensure_node, make_trajectory)
 from kiip_drake.station.stamp_matching import HardwareStation, _Immutable, export_station_ports
+from kiip_drake.systems.joint_state import split_state
 
 PENDING, ACTIVE, PREEMPTED, SUCCEEDED, ABORTED, REJECTED = range(6)
 STATUS_NAMES = ("PENDING", "ACTIVE", "PREEMPTED", "SUCCEEDED", "ABORTED", "REJECTED",
@@ -462,7 +463,30 @@ def MakeRosTaskStation(config: RosStationConfig | None = None, *, name="ros_task
     station = HardwareStation(diagram, config.camera.camera_info(), matcher, config,
                               close=close)
     station.bridge = bridge
+    station.safe_stop = lambda root_context: hold_where_measured(
+        root_context, matcher=matcher, bridge=bridge, scan=scan, task=task, config=config)
     return station
+
+
+def hold_where_measured(root_context, *, matcher, bridge, scan, task, config) -> list[str]:
+    """The safe stop of a task station whose Diagram stops advancing: one last goal for the
+    arm and the head at their newest measured positions and for the base at its newest
+    odometry (reached within ``min_trajectory_duration_s``); the grasp is left as it is
+    (dropping a held object is not safe). Returns what it commanded ("arm", "head",
+    "base"), nothing for a part never measured."""
+    held = []
+    q, _, stamp = split_state(matcher.latest_joint_output.Eval(
+        matcher.GetMyContextFromRoot(root_context)))
+    duration = config.min_trajectory_duration_s
+    if math.isfinite(stamp) and np.all(np.isfinite(q)):
+        scan.publish("arm", ARM_JOINTS, q[:5], duration)
+        scan.publish("head", HEAD_JOINTS, q[5:7], duration)
+        held += ["arm", "head"]
+    odometry = bridge.odometry_output.Eval(bridge.GetMyContextFromRoot(root_context))
+    if np.all(np.isfinite(odometry[:3])):
+        task.publish_base(odometry[:3], duration)
+        held.append("base")
+    return held
 
 
 # --- the simulated robot's side of the task topics -------------------------------------------

@@ -52,14 +52,11 @@ def build_task_diagram(*, scenario, pile, seed: int, protocol, classify, percept
     """Builds the task Diagram for ``scenario``'s pile (``pile``) with pile seed ``seed``.
     ``viz`` (optional, ``viz.episode_meshcat.EpisodeMeshcat``) adds its systems before
     Build."""
-    objects = pscene.choose_objects(scenario, pile, seed)
-    scene = pscene.make_scene(pile, objects)
     kin = HsrKinematics()
     scan_q0, targets = scan_start_q(protocol, kin, 0.5)
     builder = DiagramBuilder()
-    q_home = perceive_pose(HsrIk(kin), pile)
-    station = make_task_station(scenario.station, scene=scene, time_step_s=pile.time_step_s,
-                                noise_seed=seed, initial_q=q_home)
+    objects, station, q_home = make_pile_station(scenario.station, scenario=scenario,
+                                                 pile=pile, seed=seed, kin=kin)
     builder.AddSystem(station.diagram)
     sd = station.diagram
     kiip = AddKiipSystems(builder=builder, station=sd, camera_info=station.camera_info,
@@ -83,6 +80,20 @@ def build_task_diagram(*, scenario, pile, seed: int, protocol, classify, percept
     diagram.set_name("kiip_task")
     return TaskSystems(diagram, station, planner, kiip, classifier, observer, objects, scan_q0,
                        q_home)
+
+
+def make_pile_station(station_config, *, scenario, pile, seed: int, kin=None):
+    """(objects, station, q_home) of a pile episode with pile seed ``seed``: the scenario's
+    objects chosen for the pile (``pile.scene.choose_objects``), the station
+    ``station_config`` names for them (``station.factory.make_task_station``; the simulated
+    robot of ``kiip sim-robot --scenario`` builds the same one), and the perceive pose the
+    robot starts at."""
+    objects = pscene.choose_objects(scenario, pile, seed)
+    q_home = perceive_pose(HsrIk(kin or HsrKinematics()), pile)
+    station = make_task_station(station_config, scene=pscene.make_scene(pile, objects),
+                                time_step_s=pile.time_step_s, noise_seed=seed,
+                                initial_q=q_home)
+    return objects, station, q_home
 
 
 def _wire_commands(builder, planner, kiip, sd):

@@ -60,6 +60,19 @@ class FaultInjection:
     move_to: dict = dc.field(default_factory=dict)
 
 
+def park_objects(station, root_context, q_home, objects) -> None:
+    """Initialises a pile station's context: the robot at ``q_home``, the objects parked
+    beside the table (``pile.scene.park_pose``) until ``drop_pile`` drops them."""
+    station.initialize(root_context, q_measured=q_home, object_poses=[
+        pscene.park_pose(o.model, i) for i, o in enumerate(objects)])
+
+
+def drop_pile(simulator, station, pile: PileConfig, seed: int):
+    """Drops the pile of pile seed ``seed`` (``pile.scene.build_pile``; the same pile for a
+    seed in ``run_episode`` and in ``kiip sim-robot --scenario``)."""
+    return pscene.build_pile(simulator, station, pile, np.random.default_rng([seed, 11]))
+
+
 class TaskWorld:
     """A built task Diagram with its Simulator (and the ground-truth accessors of its
     simulated station, for the report and the tests)."""
@@ -83,8 +96,7 @@ class TaskWorld:
         self.diagram = s.diagram
         self.simulator = Simulator(self.diagram)
         self.context = self.simulator.get_mutable_context()
-        self.station.initialize(self.context, q_measured=s.q_home, object_poses=[
-            pscene.park_pose(o.model, i) for i, o in enumerate(self.objects)])
+        park_objects(self.station, self.context, s.q_home, self.objects)
         self.planner.set_hold(self.planner.GetMyMutableContextFromRoot(self.context), s.q_home)
         self.simulator.Initialize()
 
@@ -287,8 +299,7 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
             print(line, file=log, flush=True)
 
     w_pile = time.perf_counter()
-    report = pscene.build_pile(world.simulator, world.station, pile,
-                               np.random.default_rng([seed, 11]))
+    report = drop_pile(world.simulator, world.station, pile, seed)
     event(f"pile of {len(world.objects)} built in {report.sim_time_s:.2f} s "
           f"({'settled' if report.settled else 'NOT fully settled'}): "
           + ", ".join(f"{o.name}={o.label}" for o in world.objects))

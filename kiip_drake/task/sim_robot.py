@@ -1,0 +1,376 @@
+"""The simulated HSR of the whole pile task behind the robot's ROS interface
+(``kiip sim-robot --ros --scenario SCENARIO --seed N``): the dynamic pile simulation that
+``task.episode.run_episode`` runs for the same scenario and seed (the same objects, station and
+pile: ``task.diagram.make_pile_station``, ``task.episode.park_objects`` and ``drop_pile``),
+without the robot's side, behind every topic and action of the ROS task station
+(``station.ros_task.MakeRosTaskStation``):
+
+* out: ``/hsrb/joint_states`` (100 Hz, the hand's motor effort in ``effort``; the other joints'
+  efforts are not simulated: NaN), the head depth image (30 Hz), ``/hsrb/odom`` (50 Hz) and
+  ``/clock`` (rosgraph_msgs/Clock, every ``clock_period_s`` of simulated time);
+* in: the arm, head and gripper trajectory commands, the omni base's trajectory goals
+  (followed linearly from where the base's set-point is to the goal's point by its
+  time_from_start, as a trajectory controller would), and the grasp action
+  ``/hsrb/gripper_controller/grasp`` (``station.ros_task.RosTaskRobotTransport``): while a goal
+  is held the hand squeezes with its effort, and the goal ends (SUCCEEDED) once the hand has
+  stopped moving, ``stalled`` when the fingers stopped on something before closing fully.
+
+Every stamp, and ``/clock``, is ``stamp_offset_s`` + the simulation's time, with the offset
+set so that they start at the wall clock when the pile has been dropped (the robot is "up"):
+both sides run on simulation time with ``/use_sim_time`` true (the simulation may be slower
+than real time), or on the wall clock while the simulation keeps up with it.
+
+Nothing is published while the pile is dropped. The ground truth (``final_locations``: where
+each object is, in the report's vocabulary, ``pile.scene.where_is``) is for the operator's
+truth file, never for the robot's topics.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import math
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.sensors import ImageDepth32F
+
+from kiip_drake import station as ports
+from kiip_drake.robot import MEASURED_JOINTS
+from kiip_drake.systems.joint_state import NUM_BODY, STATE_SIZE, split_state
+
+# A grasp goal ends once the hand has been slower than this for GRASP_STILL_S, rad/s and s,
+# and at least GRASP_MIN_S after it arrived (the fingers must have started to move), s.
+GRASP_STILL_RAD_S = 0.05
+GRASP_STILL_S = 0.2
+GRASP_MIN_S = 0.3
+# The fingers stalled on something when they stopped this far short of fully closed, rad.
+STALL_MARGIN_RAD = 0.05
+
+
+@dc.dataclass(frozen=True)
+class BaseTrack:
+    """The base's set-point: from ``start`` (x, y, yaw) at ``t0_s`` to ``goal`` after
+    ``duration_s`` (linearly), for the newest base goal ``source`` (positions, duration)."""
+
+    start: tuple = (0.0, 0.0, 0.0)
+    goal: tuple = (0.0, 0.0, 0.0)
+    t0_s: float = 0.0
+    duration_s: float = 0.0
+    source: tuple | None = None
+
+    def value(self, t: float) -> np.ndarray:
+        a = 1.0 if self.duration_s <= 0 else min(1.0, max(0.0, (t - self.t0_s) /
+                                                           self.duration_s))
+        return np.asarray(self.start) + a * (np.asarray(self.goal) - np.asarray(self.start))
+
+
+@dc.dataclass(frozen=True)
+class GraspWatch:
+    """While a grasp goal is held: when it was first seen (s) and since when the hand has
+    been still (s, None: moving)."""
+
+    since_s: float | None = None
+    still_since_s: float | None = None
+
+
+def grasp_outcome(watch: GraspWatch, t: float, hand, closed_rad: float):
+    """(new watch, result or None) for a held grasp goal at time ``t`` with the hand's
+    measured [q, v, effort, stamp]: the result (effort N*m, stalled) once the hand has been
+    still for GRASP_STILL_S, at least GRASP_MIN_S after the goal came."""
+    since = t if watch.since_s is None else watch.since_s
+    still = watch.still_since_s
+    if abs(hand[1]) < GRASP_STILL_RAD_S:
+        still = t if still is None else still
+    else:
+        still = None
+    watch = GraspWatch(since, still)
+    if t - since >= GRASP_MIN_S and still is not None and t - still >= GRASP_STILL_S:
+        return GraspWatch(), (float(hand[2]), bool(hand[0] > closed_rad + STALL_MARGIN_RAD))
+    return watch, None
+
+
+class TaskRobotBridge(LeafSystem):
+    """Connects the dynamic station to the robot's ROS transports (``scan``:
+    ``station.ros.RosRobotTransport``; ``task``: ``station.ros_task.RosTaskRobotTransport``;
+    ``clock``: a callable publishing /clock at a ROS time in s).
+
+    .. pydrake_system::
+
+        name: TaskRobotBridge
+        input_ports:
+        - state_measured
+        - depth_image_32f
+        - depth_stamp
+        - odometry
+        - hand_state
+        output_ports:
+        - body_position_commanded
+        - hand_position_commanded
+        - hand_effort_commanded
+        - base_pose_commanded
+
+    A periodic unrestricted update every ``command_period_s`` takes the newest commands (joint
+    positions by name; joints never commanded keep ``initial_q``), the base goal and the grasp
+    effort, and ends a held grasp goal when the hand has stopped (``grasp_outcome``). Periodic
+    publish events send the joint states, depth frames, odometry and /clock. Nothing is taken
+    or sent before ``go_live(stamp_offset_s)``.
+    """
+
+    def __init__(self, scan, task, clock, initial_q, *, hand_closed_rad: float,
+                 joint_period_s=0.01, depth_period_s=1.0 / 30.0, odometry_period_s=0.02,
+                 clock_period_s=0.01, command_period_s=0.01):
+        super().__init__()
+        self._scan, self._task, self._clock = scan, task, clock
+        self._closed = float(hand_closed_rad)
+        self._depth_period = depth_period_s
+        self.stamp_offset_s = 0.0
+        self.live = False
+        self.grasps_finished = 0
+        self.state_input = self.DeclareVectorInputPort("state_measured", STATE_SIZE)
+        self.depth_input = self.DeclareAbstractInputPort(
+            "depth_image_32f", AbstractValue.Make(ImageDepth32F()))
+        self.stamp_input = self.DeclareVectorInputPort("depth_stamp", 1)
+        self.odometry_input = self.DeclareVectorInputPort("odometry", 7)
+        self.hand_input = self.DeclareVectorInputPort("hand_state", 4)
+        q0 = np.asarray(initial_q, float)
+        self._s = self.DeclareAbstractState(AbstractValue.Make(
+            (q0.copy(), BaseTrack(), GraspWatch(), 0.0)))
+        ticket = {self.abstract_state_ticket(self._s)}
+        self.body_output = self.DeclareVectorOutputPort(
+            "body_position_commanded", NUM_BODY,
+            lambda c, o: o.SetFromVector(self._get(c)[0][:NUM_BODY]),
+            prerequisites_of_calc=ticket)
+        self.hand_output = self.DeclareVectorOutputPort(
+            "hand_position_commanded", 1,
+            lambda c, o: o.SetFromVector(self._get(c)[0][NUM_BODY:]),
+            prerequisites_of_calc=ticket)
+        self.effort_output = self.DeclareVectorOutputPort(
+            "hand_effort_commanded", 1, lambda c, o: o.SetAtIndex(0, self._get(c)[3]),
+            prerequisites_of_calc=ticket)
+        self.base_output = self.DeclareVectorOutputPort(
+            "base_pose_commanded", 3,
+            lambda c, o: o.SetFromVector(self._get(c)[1].value(c.get_time())),
+            prerequisites_of_calc=ticket | {self.time_ticket()})
+        self.DeclarePeriodicUnrestrictedUpdateEvent(command_period_s, 0.0, self._take_commands)
+        for period, handler in ((joint_period_s, self._publish_joints),
+                                (depth_period_s, self._publish_depth),
+                                (odometry_period_s, self._publish_odometry),
+                                (clock_period_s, self._publish_clock)):
+            self.DeclarePeriodicPublishEvent(period, 0.0, handler)
+
+    def _get(self, context):
+        return context.get_abstract_state(self._s).get_value()
+
+    def go_live(self, stamp_offset_s: float) -> None:
+        """Starts taking commands and publishing, stamped ``stamp_offset_s`` + sim time."""
+        self.stamp_offset_s = float(stamp_offset_s)
+        self.live = True
+
+    def _take_commands(self, context, state):
+        if not self.live:
+            return
+        t = context.get_time()
+        target, track, watch, _ = self._get(context)
+        target = target.copy()
+        cmd = self._scan.latest_command()
+        for i, name in enumerate(MEASURED_JOINTS):
+            if name in cmd and math.isfinite(cmd[name]):
+                target[i] = cmd[name]
+        goal = self._task.latest_base_goal()
+        if goal is not None and goal != track.source:
+            positions, duration = goal
+            track = BaseTrack(tuple(track.value(t)), tuple(float(v) for v in positions), t,
+                              max(0.0, float(duration)), goal)
+        if self._task.grasp_goal_held():
+            watch, result = grasp_outcome(watch, t, self.hand_input.Eval(context),
+                                          self._closed)
+            if result is not None and self._task.finish_grasp(*result):
+                self.grasps_finished += 1
+        else:
+            watch = GraspWatch()
+        state.get_mutable_abstract_state(self._s).set_value(
+            (target, track, watch, self._task.grasp_command()))
+
+    def _publish_joints(self, context):
+        if not self.live:
+            return
+        q, v, stamp = split_state(self.state_input.Eval(context))
+        effort = np.full(len(MEASURED_JOINTS), np.nan)
+        effort[-1] = self.hand_input.Eval(context)[2]
+        self._scan.publish_joint_state(self.stamp_offset_s + stamp, list(MEASURED_JOINTS), q,
+                                       v, effort=effort)
+
+    def _publish_depth(self, context):
+        if not self.live:
+            return
+        image = self.depth_input.Eval(context)
+        stamp = float(self.stamp_input.Eval(context)[0])
+        self._scan.publish_depth(self.stamp_offset_s + stamp,
+                                 round(context.get_time() / self._depth_period),
+                                 np.array(image.data[:, :, 0], np.float32))
+
+    def _publish_odometry(self, context):
+        if not self.live:
+            return
+        odometry = self.odometry_input.Eval(context)
+        self._task.publish_odometry(self.stamp_offset_s + odometry[6], *odometry[:6])
+
+    def _publish_clock(self, context):
+        if self.live:
+            self._clock(self.stamp_offset_s + context.get_time())
+
+
+class ClockPublisher:
+    """/clock (rosgraph_msgs/Clock) of the simulated robot."""
+
+    def __init__(self, rospy):
+        from kiip_drake.station._rospy_path import import_ros
+
+        (rosgraph_msgs,) = import_ros("rosgraph_msgs.msg")
+        self._rospy, self._Clock = rospy, rosgraph_msgs.Clock
+        self._pub = rospy.Publisher("/clock", rosgraph_msgs.Clock, queue_size=10,
+                                    tcp_nodelay=True)
+
+    def __call__(self, t_s: float) -> None:
+        msg = self._Clock()
+        msg.clock = self._rospy.Time.from_sec(t_s)
+        self._pub.publish(msg)
+
+    def close(self):
+        self._pub.unregister()
+
+
+@dc.dataclass
+class PileRobot:
+    """The built simulated robot: its Diagram, station, bridge, objects and pile."""
+
+    diagram: object
+    station: object
+    bridge: TaskRobotBridge
+    objects: list
+    pile: object
+    q_home: np.ndarray
+
+    def final_locations(self, root_context) -> list[dict]:
+        """Ground truth: every object's name, true label and location (``bin:LABEL``,
+        ``table``, ``floor``, ``hand`` or ``lost``: ``pile.scene.where_is``)."""
+        from kiip_drake.pile.scene import where_is
+
+        return [dict(name=o.name, label=o.label,
+                     final_location=where_is(self.pile, self.station, root_context, i))
+                for i, o in enumerate(self.objects)]
+
+
+def sim_station_config(config):
+    """The scenario's simulated station (``!Sim {fidelity: dynamic}``), or the default one
+    for a robot scenario (``!Ros``, ``!Lcm``: the camera and noise defaults)."""
+    from kiip_drake.station.sim import SimStationConfig
+
+    if isinstance(config, SimStationConfig):
+        if config.fidelity != "dynamic":
+            raise ValueError(f"station fidelity {config.fidelity!r} cannot simulate a pile; "
+                             "use `station: !Sim {fidelity: dynamic}`")
+        return config
+    return SimStationConfig(fidelity="dynamic")
+
+
+def build_pile_robot(scenario, *, seed: int, scan, task, clock) -> PileRobot:
+    """The dynamic station of ``scenario``'s pile with seed ``seed`` (the objects and station
+    ``run_episode`` builds) and a TaskRobotBridge on the transports, in one Diagram."""
+    from pydrake.systems.framework import DiagramBuilder
+
+    from kiip_drake.pile.config import PileConfig
+    from kiip_drake.robot import HsrKinematics, measured_joint_limits
+    from kiip_drake.task.diagram import make_pile_station
+
+    pile = scenario.pile or PileConfig()
+    pile.validate()
+    kin = HsrKinematics()
+    objects, station, q_home = make_pile_station(sim_station_config(scenario.station),
+                                                 scenario=scenario, pile=pile, seed=seed,
+                                                 kin=kin)
+    lower, _, _ = measured_joint_limits(kin.plant, kin.model_instance)
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    bridge = builder.AddNamedSystem("task_robot_bridge", TaskRobotBridge(
+        scan, task, clock, q_home, hand_closed_rad=float(lower[-1])))
+    d = station.diagram
+    for port, into in ((ports.ARM_STATE_MEASURED, bridge.state_input),
+                       (ports.DEPTH_IMAGE, bridge.depth_input),
+                       (ports.DEPTH_STAMP, bridge.stamp_input),
+                       (ports.BASE_ODOMETRY, bridge.odometry_input),
+                       (ports.HAND_STATE_MEASURED, bridge.hand_input)):
+        builder.Connect(d.GetOutputPort(port), into)
+    ports.connect_body_command(builder, bridge.body_output, d)
+    builder.Connect(bridge.hand_output, d.GetInputPort(ports.HAND_POSITION_COMMANDED))
+    builder.Connect(bridge.effort_output, d.GetInputPort(ports.HAND_EFFORT_COMMANDED))
+    builder.Connect(bridge.base_output, d.GetInputPort(ports.BASE_POSE_COMMANDED))
+    diagram = builder.Build()
+    diagram.set_name("kiip_sim_pile_robot")
+    return PileRobot(diagram, station, bridge, objects, pile, q_home)
+
+
+def write_truth(path, robot: PileRobot, root_context) -> None:
+    """Writes the truth file atomically: {"objects": [{name, label, final_location}],
+    "sim_time_s"}."""
+    import json
+
+    from kiip_drake.atomic import write_text_atomic
+
+    write_text_atomic(path, json.dumps(dict(
+        objects=robot.final_locations(root_context),
+        sim_time_s=float(root_context.get_time())), indent=1))
+
+
+def serve_pile(scenario, *, seed: int, config, stop, truth_path=None, realtime_rate=1.0,
+               duration_s=math.inf, depth_encoding="16UC1", log=None) -> int:
+    """Runs the simulated pile robot over ROS (``config``: a RosStationConfig's topics)
+    until ``stop["signal"]`` is set (by a signal handler) or ``duration_s`` of robot time
+    have passed; then writes the truth file ``truth_path`` (if given). Returns 0."""
+    import sys
+    import time
+
+    from pydrake.systems.analysis import Simulator
+
+    from kiip_drake.station.ros import RosRobotTransport, ensure_node
+    from kiip_drake.station.ros_task import RosTaskRobotTransport
+    from kiip_drake.task.episode import drop_pile, park_objects
+
+    log = log or sys.stderr
+    scan = RosRobotTransport(config, depth_encoding=depth_encoding)
+    closers = [scan.close]
+    try:
+        task = RosTaskRobotTransport(config)
+        closers.append(task.close)
+        clock = ClockPublisher(ensure_node("kiip_sim_robot", config.master_wait_s))
+        closers.append(clock.close)
+        robot = build_pile_robot(scenario, seed=seed, scan=scan, task=task, clock=clock)
+        simulator = Simulator(robot.diagram)
+        context = simulator.get_mutable_context()
+        park_objects(robot.station, context, robot.q_home, robot.objects)
+        simulator.Initialize()
+        report = drop_pile(simulator, robot.station, robot.pile, seed)
+        robot.bridge.go_live(time.time() - context.get_time())
+        simulator.set_target_realtime_rate(realtime_rate)
+        print(f"kiip sim-robot: ros pile robot with {len(robot.objects)} objects "
+              f"({', '.join(f'{o.name}={o.label}' for o in robot.objects)}; pile "
+              f"{'settled' if report.settled else 'NOT settled'}) is up", file=log, flush=True)
+        wall0, t0 = time.monotonic(), context.get_time()
+        try:
+            while stop["signal"] is None and context.get_time() - t0 < duration_s:
+                simulator.AdvanceTo(min(context.get_time() + 0.05, t0 + duration_s))
+        finally:
+            if truth_path is not None:
+                write_truth(truth_path, robot, context)
+            ran = context.get_time() - t0
+            print(f"kiip sim-robot: stopped after {ran:.2f} s robot time in "
+                  f"{time.monotonic() - wall0:.2f} s wall; {scan.commands_received} "
+                  f"trajectory commands, {task.goals_received} grasp goals "
+                  f"({robot.bridge.grasps_finished} finished), {task.cancels_received} "
+                  f"cancels received" + (f"; wrote {truth_path}" if truth_path else ""),
+                  file=log, flush=True)
+    finally:
+        for close in reversed(closers):
+            close()
+    return 0
