@@ -142,6 +142,25 @@ def test_a_base_goal_not_reached_by_its_deadline_is_a_named_fault():
     assert s.base_deadline_s == pytest.approx(31.0 + 1.5 * 3.6 + 3.0)
 
 
+def test_a_base_pushed_off_a_pose_it_had_reached_must_get_back_or_fault():
+    # At (1, -0.5, pi/2) and holding it; then the odometry is 0.2 m off in x: back within
+    # 1.5 x (0.2 m / 0.1 m/s = 2 s) + 3 s = 6 s of when it left, or a fault.
+    held = list(ODOM[:3])
+    s = _with_odometry()
+    s, _ = step(s, 1.0, [ODOM], [], [], [], 0.0, CFG, base_target=held)
+    assert s.base_deadline_s is None and s.fault == ""
+    pushed = np.r_[ODOM[0] + 0.2, ODOM[1:]]
+    s, _ = step(s, 2.0, [pushed], [], [], [], 0.0, CFG, base_target=held)
+    assert s.base_deadline_s == pytest.approx(8.0) and s.fault == ""
+    back, _ = step(s, 7.0, [ODOM], [], [], [], 0.0, CFG, base_target=held)
+    assert back.base_deadline_s is None and back.fault == ""
+    s, _ = step(s, 7.99, [pushed], [], [], [], 0.0, CFG, base_target=held)
+    assert s.fault == ""
+    s, _ = step(s, 8.01, [pushed], [], [], [], 0.0, CFG, base_target=held)
+    assert s.fault.startswith("station (ros): base goal (1.000, -0.500, 1.571) not reached by "
+                              "its deadline") and "0.200 m and 0.000 rad away" in s.fault
+
+
 class _Msg:
     def __init__(self, **kw):
         self.__dict__.update(kw)

@@ -20,6 +20,10 @@ def register(subparsers):
                    "scenario's seed)")
     p.add_argument("--json", type=output_file_arg(".json"), default=None,
                    help="write the episode report here")
+    p.add_argument("--backend", choices=("sim", "ros"), default=None,
+                   help="sim: the dynamic simulation in this process; ros: the robot (or "
+                   "kiip sim-robot --ros --scenario) over ROS 1, on the scenario's !Ros "
+                   "station or the default one (default: the scenario's station)")
     add_meshcat_arguments(p)        # --meshcat, --html: the episode in Meshcat
     g = p.add_mutually_exclusive_group()
     g.add_argument("--train-data", type=dataset_dir_arg, default=None,
@@ -59,12 +63,8 @@ def run(args) -> int:
               "kiip_drake/pile/config.py)", file=sys.stderr)
         return 2
     try:
+        scenario = with_backend(scenario, args.backend)
         check_task_station(scenario.station)
-        if not isinstance(scenario.station, SimStationConfig):
-            raise ValueError("the task Diagram builds on the ROS station's task ports, but "
-                             "running a pile episode against the robot (wall-clock pacing, a "
-                             "safe stop on station.fault, no ground-truth observer) is not "
-                             "finished; a pile episode runs on !Sim {fidelity: dynamic}")
     except ValueError as e:
         print(f"kiip run: error: {args.scenario}: {e}", file=sys.stderr)
         return 2
@@ -99,6 +99,8 @@ def run(args) -> int:
         print("kiip run: no classifier given (--model / --learn / --train-data): every object "
               "goes to the discard bin", file=sys.stderr)
     seed = scenario.seed if args.seed is None else args.seed
+    if not isinstance(scenario.station, SimStationConfig):
+        return _run_on_robot(args, scenario, seed, classify)
     with viz.running():
         result = run_episode(scenario, seed=seed, classify=classify, name=str(args.scenario),
                              log=None if args.quiet else sys.stderr, viz=viz.viz)
@@ -107,4 +109,54 @@ def run(args) -> int:
         write_text_atomic(args.json, json.dumps(result.to_json(), indent=1))
         print(f"wrote {args.json}")
     viz.hold()
+    return 0
+
+
+def with_backend(scenario, backend):
+    """The scenario on ``--backend``: ``sim`` keeps a !Sim station (or puts the default
+    dynamic one in place of a robot's), ``ros`` keeps a !Ros station (or puts the default
+    RosStationConfig in place of another), None keeps the scenario's."""
+    import dataclasses as dc
+
+    from kiip_drake.station.ros import RosStationConfig
+    from kiip_drake.station.sim import SimStationConfig
+
+    if backend == "sim" and not isinstance(scenario.station, SimStationConfig):
+        return dc.replace(scenario, station=SimStationConfig(fidelity="dynamic"))
+    if backend == "ros" and not isinstance(scenario.station, RosStationConfig):
+        return dc.replace(scenario, station=RosStationConfig())
+    if backend not in (None, "sim", "ros"):
+        raise ValueError(f"--backend {backend!r}: expected sim or ros")
+    return scenario
+
+
+def _run_on_robot(args, scenario, seed, classify) -> int:
+    """``kiip run --backend ros``: the task Diagram on the robot (task.hardware). Exit code 0
+    when the planner finished, 1 on a fault (the report is written either way)."""
+    from kiip_drake.atomic import write_text_atomic
+    from kiip_drake.task.hardware import RobotFault, run_on_robot
+    from kiip_drake.task.report import print_table
+
+    if args.meshcat or args.html:
+        print("kiip run: error: --meshcat / --html show the simulation's ground truth; on "
+              "the robot (--backend ros) there is none", file=sys.stderr)
+        return 2
+
+    def write_report(run):
+        if args.json:
+            write_text_atomic(args.json, json.dumps(run.to_json(), indent=1))
+            print(f"wrote {args.json}", file=sys.stderr, flush=True)
+
+    try:
+        run = run_on_robot(scenario, seed=seed, classify=classify, name=str(args.scenario),
+                           write_report=write_report,
+                           log=None if args.quiet else sys.stderr)
+    except (RobotFault, RuntimeError, ImportError) as e:
+        print(f"kiip run: error: {e}", file=sys.stderr)
+        return 2
+    print_table(run.result)
+    if run.fault:
+        if args.quiet:   # the runner's log has it otherwise
+            print(f"FAULT: {run.fault}", file=sys.stderr)
+        return 1
     return 0

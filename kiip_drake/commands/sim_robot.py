@@ -281,6 +281,9 @@ def register(subparsers):
     p.add_argument("--truth-json", type=output_file_arg(".json"), default=None,
                    help="with --scenario: on exit (SIGINT/SIGTERM, --duration-s) write where "
                    "every object ended up (ground truth) here")
+    p.add_argument("--depth-rate-hz", type=depth_rate_arg, default=30.0,
+                   help="with --scenario: publish the head depth at this rate (default 30, "
+                   "the Xtion's; lower renders less, for slow machines)")
     p.add_argument("--realtime-rate", type=nonnegative_float_arg, default=1.0,
                    help="with --scenario: run at most this fast relative to the wall clock "
                    "(0: as fast as possible; default 1)")
@@ -322,6 +325,14 @@ def nonnegative_float_arg(text: str) -> float:
     """argparse ``type=`` of --realtime-rate: a finite number >= 0."""
     try:
         return parse_float(text, what="--realtime-rate", minimum=0.0)
+    except InputError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def depth_rate_arg(text: str) -> float:
+    """argparse ``type=`` of --depth-rate-hz: a rate in [1, 60] Hz."""
+    try:
+        return parse_float(text, what="--depth-rate-hz", minimum=1.0, maximum=60.0)
     except InputError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
 
@@ -368,7 +379,8 @@ def _run_pile(args, stop) -> int:
     try:
         return serve_pile(scenario, seed=seed, config=config, stop=stop,
                           truth_path=args.truth_json, realtime_rate=args.realtime_rate,
-                          duration_s=args.duration_s, depth_encoding=args.depth_encoding)
+                          duration_s=args.duration_s, depth_encoding=args.depth_encoding,
+                          depth_period_s=1.0 / args.depth_rate_hz)
     except (ValueError, RuntimeError, ImportError) as e:
         print(f"kiip sim-robot: error: {e}", file=sys.stderr)
         return 2

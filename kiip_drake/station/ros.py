@@ -280,6 +280,33 @@ class _MasterWatchdog:
         self._stop.set()
 
 
+class ReceiptQueue:
+    """A thread-safe queue of decoded messages, each with its ROS receive time (``now()``,
+    rospy.get_time, read in the callback): ``take(until_s)`` pops those received at or before
+    ROS time ``until_s`` (all of them with None), in their order."""
+
+    def __init__(self, now):
+        self._q, self._now = collections.deque(), now
+
+    def put(self, item) -> None:
+        self._q.append((self._now(), item))
+
+    def take(self, until_s=None) -> list:
+        out = []
+        while self._q and (until_s is None or self._q[0][0] <= until_s):
+            out.append(self._q.popleft()[1])
+        return out
+
+    def clear(self) -> None:
+        self._q.clear()
+
+
+def release_until(time_origin_s, t):
+    """The ROS time up to which a poll at Diagram time ``t`` takes messages: ``time_origin_s``
+    (the ROS time of Diagram time 0) + t, or None (everything) without an origin."""
+    return None if time_origin_s is None else time_origin_s + t
+
+
 class RosInterface:
     """The live station's rospy side: subscribers that decode into queues, trajectory
     publishers, and the master watchdog. One per station; ``close()`` unregisters."""
@@ -293,8 +320,12 @@ class RosInterface:
         self._rospy, self._config, self._check_size = rospy, config, check_size
         self._Trajectory = trajectory_msgs.JointTrajectory
         self._Point = trajectory_msgs.JointTrajectoryPoint
-        self._joints = collections.deque()
-        self._frames = collections.deque()
+        self._joints, self._frames = ReceiptQueue(rospy.get_time), ReceiptQueue(rospy.get_time)
+        # The ROS time of Diagram time 0 (task.hardware's runner sets it): a poll at Diagram
+        # time t then takes only the messages received by ROS time origin + t, so a Diagram
+        # that lags behind the robot still sees them at the times they came. None: every
+        # message received so far.
+        self.time_origin_s = None
         # Per topic: [messages received, first header.seq, last header.seq] since construction.
         self.received = {config.joint_state_topic: [0, -1, -1], config.depth_topic: [0, -1, -1]}
         self._subs = [
@@ -319,18 +350,18 @@ class RosInterface:
     def _on_joint(self, msg):
         self._count(self._config.joint_state_topic, msg)
         try:
-            self._joints.append(decode_joint_state(msg, self._config.joint_state_topic))
+            self._joints.put(decode_joint_state(msg, self._config.joint_state_topic))
         except StationInputError as e:
-            self._joints.append(e)
+            self._joints.put(e)
 
     def _on_depth(self, msg):
         self._count(self._config.depth_topic, msg)
         try:
-            self._frames.append(decode_depth(msg, self._config.depth_topic, self._check_size))
+            self._frames.put(decode_depth(msg, self._config.depth_topic, self._check_size))
         except StationInputError as e:
-            self._frames.append(e)
+            self._frames.put(e)
         except Exception as e:  # noqa: BLE001 -- a malformed message must become a fault
-            self._frames.append(StationInputError(
+            self._frames.put(StationInputError(
                 f"undecodable depth image on {self._config.depth_topic}: {e}"))
 
     def discard_pending(self):
@@ -339,9 +370,8 @@ class RosInterface:
         self._frames.clear()
 
     def drain(self, t):
-        del t
-        joints = [self._joints.popleft() for _ in range(len(self._joints))]
-        frames = [self._frames.popleft() for _ in range(len(self._frames))]
+        until = release_until(self.time_origin_s, t)
+        joints, frames = self._joints.take(until), self._frames.take(until)
         errors = [self._watchdog.error] if self._watchdog.error else []
         return joints, frames, errors
 

@@ -30,8 +30,8 @@ Named faults, on the station's ``station.fault`` (the first of the stamp matcher
 ``grasp_answer_timeout_s`` (no server: no status ever published, or one that ignores the goal),
 or has no result within ``grasp_result_timeout_s``, or rejects; a base pose commanded and held
 that the odometry does not reach (within ``base_goal_tolerance_m`` / ``_rad``) by
-``base_goal_time_factor`` times its goal's duration plus ``base_goal_slack_s``; a negative or
-NaN effort.
+``base_goal_time_factor`` times its goal's duration plus ``base_goal_slack_s`` (timed from when
+it was commanded, or from when the base left it after reaching it); a negative or NaN effort.
 After a fault the base is held where the odometry last put it, and the grasp is left as it is
 (dropping a held object is not a safe stop).
 
@@ -41,7 +41,6 @@ old state, the poll's time and messages and the commanded effort (tests drive it
 goals and cancels it asks for are sent after it, in the update.
 """
 
-import collections
 import dataclasses as dc
 import math
 import threading
@@ -52,8 +51,9 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from kiip_drake import station as ports
 from kiip_drake.station._rospy_path import import_ros
-from kiip_drake.station.ros import (ARM_JOINTS, HEAD_JOINTS, RosInterface, RosStationConfig,
-                                    add_ros_scan_systems, ensure_node, make_trajectory)
+from kiip_drake.station.ros import (ARM_JOINTS, HEAD_JOINTS, ReceiptQueue, RosInterface,
+                                    RosStationConfig, add_ros_scan_systems, ensure_node,
+                                    make_trajectory, release_until)
 from kiip_drake.station.stamp_matching import HardwareStation, _Immutable, export_station_ports
 from kiip_drake.systems.joint_state import split_state
 
@@ -193,14 +193,16 @@ def _track_base_goal(s: TaskState, t: float, target, config):
         return s.base_target, s.base_deadline_s, ""
     target = tuple(float(v) for v in target)
     deadline = s.base_deadline_s
-    if target != s.base_target:
-        _, duration = base_goal(target, s.odometry, config)
-        deadline = t + config.base_goal_time_factor * duration + config.base_goal_slack_s
     x, y, yaw = s.odometry[:3]
     off_m = math.hypot(target[0] - x, target[1] - y)
     off_rad = abs(math.remainder(target[2] - yaw, 2.0 * math.pi))
     if off_m <= config.base_goal_tolerance_m and off_rad <= config.base_goal_tolerance_rad:
         return target, None, ""
+    if target != s.base_target or deadline is None:
+        # A new pose, or one the base had reached and has left (pushed, slipping): it must
+        # get (back) there within its goal's time from here.
+        _, duration = base_goal(target, s.odometry, config)
+        deadline = t + config.base_goal_time_factor * duration + config.base_goal_slack_s
     if deadline is not None and t > deadline:
         return target, deadline, (
             f"base goal ({target[0]:.3f}, {target[1]:.3f}, {target[2]:.3f}) not reached by "
@@ -264,8 +266,9 @@ class RosTaskInterface:
             "actionlib_msgs.msg")
         self._rospy, self._config = rospy, config
         self._traj, self._tmc, self._actionlib = traj, tmc, actionlib
-        self._odometry, self._hands, self._events = (collections.deque() for _ in range(3))
-        self._errors = collections.deque()
+        self._odometry, self._hands, self._events, self._errors = (
+            ReceiptQueue(rospy.get_time) for _ in range(4))
+        self.time_origin_s = None   # as RosInterface's
         self.grasp_engaged = False
         self._lock = threading.Lock()
         ns = config.grasp_action
@@ -286,26 +289,28 @@ class RosTaskInterface:
 
     def _on_odometry(self, msg):
         try:
-            self._odometry.append(decode_odometry(msg))
+            self._odometry.put(decode_odometry(msg))
         except Exception as e:  # noqa: BLE001 -- a malformed message must become a fault
-            self._errors.append(f"undecodable odometry on {self._config.odometry_topic}: {e}")
+            self._errors.put(f"undecodable odometry on {self._config.odometry_topic}: {e}")
 
     def _on_joints(self, msg):
         hand = decode_hand(msg, self._config.hand_joint)
         if hand is not None:
-            self._hands.append(hand)
+            self._hands.put(hand)
 
     def _on_status(self, msg):
-        self._events.append(("status", [(s.goal_id.id, s.status) for s in msg.status_list]))
+        self._events.put(("status", [(s.goal_id.id, s.status) for s in msg.status_list]))
 
     def _on_result(self, msg):
-        self._events.append(("result", msg.status.goal_id.id, msg.status.status,
+        self._events.put(("result", msg.status.goal_id.id, msg.status.status,
                              msg.result.effort, msg.result.stalled))
 
-    def drain(self):
-        take = lambda q: [q.popleft() for _ in range(len(q))]  # noqa: E731
-        return (take(self._odometry), take(self._hands), take(self._events),
-                take(self._errors))
+    def drain(self, t=None):
+        """(odometries, hands, events, errors) received by ROS time ``time_origin_s`` +
+        ``t`` (all so far without an origin or ``t``)."""
+        until = None if t is None else release_until(self.time_origin_s, t)
+        return tuple(q.take(until) for q in (self._odometry, self._hands, self._events,
+                                             self._errors))
 
     def send_goal(self, goal_id: str, effort: float):
         msg = self._tmc.GripperApplyEffortActionGoal()
@@ -392,7 +397,7 @@ class RosTaskBridge(LeafSystem):
                   if self.effort_input.HasValue(context) else 0.0)
         target = (self.base_input.Eval(context) if self.base_input.HasValue(context)
                   else None)
-        new, actions = step(self._get(context), context.get_time(), *self._source.drain(),
+        new, actions = step(self._get(context), context.get_time(), *self._source.drain(context.get_time()),
                             effort, self._config, base_target=target)
         for action in actions:
             if action[0] == "send":
@@ -435,7 +440,10 @@ def MakeRosTaskStation(config: RosStationConfig | None = None, *, name="ros_task
     """The live ROS station with the task's ports: ``station.TASK_PORTS``, ``station.fault``
     (the stamp matcher's or the task bridge's) and ``station.stats``. Publishes the gripper's
     position command (``command_gripper`` on) except while a grasp goal is held. Call the
-    returned station's ``close()`` when done."""
+    returned station's ``close()`` when done. ``set_time_origin(t0_s)`` ties Diagram time 0
+    to ROS time ``t0_s`` (each poll then takes the messages received by then: see
+    ``RosInterface.time_origin_s``); ``safe_stop(root_context)`` is
+    ``hold_where_measured``."""
     config = dc.replace(config or RosStationConfig(), command_gripper=True)
     config.validate()
     builder = DiagramBuilder()
@@ -463,6 +471,10 @@ def MakeRosTaskStation(config: RosStationConfig | None = None, *, name="ros_task
     station = HardwareStation(diagram, config.camera.camera_info(), matcher, config,
                               close=close)
     station.bridge = bridge
+    def set_time_origin(t0_s):
+        scan.time_origin_s = task.time_origin_s = t0_s
+
+    station.set_time_origin = set_time_origin
     station.safe_stop = lambda root_context: hold_where_measured(
         root_context, matcher=matcher, bridge=bridge, scan=scan, task=task, config=config)
     return station

@@ -275,7 +275,8 @@ def sim_station_config(config):
     return SimStationConfig(fidelity="dynamic")
 
 
-def build_pile_robot(scenario, *, seed: int, scan, task, clock) -> PileRobot:
+def build_pile_robot(scenario, *, seed: int, scan, task, clock,
+                     depth_period_s=1.0 / 30.0) -> PileRobot:
     """The dynamic station of ``scenario``'s pile with seed ``seed`` (the objects and station
     ``run_episode`` builds) and a TaskRobotBridge on the transports, in one Diagram."""
     from pydrake.systems.framework import DiagramBuilder
@@ -294,7 +295,8 @@ def build_pile_robot(scenario, *, seed: int, scan, task, clock) -> PileRobot:
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
     bridge = builder.AddNamedSystem("task_robot_bridge", TaskRobotBridge(
-        scan, task, clock, q_home, hand_closed_rad=float(lower[-1])))
+        scan, task, clock, q_home, hand_closed_rad=float(lower[-1]),
+        depth_period_s=depth_period_s))
     d = station.diagram
     for port, into in ((ports.ARM_STATE_MEASURED, bridge.state_input),
                        (ports.DEPTH_IMAGE, bridge.depth_input),
@@ -324,7 +326,8 @@ def write_truth(path, robot: PileRobot, root_context) -> None:
 
 
 def serve_pile(scenario, *, seed: int, config, stop, truth_path=None, realtime_rate=1.0,
-               duration_s=math.inf, depth_encoding="16UC1", log=None) -> int:
+               duration_s=math.inf, depth_encoding="16UC1", depth_period_s=1.0 / 30.0,
+               log=None) -> int:
     """Runs the simulated pile robot over ROS (``config``: a RosStationConfig's topics)
     until ``stop["signal"]`` is set (by a signal handler) or ``duration_s`` of robot time
     have passed; then writes the truth file ``truth_path`` (if given). Returns 0."""
@@ -345,7 +348,8 @@ def serve_pile(scenario, *, seed: int, config, stop, truth_path=None, realtime_r
         closers.append(task.close)
         clock = ClockPublisher(ensure_node("kiip_sim_robot", config.master_wait_s))
         closers.append(clock.close)
-        robot = build_pile_robot(scenario, seed=seed, scan=scan, task=task, clock=clock)
+        robot = build_pile_robot(scenario, seed=seed, scan=scan, task=task, clock=clock,
+                                 depth_period_s=depth_period_s)
         simulator = Simulator(robot.diagram)
         context = simulator.get_mutable_context()
         park_objects(robot.station, context, robot.q_home, robot.objects)

@@ -1,0 +1,278 @@
+"""Runs the task Diagram on the robot (``kiip run --backend ros``): the same Diagram as in
+simulation (``task.diagram.build_task_diagram``) on the ROS task station
+(``station.ros_task.MakeRosTaskStation``), advanced by one Simulator paced to ROS time.
+
+* Time. The Diagram's time is ROS time since the start (``rospy.get_time()``: the
+  simulated robot's ``/clock`` under ``/use_sim_time``, else the wall clock): the runner
+  advances the Simulator to "now" and waits for ROS time to move on, so every timeout of the
+  station (stale odometry, a silent grasp action, ...) is measured on the robot's clock. The
+  stamps on the station's ports are ROS times (the robot's header stamps); the planner and the
+  KIIP systems only compare them with each other, never with the Diagram's time. ROS time
+  that stops moving for ``clock_stall_s`` of wall time (no more ``/clock``) is a fault.
+* Start. The runner waits for the first joint state and odometry (``robot_wait_s``), holds
+  the robot where they put it (arm, head, hand and base), and starts the planner there; the
+  odometry frame is the pile's world frame (``pile.config``: the table and bins are given in
+  it).
+* Stop. When the planner is done, on a named fault (``station.fault``, the planner's own, a
+  stalled clock, ``max_episode_s``), or on SIGINT/SIGTERM (``interrupts.Interrupted``), the
+  Diagram stops advancing and the robot is held where it was last measured
+  (``station.safe_stop``: arm, head and base; the grasp is left as it is). The report is
+  written with everything the robot did so far, and the station is closed, in every case.
+* The report. The robot knows objects only as what it picked: one record per lifted item
+  (``item1``, ...) and per part of the pile it saw go along into a bin (``carried1``, ...),
+  with no true label and no final location (no ground truth on the robot), plus the fault,
+  the floor sightings and the places it gave up on.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import math
+import sys
+import time
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import EventStatus
+
+from kiip_drake.station.stamp_matching import STATION_FAULT
+from kiip_drake.task.diagram import build_task_diagram
+from kiip_drake.task.report import Attempt, EpisodeResult, ObjectRecord
+
+# The runner looks at the planner's status and the station's fault this often, s (Diagram).
+CHECK_PERIOD_S = 1.0 / 30.0
+# While the Diagram has caught up with ROS time, the runner sleeps this long, s (wall).
+IDLE_SLEEP_S = 0.002
+
+
+class RobotFault(RuntimeError):
+    """A fault the runner finds itself (the robot never answered, ROS time stopped)."""
+
+
+class RosClock:
+    """ROS time (``rospy.get_time()``), watched: ``now()`` raises RobotFault when it has
+    not moved for ``stall_s`` of wall time."""
+
+    def __init__(self, rospy, stall_s: float):
+        self._rospy, self._stall_s = rospy, stall_s
+        self._last, self._wall = None, time.monotonic()
+
+    def now(self) -> float:
+        t = self._rospy.get_time()
+        wall = time.monotonic()
+        if t != self._last:
+            self._last, self._wall = t, wall
+        elif wall - self._wall > self._stall_s:
+            raise RobotFault(f"ROS time stopped at {t:.3f} s: it has not moved for "
+                             f"{wall - self._wall:.1f} s of wall time (clock_stall_s = "
+                             f"{self._stall_s}); with /use_sim_time, no /clock is coming "
+                             "(the simulated robot stopped?)")
+        return t
+
+    def wait_until_running(self, timeout_s: float) -> float:
+        """The first non-zero ROS time (zero until the first /clock under use_sim_time)."""
+        deadline = time.monotonic() + timeout_s
+        while (t := self._rospy.get_time()) <= 0.0:
+            if time.monotonic() > deadline:
+                raise RobotFault(f"ROS time is still 0 after {timeout_s} s: /use_sim_time is "
+                                 "set but nothing publishes /clock")
+            time.sleep(0.01)
+        self._last, self._wall = t, time.monotonic()
+        return t
+
+
+def wait_for_robot(config, timeout_s: float):
+    """(q (8,) over robot.MEASURED_JOINTS, odometry [x, y, yaw, vx, vy, wz, stamp]) from the
+    first joint state and odometry message; RobotFault naming the topic that stays silent
+    for ``timeout_s`` (wall time)."""
+    from kiip_drake.station._rospy_path import import_ros
+    from kiip_drake.station.ros import decode_joint_state
+    from kiip_drake.station.ros_task import decode_odometry
+
+    rospy, sensor, nav = import_ros("rospy", "sensor_msgs.msg", "nav_msgs.msg")
+    got = {}
+    for topic, kind in ((config.joint_state_topic, sensor.JointState),
+                        (config.odometry_topic, nav.Odometry)):
+        try:
+            got[topic] = rospy.wait_for_message(topic, kind, timeout=timeout_s)
+        except rospy.ROSException:
+            raise RobotFault(f"no message on {topic} within {timeout_s} s (robot_wait_s): "
+                             "is the robot (or kiip sim-robot --ros) running, and "
+                             "ROS_MASTER_URI / ROS_IP set?") from None
+    q = decode_joint_state(got[config.joint_state_topic], config.joint_state_topic).q
+    return q, decode_odometry(got[config.odometry_topic])
+
+
+def robot_records(memory) -> tuple[list, list]:
+    """(ObjectRecords, Attempts) of what the robot knows: an ``item<k>`` per object it
+    lifted (``task.memory.Item``) and a ``carried<k>`` per part of the pile it saw go along
+    with a pick (``CarriedReport``: outcome carried into its bin, or misplaced when the bin
+    is unknown); no ground truth (true labels, final locations and held objects unknown)."""
+    records = []
+    for k, item in enumerate(memory.items):
+        records.append(ObjectRecord(
+            len(records), f"item{k + 1}", "", predicted=item.predicted,
+            confidence=item.confidence, unknown=item.unknown, attempts=1, scans=item.scans,
+            scan_sim_s=item.scan_sim_s, scan_wall_s=item.scan_wall_s, bin=item.bin,
+            outcome=item.outcome))
+    for k, c in enumerate(memory.carried):
+        records.append(ObjectRecord(len(records), f"carried{k + 1}", "", bin=c.bin or "",
+                                    outcome="carried" if c.bin else "misplaced"))
+    attempts = [Attempt(a.index, -1, -1, a.success, a.reason, a.grasp,
+                        a.hand_after_close_rad, a.hand_after_lift_rad)
+                for a in memory.attempts]
+    return records, attempts
+
+
+@dc.dataclass
+class RobotRun:
+    """A run on the robot: its report (``result``, robot-side only), the fault that stopped
+    it ("" when the planner finished), how it ended and what the safe stop held."""
+
+    result: EpisodeResult
+    fault: str = ""
+    stopped: str = ""
+    held: list = dc.field(default_factory=list)
+    floor_sightings: list = dc.field(default_factory=list)
+    given_up: list = dc.field(default_factory=list)
+
+    def to_json(self) -> dict:
+        doc = self.result.to_json()
+        doc.update(backend="ros", ground_truth=False, fault=self.fault, stopped=self.stopped,
+                   safe_stop_held=list(self.held), floor_sightings=self.floor_sightings,
+                   given_up=self.given_up)
+        return doc
+
+
+def _robot_run(systems, context, *, name, seed, wall0, t_run, fault, stopped, held):
+    planner = systems.planner
+    mem = planner.memory(planner.GetMyContextFromRoot(context))
+    records, attempts = robot_records(mem)
+    profile = {f"planner.{k}_s": float(v) for k, v in sorted(planner.wall_times().items())}
+    result = EpisodeResult(name, seed, records, attempts, list(mem.events), None, 0.0,
+                           float(t_run), time.perf_counter() - wall0, {}, profile)
+    floor = [dict(p_W=[float(v) for v in f.p_W], why=f.why) for f in mem.floor_sightings]
+    given_up = [dict(p_W=[float(v) for v in g.p_W], look=g.look, attempt=g.attempt)
+                for g in mem.given_up]
+    return RobotRun(result, fault, stopped, held, floor, given_up)
+
+
+def _fault_of(systems, context) -> str:
+    sd = systems.station.diagram
+    fault = sd.GetOutputPort(STATION_FAULT).Eval(sd.GetMyContextFromRoot(context))
+    if fault:
+        return fault
+    status = systems.planner.status(systems.planner.GetMyContextFromRoot(context))
+    return f"planner: {status.fault}" if status.fault else ""
+
+
+def _advance(simulator, systems, clock: RosClock, t0: float, max_episode_s: float) -> str:
+    """Advances the Diagram with ROS time until the planner is done (""), or a fault (its
+    text)."""
+    context = simulator.get_mutable_context()
+    planner = systems.planner
+    pctx = planner.GetMyContextFromRoot(context)
+    next_check = [0.0]
+
+    def monitor(root):
+        if root.get_time() < next_check[0]:
+            return EventStatus.DidNothing()
+        next_check[0] = root.get_time() + 0.5 * CHECK_PERIOD_S
+        if planner.status(pctx).done or _fault_of(systems, root):
+            return EventStatus.ReachedTermination(planner, "done or fault")
+        return EventStatus.DidNothing()
+
+    simulator.set_monitor(monitor)
+    try:
+        while True:
+            fault = _fault_of(systems, context)
+            if fault:
+                return fault
+            if planner.status(pctx).done:
+                return ""
+            if context.get_time() >= max_episode_s:
+                return (f"the episode took longer than max_episode_s = {max_episode_s} s "
+                        "of robot time")
+            now = min(clock.now() - t0, max_episode_s)
+            if now > context.get_time():
+                simulator.AdvanceTo(now)
+            else:
+                time.sleep(IDLE_SLEEP_S)
+    finally:
+        simulator.clear_monitor()
+
+
+def run_on_robot(scenario, *, seed: int, classify, protocol=None, report_path=None,
+                 write_report=None, name: str = "", log=sys.stderr, robot_wait_s=30.0,
+                 clock_stall_s=5.0, max_episode_s=3600.0) -> RobotRun:
+    """Clears the pile in front of the robot that ``scenario.station`` (a RosStationConfig)
+    reaches, with ``classify`` (as ``run_episode``'s). ``write_report(run)`` is called with
+    the report in every case (done, fault, interrupt, an error after the Diagram is built)
+    before the station is closed. A SIGINT/SIGTERM (``interrupts.Interrupted``) propagates
+    after that. See the module docstring."""
+    from kiip_drake.interrupts import Interrupted
+    from kiip_drake.pile.config import PileConfig
+    from kiip_drake.station._rospy_path import import_ros
+
+    wall0 = time.perf_counter()
+    pile = scenario.pile or PileConfig()
+    pile.validate()
+    protocol = protocol or scenario.protocol
+    systems = build_task_diagram(scenario=scenario, pile=pile, seed=seed, protocol=protocol,
+                                 classify=classify, log=log)
+    station = systems.station
+    simulator = Simulator(systems.diagram)
+    context = simulator.get_mutable_context()
+    fault, stopped, held, t_run = "", "", [], 0.0
+    try:
+        (rospy,) = import_ros("rospy")
+        clock = RosClock(rospy, clock_stall_s)
+        try:
+            clock.wait_until_running(robot_wait_s)
+            q, odometry = wait_for_robot(station.config, robot_wait_s)
+            t0 = clock.now()
+            station.set_time_origin(t0)
+            _start(simulator, systems, q, odometry, log)
+            fault = _advance(simulator, systems, clock, t0, max_episode_s)
+        except RobotFault as e:
+            fault = f"runner: {e}"
+        stopped = "fault" if fault else "done"
+    except Interrupted as e:
+        stopped = str(e)
+        raise
+    except Exception as e:
+        stopped = f"error: {type(e).__name__}: {e}"
+        raise
+    finally:
+        t_run = context.get_time()
+        if stopped != "done":
+            held = station.safe_stop(context)
+        if fault and log is not None:
+            print(f"FAULT: {fault}", file=log, flush=True)
+        if stopped != "done" and log is not None:
+            print(f"safe stop ({stopped}): held {', '.join(held) or 'nothing'} where last "
+                  "measured; the grasp is left as it is", file=log, flush=True)
+        run = _robot_run(systems, context, name=name, seed=seed, wall0=wall0, t_run=t_run,
+                         fault=fault, stopped=stopped, held=held)
+        try:
+            if write_report is not None:
+                write_report(run)
+        finally:
+            station.close()
+    return run
+
+
+def _start(simulator, systems, q, odometry, log) -> None:
+    """Holds the robot where it was measured and starts the planner from there."""
+    planner = systems.planner
+    context = simulator.get_mutable_context()
+    pctx = planner.GetMyMutableContextFromRoot(context)
+    base = np.asarray(odometry[:3], float)
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(base))):
+        raise RobotFault(f"the first joint state {q} or odometry {base} is not finite")
+    planner.set_hold(pctx, q, base_pose=base)
+    simulator.Initialize()
+    planner.begin(pctx, base_pose=base)
+    if log is not None:
+        print(f"robot at base ({base[0]:.3f}, {base[1]:.3f}, {math.degrees(base[2]):.1f} deg),"
+              f" joints {np.round(q, 3).tolist()}: starting", file=log, flush=True)
