@@ -91,11 +91,17 @@ def parse_fault(text: str, faults: SimRobotFaults) -> SimRobotFaults:
 
 
 def fault_arg(text: str) -> str:
-    """argparse ``type=`` of --fault: the text, once ``parse_fault`` accepts it."""
+    """argparse ``type=`` of --fault: the text, once ``parse_fault`` (the held object's) or
+    ``task.sim_robot.parse_pile_fault`` (the pile's, with --scenario) accepts it."""
+    from kiip_drake.task.sim_robot import PileFaults, parse_pile_fault
+
     try:
         parse_fault(text, SimRobotFaults())
     except InputError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
+        try:
+            parse_pile_fault(text, PileFaults())
+        except InputError:
+            raise argparse.ArgumentTypeError(str(e)) from None
     return text
 
 
@@ -358,21 +364,23 @@ def _run_pile(args, stop) -> int:
               "(--ros); over LCM the task's base and gripper ports do not exist yet",
               file=sys.stderr)
         return 2
-    if args.fault or args.protocol or args.no_noise:
-        print("kiip sim-robot: error: --fault, --protocol and --no-noise are for the held "
-              "object (--object); the pile's scenario sets its protocol and noise",
-              file=sys.stderr)
+    if args.protocol or args.no_noise:
+        print("kiip sim-robot: error: --protocol and --no-noise are for the held object "
+              "(--object); the pile's scenario sets its protocol and noise", file=sys.stderr)
         return 2
     from kiip_drake.station.ros import RosStationConfig
-    from kiip_drake.task.sim_robot import serve_pile
+    from kiip_drake.task.sim_robot import PileFaults, parse_pile_fault, serve_pile
     try:
+        faults = PileFaults()
+        for f in args.fault:
+            faults = parse_pile_fault(f, faults)
         scenario = load_scenario(args.scenario)
         if scenario.pile is None:
             raise ValueError(f"{args.scenario} has no 'pile:' section")
         config = (load_typed(RosStationConfig, path=args.station_config)
                   if args.station_config else RosStationConfig())
         config.validate()
-    except (ConfigError, ValueError, FileNotFoundError) as e:
+    except (ConfigError, InputError, ValueError, FileNotFoundError) as e:
         print(f"kiip sim-robot: error: {e}", file=sys.stderr)
         return 2
     seed = scenario.seed if args.seed is None else args.seed
@@ -380,7 +388,7 @@ def _run_pile(args, stop) -> int:
         return serve_pile(scenario, seed=seed, config=config, stop=stop,
                           truth_path=args.truth_json, realtime_rate=args.realtime_rate,
                           duration_s=args.duration_s, depth_encoding=args.depth_encoding,
-                          depth_period_s=1.0 / args.depth_rate_hz)
+                          depth_period_s=1.0 / args.depth_rate_hz, faults=faults)
     except (ValueError, RuntimeError, ImportError) as e:
         print(f"kiip sim-robot: error: {e}", file=sys.stderr)
         return 2

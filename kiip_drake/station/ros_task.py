@@ -530,7 +530,7 @@ class RosTaskRobotTransport:
     command on the gripper command topic takes it over."""
 
     def __init__(self, config: RosStationConfig, *, node_name="kiip_sim_robot",
-                 status_period_s=0.2):
+                 status_period_s=0.2, serve_grasp=True):
         rospy = ensure_node(node_name, config.master_wait_s)
         nav, traj, tmc, al = import_ros("nav_msgs.msg", "trajectory_msgs.msg",
                                         "tmc_control_msgs.msg", "actionlib_msgs.msg")
@@ -541,6 +541,9 @@ class RosTaskRobotTransport:
         self._grip = 0.0           # the effort the hand squeezes with (port sign), 0: released
         self._status = {}          # goal_id -> status, the goals the server has seen
         self.goals_received, self.cancels_received = 0, 0
+        # False: a silent grasp action (a fault to test): goals are counted, never answered,
+        # and no status is published (as when the gripper's action server is down).
+        self.serve_grasp = bool(serve_grasp)
         ns = config.grasp_action
         self._odom_pub = rospy.Publisher(config.odometry_topic, nav.Odometry, queue_size=50,
                                          tcp_nodelay=True)
@@ -572,6 +575,8 @@ class RosTaskRobotTransport:
     def _on_goal(self, msg):
         with self._lock:
             self.goals_received += 1
+            if not self.serve_grasp:
+                return
             if self._goal is not None:
                 self._end(PREEMPTED, 0.0, False)
             self._goal = (msg.goal_id.id, self._config.grasp_effort_sign * msg.goal.effort)
@@ -607,6 +612,8 @@ class RosTaskRobotTransport:
             self._publish_status()
 
     def _publish_status(self):
+        if not self.serve_grasp:
+            return
         msg = self._al.GoalStatusArray()
         msg.header.stamp = self._rospy.Time.now()
         with self._lock:

@@ -2,13 +2,16 @@
 simulation (``task.diagram.build_task_diagram``) on the ROS task station
 (``station.ros_task.MakeRosTaskStation``), advanced by one Simulator paced to ROS time.
 
-* Time. The Diagram's time is ROS time since the start (``rospy.get_time()``: the
-  simulated robot's ``/clock`` under ``/use_sim_time``, else the wall clock): the runner
+* Time. The Diagram's time is ROS time (``rospy.get_time()``: the simulated robot's
+  ``/clock`` under ``/use_sim_time``, else the wall clock) since an origin: the runner
   advances the Simulator to "now" and waits for ROS time to move on, so every timeout of the
-  station (stale odometry, a silent grasp action, ...) is measured on the robot's clock. The
-  stamps on the station's ports are ROS times (the robot's header stamps); the planner and the
-  KIIP systems only compare them with each other, never with the Diagram's time. ROS time
-  that stops moving for ``clock_stall_s`` of wall time (no more ``/clock``) is a fault.
+  station (stale odometry, a silent grasp action, ...) is measured on the robot's clock, and
+  each poll of the station takes the messages received by its time
+  (``set_time_origin``). When the Diagram falls behind (a slow handler), the origin moves on
+  instead of the Diagram catching up in a burst (``Pacing``). The stamps on the station's
+  ports are ROS times (the robot's header stamps); the planner and the KIIP systems only
+  compare them with each other, never with the Diagram's time. ROS time that stops moving for
+  ``clock_stall_s`` of wall time (no more ``/clock``) is a fault.
 * Start. The runner waits for the first joint state and odometry (``robot_wait_s``), holds
   the robot where they put it (arm, head, hand and base), and starts the planner there; the
   odometry frame is the pile's world frame (``pile.config``: the table and bins are given in
@@ -166,7 +169,33 @@ def _fault_of(systems, context) -> str:
     return f"planner: {status.fault}" if status.fault else ""
 
 
-def _advance(simulator, systems, clock: RosClock, t0: float, max_episode_s: float) -> str:
+@dc.dataclass
+class Pacing:
+    """The Diagram's clock on ROS time: Diagram time t is ROS time ``t0_s`` + t. When the
+    Diagram falls more than ``max_lag_s`` behind (a slow handler: a grasp choice, a
+    classification), ``t0_s`` moves on by the lag instead of the Diagram catching up in a
+    burst (which would send the robot the commands of the lag at once: a trajectory
+    compressed into a jump); the robot holds its last goal meanwhile, as it would for a
+    planner that thinks. ``held_back_s`` sums those lags."""
+
+    t0_s: float
+    max_lag_s: float = 0.1
+    held_back_s: float = 0.0
+    hold_backs: int = 0
+
+    def target(self, ros_now_s: float, t: float, station) -> float:
+        """The Diagram time to advance to at ROS time ``ros_now_s`` (Diagram at ``t``)."""
+        behind = ros_now_s - self.t0_s - t
+        if behind > self.max_lag_s:
+            self.t0_s += behind
+            self.held_back_s += behind
+            self.hold_backs += 1
+            station.set_time_origin(self.t0_s)
+        return ros_now_s - self.t0_s
+
+
+def _advance(simulator, systems, clock: RosClock, pacing: Pacing,
+             max_episode_s: float) -> str:
     """Advances the Diagram with ROS time until the planner is done (""), or a fault (its
     text)."""
     context = simulator.get_mutable_context()
@@ -193,7 +222,8 @@ def _advance(simulator, systems, clock: RosClock, t0: float, max_episode_s: floa
             if context.get_time() >= max_episode_s:
                 return (f"the episode took longer than max_episode_s = {max_episode_s} s "
                         "of robot time")
-            now = min(clock.now() - t0, max_episode_s)
+            now = min(pacing.target(clock.now(), context.get_time(), systems.station),
+                      max_episode_s)
             if now > context.get_time():
                 simulator.AdvanceTo(now)
             else:
@@ -223,17 +253,17 @@ def run_on_robot(scenario, *, seed: int, classify, protocol=None, report_path=No
     station = systems.station
     simulator = Simulator(systems.diagram)
     context = simulator.get_mutable_context()
-    fault, stopped, held, t_run = "", "", [], 0.0
+    fault, stopped, held, t_run, pacing = "", "", [], 0.0, None
     try:
         (rospy,) = import_ros("rospy")
         clock = RosClock(rospy, clock_stall_s)
         try:
             clock.wait_until_running(robot_wait_s)
             q, odometry = wait_for_robot(station.config, robot_wait_s)
-            t0 = clock.now()
-            station.set_time_origin(t0)
+            pacing = Pacing(clock.now())
+            station.set_time_origin(pacing.t0_s)
             _start(simulator, systems, q, odometry, log)
-            fault = _advance(simulator, systems, clock, t0, max_episode_s)
+            fault = _advance(simulator, systems, clock, pacing, max_episode_s)
         except RobotFault as e:
             fault = f"runner: {e}"
         stopped = "fault" if fault else "done"
@@ -254,6 +284,9 @@ def run_on_robot(scenario, *, seed: int, classify, protocol=None, report_path=No
                   "measured; the grasp is left as it is", file=log, flush=True)
         run = _robot_run(systems, context, name=name, seed=seed, wall0=wall0, t_run=t_run,
                          fault=fault, stopped=stopped, held=held)
+        if pacing is not None:
+            run.result.profile.update({"runner.held_back_s": pacing.held_back_s,
+                                       "runner.hold_backs": float(pacing.hold_backs)})
         try:
             if write_report is not None:
                 write_report(run)

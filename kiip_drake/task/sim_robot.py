@@ -48,6 +48,50 @@ GRASP_MIN_S = 0.3
 STALL_MARGIN_RAD = 0.05
 
 
+@dc.dataclass
+class PileFaults:
+    """Failures the simulated pile robot can be told to produce (``--fault``, for the hardware
+    runner's tests): its odometry or joint states stop ``*_stop_after_s`` of robot time after
+    the first command came (a controller connected), its grasp action is silent (no server),
+    or its base settles ``base_offset_m`` behind (-x) every goal once it is up (a base that
+    does not reach its goals)."""
+
+    odometry_stop_after_s: float = math.inf
+    joint_stop_after_s: float = math.inf
+    grasp_silent: bool = False
+    base_offset_m: float = 0.0
+
+
+PILE_FAULT_FORMS = ("odometry-stop:S, joint-stop:S (seconds >= 0 after the first command), "
+                    "grasp-silent (no grasp action server), base-offset:M (metres in (0, 1]: "
+                    "the base settles that far behind every goal)")
+
+
+def parse_pile_fault(text: str, faults: PileFaults) -> PileFaults:
+    """Applies one ``--fault NAME[:VALUE]`` of the pile robot; raises InputError naming it
+    and the accepted forms."""
+    from kiip_drake.validate import InputError, parse_float
+
+    name, _, value = str(text).partition(":")
+    what = f"--fault {text!r}: value"
+    try:
+        if name == "odometry-stop":
+            return dc.replace(faults, odometry_stop_after_s=parse_float(value, what=what,
+                                                                        minimum=0.0))
+        if name == "joint-stop":
+            return dc.replace(faults, joint_stop_after_s=parse_float(value, what=what,
+                                                                     minimum=0.0))
+        if name == "grasp-silent" and not value:
+            return dc.replace(faults, grasp_silent=True)
+        if name == "base-offset":
+            return dc.replace(faults, base_offset_m=parse_float(
+                value, what=what, minimum=0.0, open_minimum=True, maximum=1.0))
+    except InputError as e:
+        raise InputError(f"{e}; with --scenario, --fault takes {PILE_FAULT_FORMS}") from None
+    raise InputError(f"--fault {text!r}: not a fault of the pile robot (--scenario); expected "
+                     f"{PILE_FAULT_FORMS}")
+
+
 @dc.dataclass(frozen=True)
 class BaseTrack:
     """The base's set-point: from ``start`` (x, y, yaw) at ``t0_s`` to ``goal`` after
@@ -118,14 +162,16 @@ class TaskRobotBridge(LeafSystem):
     """
 
     def __init__(self, scan, task, clock, initial_q, *, hand_closed_rad: float,
-                 joint_period_s=0.01, depth_period_s=1.0 / 30.0, odometry_period_s=0.02,
+                 faults: PileFaults | None = None, joint_period_s=0.01, depth_period_s=1.0 / 30.0, odometry_period_s=0.02,
                  clock_period_s=0.01, command_period_s=0.01):
         super().__init__()
         self._scan, self._task, self._clock = scan, task, clock
         self._closed = float(hand_closed_rad)
         self._depth_period = depth_period_s
+        self.faults = faults or PileFaults()
         self.stamp_offset_s = 0.0
         self.live = False
+        self.first_command_s = math.inf   # when the first command came (sim time, s)
         self.grasps_finished = 0
         self.state_input = self.DeclareVectorInputPort("state_measured", STATE_SIZE)
         self.depth_input = self.DeclareAbstractInputPort(
@@ -150,7 +196,8 @@ class TaskRobotBridge(LeafSystem):
             prerequisites_of_calc=ticket)
         self.base_output = self.DeclareVectorOutputPort(
             "base_pose_commanded", 3,
-            lambda c, o: o.SetFromVector(self._get(c)[1].value(c.get_time())),
+            lambda c, o: o.SetFromVector(self._get(c)[1].value(c.get_time()) - [
+                self.faults.base_offset_m if self.live else 0.0, 0.0, 0.0]),
             prerequisites_of_calc=ticket | {self.time_ticket()})
         self.DeclarePeriodicUnrestrictedUpdateEvent(command_period_s, 0.0, self._take_commands)
         for period, handler in ((joint_period_s, self._publish_joints),
@@ -167,6 +214,9 @@ class TaskRobotBridge(LeafSystem):
         self.stamp_offset_s = float(stamp_offset_s)
         self.live = True
 
+    def _stopped(self, context, after_s: float) -> bool:
+        return context.get_time() - self.first_command_s > after_s
+
     def _take_commands(self, context, state):
         if not self.live:
             return
@@ -178,6 +228,8 @@ class TaskRobotBridge(LeafSystem):
             if name in cmd and math.isfinite(cmd[name]):
                 target[i] = cmd[name]
         goal = self._task.latest_base_goal()
+        if (cmd or goal is not None) and math.isinf(self.first_command_s):
+            self.first_command_s = t
         if goal is not None and goal != track.source:
             positions, duration = goal
             track = BaseTrack(tuple(track.value(t)), tuple(float(v) for v in positions), t,
@@ -193,7 +245,7 @@ class TaskRobotBridge(LeafSystem):
             (target, track, watch, self._task.grasp_command()))
 
     def _publish_joints(self, context):
-        if not self.live:
+        if not self.live or self._stopped(context, self.faults.joint_stop_after_s):
             return
         q, v, stamp = split_state(self.state_input.Eval(context))
         effort = np.full(len(MEASURED_JOINTS), np.nan)
@@ -211,7 +263,7 @@ class TaskRobotBridge(LeafSystem):
                                  np.array(image.data[:, :, 0], np.float32))
 
     def _publish_odometry(self, context):
-        if not self.live:
+        if not self.live or self._stopped(context, self.faults.odometry_stop_after_s):
             return
         odometry = self.odometry_input.Eval(context)
         self._task.publish_odometry(self.stamp_offset_s + odometry[6], *odometry[:6])
@@ -275,8 +327,8 @@ def sim_station_config(config):
     return SimStationConfig(fidelity="dynamic")
 
 
-def build_pile_robot(scenario, *, seed: int, scan, task, clock,
-                     depth_period_s=1.0 / 30.0) -> PileRobot:
+def build_pile_robot(scenario, *, seed: int, scan, task, clock, depth_period_s=1.0 / 30.0,
+                     faults: PileFaults | None = None) -> PileRobot:
     """The dynamic station of ``scenario``'s pile with seed ``seed`` (the objects and station
     ``run_episode`` builds) and a TaskRobotBridge on the transports, in one Diagram."""
     from pydrake.systems.framework import DiagramBuilder
@@ -295,7 +347,7 @@ def build_pile_robot(scenario, *, seed: int, scan, task, clock,
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
     bridge = builder.AddNamedSystem("task_robot_bridge", TaskRobotBridge(
-        scan, task, clock, q_home, hand_closed_rad=float(lower[-1]),
+        scan, task, clock, q_home, hand_closed_rad=float(lower[-1]), faults=faults,
         depth_period_s=depth_period_s))
     d = station.diagram
     for port, into in ((ports.ARM_STATE_MEASURED, bridge.state_input),
@@ -327,7 +379,7 @@ def write_truth(path, robot: PileRobot, root_context) -> None:
 
 def serve_pile(scenario, *, seed: int, config, stop, truth_path=None, realtime_rate=1.0,
                duration_s=math.inf, depth_encoding="16UC1", depth_period_s=1.0 / 30.0,
-               log=None) -> int:
+               faults: PileFaults | None = None, log=None) -> int:
     """Runs the simulated pile robot over ROS (``config``: a RosStationConfig's topics)
     until ``stop["signal"]`` is set (by a signal handler) or ``duration_s`` of robot time
     have passed; then writes the truth file ``truth_path`` (if given). Returns 0."""
@@ -344,12 +396,13 @@ def serve_pile(scenario, *, seed: int, config, stop, truth_path=None, realtime_r
     scan = RosRobotTransport(config, depth_encoding=depth_encoding)
     closers = [scan.close]
     try:
-        task = RosTaskRobotTransport(config)
+        faults = faults or PileFaults()
+        task = RosTaskRobotTransport(config, serve_grasp=not faults.grasp_silent)
         closers.append(task.close)
         clock = ClockPublisher(ensure_node("kiip_sim_robot", config.master_wait_s))
         closers.append(clock.close)
         robot = build_pile_robot(scenario, seed=seed, scan=scan, task=task, clock=clock,
-                                 depth_period_s=depth_period_s)
+                                 depth_period_s=depth_period_s, faults=faults)
         simulator = Simulator(robot.diagram)
         context = simulator.get_mutable_context()
         park_objects(robot.station, context, robot.q_home, robot.objects)
