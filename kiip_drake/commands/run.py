@@ -135,7 +135,6 @@ def _run_on_robot(args, scenario, seed, classify) -> int:
     when the planner finished, 1 on a fault (the report is written either way)."""
     from kiip_drake.atomic import write_text_atomic
     from kiip_drake.task.hardware import RobotFault, run_on_robot
-    from kiip_drake.task.report import print_table
 
     if args.meshcat or args.html:
         print("kiip run: error: --meshcat / --html show the simulation's ground truth; on "
@@ -154,7 +153,7 @@ def _run_on_robot(args, scenario, seed, classify) -> int:
     except (RobotFault, RuntimeError, ImportError) as e:
         print(f"kiip run: error: {e}", file=sys.stderr)
         return 2
-    print_table(run.result)
+    run.print_table()
     if run.fault:
         if args.quiet:   # the runner's log has it otherwise
             print(f"FAULT: {run.fault}", file=sys.stderr)

@@ -40,7 +40,7 @@ from pydrake.systems.framework import EventStatus
 
 from kiip_drake.station.stamp_matching import STATION_FAULT
 from kiip_drake.task.diagram import build_task_diagram
-from kiip_drake.task.report import Attempt, EpisodeResult, ObjectRecord
+from kiip_drake.task.report import IN_BIN_OUTCOMES, Attempt, EpisodeResult, ObjectRecord
 
 # The runner looks at the planner's status and the station's fault this often, s (Diagram).
 CHECK_PERIOD_S = 1.0 / 30.0
@@ -139,12 +139,43 @@ class RobotRun:
     floor_sightings: list = dc.field(default_factory=list)
     given_up: list = dc.field(default_factory=list)
 
+    def totals(self) -> dict:
+        """What the robot can count: the objects it put in each bin (by its own placement
+        checks), its attempts, and the times (no ground truth, so no accuracy)."""
+        r = self.result
+        in_bins = {}
+        for o in r.objects:
+            if o.outcome in IN_BIN_OUTCOMES:
+                in_bins[o.bin] = in_bins.get(o.bin, 0) + 1
+        ok = sum(a.success for a in r.attempts)
+        return dict(objects=len(r.objects), in_bins=in_bins, placed=sum(in_bins.values()),
+                    attempts=len(r.attempts), successful_attempts=ok,
+                    grasp_success_rate=(ok / len(r.attempts)) if r.attempts else math.nan,
+                    sim_time_s=r.sim_time_s, wall_time_s=r.wall_time_s)
+
     def to_json(self) -> dict:
         doc = self.result.to_json()
         doc.update(backend="ros", ground_truth=False, fault=self.fault, stopped=self.stopped,
                    safe_stop_held=list(self.held), floor_sightings=self.floor_sightings,
-                   given_up=self.given_up)
+                   given_up=self.given_up, totals=self.totals())
         return doc
+
+    def print_table(self, stream=None) -> None:
+        """The robot's table: one line per object it handled, then its totals."""
+        out = stream or sys.stdout
+        print(f"\n{'object':<10}{'predicted':<16}{'conf':>6}{'scans':>6}{'scan robot s':>13}"
+              f"  bin / outcome (robot side; no ground truth on the robot)", file=out)
+        for o in self.result.objects:
+            conf = "" if math.isnan(o.confidence) else f"{o.confidence:.2f}"
+            pred = (o.predicted + ("?" if o.unknown else "")) or "-"
+            print(f"{o.name:<10}{pred:<16}{conf:>6}{o.scans:>6}{o.scan_sim_s:>13.1f}  "
+                  f"{o.bin or '-'} / {o.outcome}", file=out)
+        t = self.totals()
+        bins = ", ".join(f"{k} {v}" for k, v in sorted(t["in_bins"].items())) or "none"
+        print(f"\ntotals: {t['placed']} objects in bins ({bins}); grasp attempts "
+              f"{t['attempts']} of which {t['successful_attempts']} lifted an object; "
+              f"{t['sim_time_s']:.0f} s robot time in {t['wall_time_s']:.0f} s wall; "
+              f"{'FAULT: ' + self.fault if self.fault else self.stopped}", file=out)
 
 
 def _robot_run(systems, context, *, name, seed, wall0, t_run, fault, stopped, held):
@@ -276,7 +307,10 @@ def run_on_robot(scenario, *, seed: int, classify, protocol=None, report_path=No
     finally:
         t_run = context.get_time()
         if stopped != "done":
-            held = station.safe_stop(context)
+            try:
+                held = station.safe_stop(context)
+            except Exception as e:  # noqa: BLE001 -- the report must still be written
+                stopped += f"; the safe stop failed ({type(e).__name__}: {e})"
         if fault and log is not None:
             print(f"FAULT: {fault}", file=log, flush=True)
         if stopped != "done" and log is not None:
