@@ -14,6 +14,7 @@ ended by them, also on failure (tests.test_hardware_ros.Ros).
 
 import collections
 import json
+import re
 import shutil
 import signal
 import subprocess
@@ -175,8 +176,10 @@ def test_a_base_goal_not_reached_is_a_named_fault_with_a_safe_stop_and_a_report(
     scen, report = scenario(tmp_path, 1), tmp_path / "run.json"
     start_robot(ros, scen, "base-offset:0.1")   # the base settles 10 cm behind every goal
     run = run_task(ros, scen, report)
-    check_faulted(run, report, wait(run, 600), "station (ros): base goal (0.000, 0.000, 0.000) "
-                  "not reached by its deadline", "rad away (base_goal_tolerance_m = 0.05")
+    doc = check_faulted(run, report, wait(run, 600), "station (ros): base goal (",
+                        "not reached by its deadline")
+    assert re.search(r", 0\.(09\d|10\d) m and 0\.00\d rad away \(base_goal_tolerance_m = 0\.05",
+                     doc["fault"]), doc["fault"]
 
 
 def test_joint_states_stopping_is_a_named_fault_with_a_safe_stop_and_a_report(ros, tmp_path):

@@ -86,6 +86,28 @@ def test_a_grasp_without_an_action_server_is_a_named_fault_after_the_answer_time
                        "on /hsrb/gripper_controller/grasp/status)")
 
 
+def test_a_grasp_cancelled_before_any_answer_still_needs_one():
+    # The planner gives up on a grasp within 0.3 s (the fingers did not move): the goal is
+    # cancelled, but a server that never listed it is still a dead server.
+    s, _ = step(_with_odometry(), 0.1, [ODOM], [], [], [], 0.4, CFG)
+    s, acts = step(s, 0.4, [ODOM], [], [], [], 0.0, CFG)
+    assert acts == [("cancel", "kiip_grasp_1_0.100")] and s.goal is None
+    assert s.unanswered.goal_id == "kiip_grasp_1_0.100"
+    s2, _ = step(s, 1.1, [ODOM], [], [], [], 0.0, CFG)
+    assert s2.fault == ""
+    s2, _ = step(s2, 1.11, [ODOM], [], [], [], 0.0, CFG)
+    assert s2.fault == ("station (ros): grasp action /hsrb/gripper_controller/grasp: goal "
+                        "kiip_grasp_1_0.100 (effort 0.4 N*m) not answered within 1.0 s "
+                        "(grasp_answer_timeout_s): no action server (no status ever published "
+                        "on /hsrb/gripper_controller/grasp/status)")
+    # A server that lists it (preempted by the cancel) has answered.
+    s3, _ = step(s, 0.5, [ODOM], [], [("status", [("kiip_grasp_1_0.100", PREEMPTED)])], [],
+                 0.0, CFG)
+    assert s3.unanswered is None
+    s3, _ = step(s3, 5.0, [ODOM], [], [], [], 0.0, CFG)
+    assert s3.fault == ""
+
+
 def test_a_grasp_with_no_result_or_rejected_is_a_named_fault():
     s, _ = step(_with_odometry(), 0.1, [ODOM], [], [], [], 0.4, CFG)
     active = [("status", [("kiip_grasp_1_0.100", ACTIVE)])]

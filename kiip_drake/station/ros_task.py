@@ -27,7 +27,8 @@ it publishes ``<action>/goal`` and ``<action>/cancel`` and follows ``<action>/st
 Named faults, on the station's ``station.fault`` (the first of the stamp matcher's and these,
 ``station (ros): ...``): no odometry within ``odometry_startup_timeout_s`` of start or for
 ``odometry_timeout_s`` (stale odometry); a grasp goal the action server does not report within
-``grasp_answer_timeout_s`` (no server: no status ever published, or one that ignores the goal),
+``grasp_answer_timeout_s`` (no server: no status ever published, or one that ignores the goal;
+also when the goal was cancelled meanwhile),
 or has no result within ``grasp_result_timeout_s``, or rejects; a base pose commanded and held
 that the odometry does not reach (within ``base_goal_tolerance_m`` / ``_rad``) by
 ``base_goal_time_factor`` times its goal's duration plus ``base_goal_slack_s`` (timed from when
@@ -133,6 +134,9 @@ class TaskState(_Immutable):
     server_seen: bool = False        # a status message of the action has arrived
     base_target: tuple | None = None   # the base pose commanded (x, y, yaw)
     base_deadline_s: float | None = None   # by when the odometry must reach it (None: reached)
+    # A goal cancelled before the server ever listed it: the server still owes an answer
+    # (a planner that gives up on a grasp quickly must not hide a dead action server).
+    unanswered: GraspGoal | None = None
     fault: str = ""
 
 
@@ -152,7 +156,8 @@ def _grasp_events(goal: GraspGoal | None, events, server_seen: bool):
     return goal, server_seen
 
 
-def _grasp_fault(goal: GraspGoal | None, t: float, server_seen: bool, config) -> str:
+def _grasp_fault(goal: GraspGoal | None, t: float, server_seen: bool, config,
+                 answer_only: bool = False) -> str:
     if goal is None:
         return ""
     what = (f"grasp action {config.grasp_action}: goal {goal.goal_id} (effort "
@@ -164,6 +169,8 @@ def _grasp_fault(goal: GraspGoal | None, t: float, server_seen: bool, config) ->
                "the action server never listed it")
         return (f"{what} not answered within {config.grasp_answer_timeout_s} s "
                 f"(grasp_answer_timeout_s): {why}")
+    if answer_only:
+        return ""
     if goal.result is None and waited > config.grasp_result_timeout_s:
         status = STATUS_NAMES[goal.status] if 0 <= goal.status < len(STATUS_NAMES) else "?"
         return (f"{what} has no result within {config.grasp_result_timeout_s} s "
@@ -227,6 +234,9 @@ def step(s: TaskState, t: float, odometries, hands, events, errors, effort: floa
         odometry, last_odometry = odometries[-1], t
     hand = hands[-1] if hands else s.hand
     goal, server_seen = _grasp_events(s.goal, events, s.server_seen)
+    unanswered, _ = _grasp_events(s.unanswered, events, server_seen)
+    if unanswered is not None and (unanswered.status >= 0 or unanswered.result is not None):
+        unanswered = None   # the server has listed it after all
     actions, sent, fault = [], s.goals_sent, ""
     for e in errors:
         fault = fault or str(e)
@@ -240,11 +250,15 @@ def step(s: TaskState, t: float, odometries, hands, events, errors, effort: floa
     elif effort == 0 and goal is not None:
         if goal.result is None:
             actions.append(("cancel", goal.goal_id))
+            if goal.status < 0:
+                unanswered = goal
         goal = None
     new = dc.replace(s, start_s=start, odometry=odometry, last_odometry_s=last_odometry,
-                     hand=hand, goal=goal, goals_sent=sent, server_seen=server_seen)
+                     hand=hand, goal=goal, goals_sent=sent, server_seen=server_seen,
+                     unanswered=unanswered)
     fault = (fault or _odometry_fault(new, t, start, config)
-             or _grasp_fault(goal, t, server_seen, config))
+             or _grasp_fault(goal, t, server_seen, config)
+             or _grasp_fault(unanswered, t, server_seen, config, answer_only=True))
     target, deadline, base_fault = _track_base_goal(new, t, base_target, config)
     fault = fault or base_fault
     return dc.replace(new, base_target=target, base_deadline_s=deadline,

@@ -76,7 +76,7 @@ class RosClock:
         """The first non-zero ROS time (zero until the first /clock under use_sim_time)."""
         deadline = time.monotonic() + timeout_s
         while (t := self._rospy.get_time()) <= 0.0:
-            if time.monotonic() > deadline:
+            if time.monotonic() >= deadline:
                 raise RobotFault(f"ROS time is still 0 after {timeout_s} s: /use_sim_time is "
                                  "set but nothing publishes /clock")
             time.sleep(0.01)

@@ -1,0 +1,139 @@
+"""The hardware runner's and the simulated pile robot's small parts on hand-made inputs
+(task.hardware, task.sim_robot): the robot-side report, the Diagram's clock on ROS time, the
+stalled-clock fault, the grasp action's end, the base's set-point and the fault options.
+The whole loop over a real roscore is tests/test_hardware_task_ros.py."""
+
+import math
+
+import numpy as np
+import pytest
+
+from kiip_drake.station.ros import ReceiptQueue, release_until
+from kiip_drake.task.hardware import Pacing, RobotFault, RobotRun, RosClock, robot_records
+from kiip_drake.task.memory import AttemptRecord, CarriedReport, FloorSighting, Item, TaskMemory
+from kiip_drake.task.report import EpisodeResult
+from kiip_drake.task.sim_robot import (GRASP_MIN_S, GRASP_STILL_S, BaseTrack, GraspWatch,
+                                       PileFaults, grasp_outcome, parse_pile_fault)
+from kiip_drake.validate import InputError
+
+
+def memory():
+    m = TaskMemory()
+    m.attempts = [AttemptRecord(1, (0.4, 0.0, 0.42), "g1", success=True, checked=True,
+                                hand_after_close_rad=0.22, hand_after_lift_rad=0.21),
+                  AttemptRecord(2, (0.41, 0.05, 0.42), "g2", success=False, reason="missed"),
+                  AttemptRecord(3, (0.42, 0.05, 0.42), "g3", success=True)]
+    m.items = [Item(1, scans=1, scan_sim_s=9.4, predicted="lego/tower", confidence=0.8,
+                    bin="lego/tower", outcome="placed"),
+               Item(3, scans=1, scan_sim_s=9.5, predicted="unknown", confidence=0.1,
+                    unknown=True, bin="discard", outcome="dropped")]
+    m.carried = [CarriedReport(np.zeros(3), 40, 1, 1, "lego/tower"),
+                 CarriedReport(np.ones(3), 12, 3, 2, "")]
+    m.floor_sightings = [FloorSighting(np.array([0.3, 0.4, 0.01]), "look at the floor")]
+    return m
+
+
+def test_the_robot_report_has_only_what_the_robot_knows():
+    records, attempts = robot_records(memory())
+    assert [(r.name, r.bin, r.outcome, r.true_label, r.final_location) for r in records] == [
+        ("item1", "lego/tower", "placed", "", ""), ("item2", "discard", "dropped", "", ""),
+        ("carried1", "lego/tower", "carried", "", ""), ("carried2", "", "misplaced", "", "")]
+    assert records[0].predicted == "lego/tower" and records[1].unknown
+    assert [(a.index, a.success, a.target_truth, a.held_truth) for a in attempts] == [
+        (1, True, -1, -1), (2, False, -1, -1), (3, True, -1, -1)]
+    run = RobotRun(EpisodeResult("s", 0, records, attempts, ["e"], None, 0.0, 50.0, 80.0, {}),
+                   fault="station (ros): x", stopped="fault", held=["arm", "head", "base"])
+    t = run.totals()
+    # The dropped item and the carried part with no bin are not in a bin.
+    assert t["in_bins"] == {"lego/tower": 2} and t["placed"] == 2
+    assert (t["attempts"], t["successful_attempts"]) == (3, 2)
+    doc = run.to_json()
+    assert doc["ground_truth"] is False and doc["fault"] == "station (ros): x"
+    assert doc["safe_stop_held"] == ["arm", "head", "base"] and doc["totals"] == t
+
+
+def test_the_diagram_clock_follows_ros_time_and_is_held_back_instead_of_bursting():
+    class Station:
+        origins = []
+
+        def set_time_origin(self, t0):
+            self.origins.append(t0)
+
+    st, p = Station(), Pacing(1000.0, max_lag_s=0.1)
+    assert p.target(1000.5, 0.45, st) == pytest.approx(0.5) and st.origins == []
+    # The Diagram is at 0.5 s while ROS time is 1003.0: 2.5 s behind. The origin moves on,
+    # the Diagram goes on from where it is.
+    assert p.target(1003.0, 0.5, st) == pytest.approx(0.5)
+    assert st.origins == [pytest.approx(1002.5)] and p.held_back_s == pytest.approx(2.5)
+    assert p.target(1003.05, 0.5, st) == pytest.approx(0.55) and p.hold_backs == 1
+
+
+def test_messages_are_released_by_their_ros_receive_time():
+    now = [10.0]
+    q = ReceiptQueue(lambda: now[0])
+    for t, item in ((10.0, "a"), (10.2, "b"), (10.5, "c")):
+        now[0] = t
+        q.put(item)
+    assert q.take(release_until(10.0, 0.1)) == ["a"]
+    assert q.take(release_until(10.0, 0.2)) == ["b"]
+    assert q.take(release_until(None, 0.0)) == ["c"] and q.take(None) == []
+
+
+def test_ros_time_that_stops_is_a_named_fault(monkeypatch):
+    class Rospy:
+        t = 5.0
+
+        def get_time(self):
+            return self.t
+
+    wall = [0.0]
+    monkeypatch.setattr("kiip_drake.task.hardware.time.monotonic", lambda: wall[0])
+    rospy = Rospy()
+    clock = RosClock(rospy, stall_s=2.0)
+    assert clock.now() == 5.0
+    wall[0], rospy.t = 1.9, 5.0
+    assert clock.now() == 5.0
+    wall[0], rospy.t = 3.0, 5.5      # it moved: the watch starts again
+    assert clock.now() == 5.5
+    wall[0] = 5.1
+    with pytest.raises(RobotFault, match=r"ROS time stopped at 5.500 s: it has not moved for "
+                                         r"2.1 s of wall time \(clock_stall_s = 2.0\)"):
+        clock.now()
+    rospy.t = 0.0
+    with pytest.raises(RobotFault, match="ROS time is still 0 after 0.0 s: /use_sim_time"):
+        RosClock(rospy, 2.0).wait_until_running(0.0)
+
+
+def test_a_grasp_goal_ends_when_the_hand_has_stopped_stalled_or_closed():
+    closed = -0.798
+    w, r = grasp_outcome(GraspWatch(), 1.0, [0.8, -1.0, 0.5, 1.0], closed)   # closing
+    assert r is None and w == GraspWatch(1.0, None)
+    w, r = grasp_outcome(w, 1.1, [0.25, 0.0, 1.1, 1.1], closed)            # still
+    assert r is None and w == GraspWatch(1.0, 1.1)
+    t_end = 1.0 + max(GRASP_MIN_S, 0.1 + GRASP_STILL_S) + 0.01
+    w, r = grasp_outcome(w, t_end, [0.25, 0.01, 1.1, t_end], closed)
+    assert r == (1.1, True) and w == GraspWatch()                          # on an object
+    w, _ = grasp_outcome(GraspWatch(), 0.0, [closed, 0.0, 0.3, 0.0], closed)
+    _, r = grasp_outcome(w, 1.0, [closed, 0.0, 0.3, 1.0], closed)
+    assert r == (0.3, False)                                               # on nothing
+
+
+def test_the_base_set_point_goes_linearly_to_the_goal_by_its_duration():
+    track = BaseTrack((0.0, 0.0, 0.0), (0.2, -0.1, 0.4), 10.0, 2.0, ((0.2, -0.1, 0.4), 2.0))
+    np.testing.assert_allclose(track.value(9.0), [0, 0, 0])
+    np.testing.assert_allclose(track.value(11.0), [0.1, -0.05, 0.2])
+    np.testing.assert_allclose(track.value(20.0), [0.2, -0.1, 0.4])
+    np.testing.assert_allclose(BaseTrack(goal=(1.0, 2.0, 3.0)).value(0.0), [1, 2, 3])
+
+
+def test_pile_robot_faults_parse_and_bad_ones_are_named():
+    f = PileFaults()
+    for text in ("odometry-stop:2", "joint-stop:0.5", "grasp-silent", "base-offset:0.1"):
+        f = parse_pile_fault(text, f)
+    assert f == PileFaults(2.0, 0.5, True, 0.1)
+    for text, fragment in (("base-offset:2", "base-offset:2"), ("odometry-stop:nan", "nan"),
+                           ("grasp-silent:1", "not a fault of the pile robot"),
+                           ("depth-stop:1", "not a fault of the pile robot")):
+        with pytest.raises(InputError, match=fragment):
+            parse_pile_fault(text, PileFaults())
+    assert math.isinf(PileFaults().odometry_stop_after_s)
