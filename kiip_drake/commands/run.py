@@ -1,5 +1,8 @@
 """``kiip run SCENARIO``: clear a scenario's pile in simulation (dynamic fidelity) and print a
-per-object table: true label, predicted label, confidence, grasp attempts, scan time."""
+per-object table: true label, predicted label, confidence, grasp attempts, scan time. With
+``--backend ros`` (or a scenario whose station is ``!Ros``) the same task Diagram runs on the
+robot over ROS 1 (``task.hardware``): the robot's table, no ground truth, exit code 1 on a
+named fault (the report is written in every case)."""
 
 import json
 import sys

@@ -6,6 +6,15 @@ at 100 Hz and head depth frames at 30 Hz out, arm / head / gripper position comm
 ROS 1 (``--ros``: the HSR's topics) or LCM (``--lcm``: the LCM station's channels). A
 ``kiip scan --backend ros|lcm`` then scans against it exactly as against the robot.
 
+With ``--scenario SCENARIO [--seed N] [--truth-json T]`` (``--ros`` only) it is the whole pile
+task's robot instead (``task.sim_robot``): the dynamic pile simulation of ``kiip run`` for that
+scenario and seed behind every topic and action of the ROS task station (joint states, depth,
+odometry, arm / head / base / gripper commands, the grasp action), publishing ``/clock`` (both
+sides can run on simulation time, ``/use_sim_time``); on SIGINT/SIGTERM it writes T, where
+each object ended up (ground truth: ``bin:LABEL``, ``table``, ``floor``, ``hand``). Its
+faults: ``odometry-stop:S``, ``joint-stop:S`` (S s after the first command), ``grasp-silent``
+(no grasp action server), ``base-offset:M`` (the base settles M m behind every goal).
+
 ``--fault`` injects the failures the hardware stations must report (for their tests):
 ``depth-stop:S`` (no depth after S s), ``depth-drop:P`` (drop a fraction P of the frames),
 ``depth-encoding:ENC`` (label the frames ENC), ``depth-size:WxH`` (publish a WxH crop),

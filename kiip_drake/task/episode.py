@@ -91,8 +91,7 @@ class TaskWorld:
         if not hasattr(self.station, "initialize"):
             raise ValueError("TaskWorld runs simulated stations (a pile is dropped and the "
                              "ground truth observed); on the robot's ports the task Diagram "
-                             "needs a runner paced by the wall clock that stops on "
-                             "station.fault, which is not finished")
+                             "runs with task.hardware.run_on_robot (kiip run --backend ros)")
         self.diagram = s.diagram
         self.simulator = Simulator(self.diagram)
         self.context = self.simulator.get_mutable_context()
