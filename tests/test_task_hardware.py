@@ -137,3 +137,41 @@ def test_pile_robot_faults_parse_and_bad_ones_are_named():
         with pytest.raises(InputError, match=fragment):
             parse_pile_fault(text, PileFaults())
     assert math.isinf(PileFaults().odometry_stop_after_s)
+
+
+# --- the commands refuse what they cannot do, naming it, before any work ------------------------
+
+PILE_YAML = ("objects:\n  - name: lego/tower@rebuilt\nstation:\n  fidelity: dynamic\n"
+             "pile:\n  num_objects: 1\n")
+
+
+@pytest.mark.parametrize("argv, fragment", [
+    (["sim-robot", "--lcm", "--scenario", "{pile}"],
+     "--scenario runs behind the ROS task station only (--ros)"),
+    (["sim-robot", "--ros", "--object", "box:0.05,0.03,0.07", "--truth-json", "{tmp}/t.json"],
+     "--truth-json needs --scenario"),
+    (["sim-robot", "--ros", "--scenario", "{pile}", "--fault", "base-offset:5"],
+     "'base-offset:5': value '5': expected a number <= 1.0"),
+    (["sim-robot", "--ros", "--scenario", "{pile}", "--fault", "arm-stuck:yes"],
+     "'arm-stuck:yes': unknown fault"),
+    (["sim-robot", "--ros", "--scenario", "{pile}", "--depth-rate-hz", "0"], "'0'"),
+    (["sim-robot", "--ros", "--scenario", "{nopile}"], "has no 'pile:' section"),
+    (["run", "{pile}", "--backend", "ros", "--meshcat"],
+     "--meshcat / --html show the simulation's ground truth"),
+    (["run", "{pile}", "--backend", "lcm"], "invalid choice: 'lcm'"),
+])
+def test_pile_robot_and_runner_bad_input_is_named(tmp_path, capsys, argv, fragment):
+    from kiip_drake.cli import main
+
+    (tmp_path / "pile.yaml").write_text(PILE_YAML)
+    (tmp_path / "nopile.yaml").write_text("objects:\n  - name: lego/tower@rebuilt\n")
+    argv = [a.format(pile=tmp_path / "pile.yaml", nopile=tmp_path / "nopile.yaml",
+                     tmp=tmp_path) for a in argv]
+    try:
+        code = main(argv)
+    except SystemExit as e:
+        code = e.code
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert fragment in err and "Traceback" not in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["nopile.yaml", "pile.yaml"]

@@ -68,6 +68,9 @@ def run(args) -> int:
     try:
         scenario = with_backend(scenario, args.backend)
         check_task_station(scenario.station)
+        if not isinstance(scenario.station, SimStationConfig) and (args.meshcat or args.html):
+            raise ValueError("--meshcat / --html show the simulation's ground truth; on the "
+                             "robot (--backend ros) there is none")
     except ValueError as e:
         print(f"kiip run: error: {args.scenario}: {e}", file=sys.stderr)
         return 2
@@ -138,11 +141,6 @@ def _run_on_robot(args, scenario, seed, classify) -> int:
     when the planner finished, 1 on a fault (the report is written either way)."""
     from kiip_drake.atomic import write_text_atomic
     from kiip_drake.task.hardware import RobotFault, run_on_robot
-
-    if args.meshcat or args.html:
-        print("kiip run: error: --meshcat / --html show the simulation's ground truth; on "
-              "the robot (--backend ros) there is none", file=sys.stderr)
-        return 2
 
     def write_report(run):
         if args.json:

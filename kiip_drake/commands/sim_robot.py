@@ -102,15 +102,15 @@ def parse_fault(text: str, faults: SimRobotFaults) -> SimRobotFaults:
 def fault_arg(text: str) -> str:
     """argparse ``type=`` of --fault: the text, once ``parse_fault`` (the held object's) or
     ``task.sim_robot.parse_pile_fault`` (the pile's, with --scenario) accepts it."""
-    from kiip_drake.task.sim_robot import PileFaults, parse_pile_fault
+    from kiip_drake.task.sim_robot import PILE_FAULT_NAMES, PileFaults, parse_pile_fault
 
     try:
-        parse_fault(text, SimRobotFaults())
-    except InputError as e:
-        try:
+        if str(text).partition(":")[0] in PILE_FAULT_NAMES:
             parse_pile_fault(text, PileFaults())
-        except InputError:
-            raise argparse.ArgumentTypeError(str(e)) from None
+        else:
+            parse_fault(text, SimRobotFaults())
+    except InputError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
     return text
 
 

@@ -62,6 +62,7 @@ class PileFaults:
     base_offset_m: float = 0.0
 
 
+PILE_FAULT_NAMES = ("odometry-stop", "joint-stop", "grasp-silent", "base-offset")
 PILE_FAULT_FORMS = ("odometry-stop:S, joint-stop:S (seconds >= 0 after the first command), "
                     "grasp-silent (no grasp action server), base-offset:M (metres in (0, 1]: "
                     "the base settles that far behind every goal)")
