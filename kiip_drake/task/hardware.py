@@ -263,7 +263,7 @@ def _advance(simulator, systems, clock: RosClock, pacing: Pacing,
         simulator.clear_monitor()
 
 
-def run_on_robot(scenario, *, seed: int, classify, protocol=None, report_path=None,
+def run_on_robot(scenario, *, seed: int, classify, protocol=None,
                  write_report=None, name: str = "", log=sys.stderr, robot_wait_s=30.0,
                  clock_stall_s=5.0, max_episode_s=3600.0) -> RobotRun:
     """Clears the pile in front of the robot that ``scenario.station`` (a RosStationConfig)
