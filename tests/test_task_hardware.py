@@ -175,3 +175,93 @@ def test_pile_robot_and_runner_bad_input_is_named(tmp_path, capsys, argv, fragme
     assert code == 2, err
     assert fragment in err and "Traceback" not in err, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["nopile.yaml", "pile.yaml"]
+
+
+# --- the simulated pile robot's Diagram, on fake transports (no ROS) --------------------------
+
+class FakeScan:
+    """RosRobotTransport's interface: records what is published, serves set commands."""
+
+    def __init__(self):
+        self.command, self.joints, self.depths = {}, [], []
+        self.commands_received = 0
+
+    def latest_command(self):
+        return dict(self.command)
+
+    def publish_joint_state(self, stamp_s, names, q, v, effort=None):
+        self.joints.append((stamp_s, list(names), np.array(q), np.array(effort)))
+
+    def publish_depth(self, stamp_s, seq, depth_m, encoding=None):
+        self.depths.append((stamp_s, depth_m.shape))
+
+
+class FakeTask:
+    """RosTaskRobotTransport's interface: a base goal, a held grasp goal it lets finish."""
+
+    def __init__(self):
+        self.base, self.effort, self.held, self.finished, self.odometry = None, 0.0, False, [], []
+
+    def latest_base_goal(self):
+        return self.base
+
+    def grasp_goal_held(self):
+        return self.held
+
+    def grasp_command(self):
+        return self.effort
+
+    def finish_grasp(self, effort, stalled):
+        self.finished.append((effort, stalled))
+        self.held = False
+        return True
+
+    def publish_odometry(self, stamp_s, *values):
+        self.odometry.append((stamp_s, values))
+
+
+def test_the_simulated_pile_robot_publishes_measurements_only_and_follows_commands(tmp_path):
+    from pydrake.systems.analysis import Simulator
+
+    from kiip_drake import station as ports
+    from kiip_drake.scenario import load_scenario
+    from kiip_drake.task.episode import park_objects
+    from kiip_drake.task.sim_robot import build_pile_robot
+
+    (tmp_path / "pile.yaml").write_text(PILE_YAML)
+    scan, task, clock = FakeScan(), FakeTask(), []
+    robot = build_pile_robot(load_scenario(tmp_path / "pile.yaml"), seed=0, scan=scan,
+                             task=task, clock=clock.append, depth_period_s=0.1)
+    # The bridge reads the station's measured ports only, never its ground truth.
+    sd = robot.station.diagram
+    feeding = [out for (system, _), out in robot.diagram.connection_map().items()
+               if system.get_name() == robot.bridge.get_name()]
+    assert len(feeding) == robot.bridge.num_input_ports()
+    names = {s.get_output_port(int(k)).get_name() for s, k in feeding
+             if s.get_name() == sd.get_name()}
+    assert names == {ports.ARM_STATE_MEASURED, ports.DEPTH_IMAGE, ports.DEPTH_STAMP,
+                     ports.BASE_ODOMETRY, ports.HAND_STATE_MEASURED}
+    assert not names & set(ports.SIM_ONLY_PORTS)
+
+    simulator = Simulator(robot.diagram)
+    context = simulator.get_mutable_context()
+    park_objects(robot.station, context, robot.q_home, robot.objects)
+    simulator.Initialize()
+    simulator.AdvanceTo(0.1)
+    assert not (scan.joints or scan.depths or task.odometry or clock)   # not up yet
+    robot.bridge.go_live(1000.0)
+    task.base = ([0.05, 0.0, 0.0], 0.5)
+    task.effort, task.held = 0.5, True                                  # a grasp goal
+    simulator.AdvanceTo(1.2)
+    stamp, joint_names, q, effort = scan.joints[-1]
+    assert joint_names[-1] == "hand_motor_joint" and np.isnan(effort[:-1]).all()
+    assert math.isfinite(effort[-1])
+    assert 1001.1 < stamp <= 1001.2 and 1001.1 < clock[-1] <= 1001.2
+    assert len(scan.depths) >= 9 and scan.depths[-1][1] == (480, 640)
+    # The base went to the goal along its set-point; the hand closed on nothing and stopped:
+    # the grasp goal ended, not stalled (fully closed).
+    assert task.odometry[-1][1][0] == pytest.approx(0.05, abs=0.01)
+    assert task.finished and task.finished[0][1] is False, task.finished
+    assert q[-1] < robot.q_home[-1]
+    assert {o["name"]: o["final_location"] for o in robot.final_locations(context)} == {
+        "obj0": "floor"}   # parked beside the table: never dropped in this test
