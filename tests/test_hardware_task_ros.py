@@ -202,3 +202,31 @@ def test_the_ros_master_killed_mid_episode_is_a_named_fault_with_a_safe_stop_and
     rc = wait(run, 60)
     assert time.monotonic() - killed < 30, run.output()
     check_faulted(run, report, rc, "station (ros): the ROS master at", "roscore died?")
+
+
+def test_the_simulated_robot_dying_stops_ros_time_which_is_a_named_fault(ros, tmp_path):
+    scen, report = scenario(tmp_path, 1), tmp_path / "run.json"
+    robot = start_robot(ros, scen)
+    run = run_task(ros, scen, report)
+    run.wait_for("starting", 180)
+    time.sleep(2.0)
+    robot.send(signal.SIGKILL)       # no more /clock: ROS time stands still
+    rc = wait(run, 60)
+    check_faulted(run, report, rc, "runner: ROS time stopped at",
+                  "of wall time (clock_stall_s = 5.0); with /use_sim_time, no /clock is coming")
+
+
+def test_sigint_stops_the_runner_safely_and_writes_the_report(ros, tmp_path):
+    scen, report = scenario(tmp_path, 1), tmp_path / "run.json"
+    start_robot(ros, scen)
+    run = run_task(ros, scen, report)
+    run.wait_for("starting", 180)
+    time.sleep(2.0)
+    run.send(signal.SIGINT)
+    rc = wait(run, 60)
+    log = run.output()
+    assert rc == 130, log
+    doc = json.loads(report.read_text())
+    assert doc["stopped"] == "interrupted by SIGINT" and doc["fault"] == "", log
+    assert doc["safe_stop_held"] == ["arm", "head", "base"], log
+    assert "kiip run: interrupted by SIGINT" in log, log
