@@ -411,8 +411,9 @@ class RosTaskBridge(LeafSystem):
                   if self.effort_input.HasValue(context) else 0.0)
         target = (self.base_input.Eval(context) if self.base_input.HasValue(context)
                   else None)
-        new, actions = step(self._get(context), context.get_time(), *self._source.drain(context.get_time()),
-                            effort, self._config, base_target=target)
+        t = context.get_time()
+        new, actions = step(self._get(context), t, *self._source.drain(t), effort,
+                            self._config, base_target=target)
         for action in actions:
             if action[0] == "send":
                 self._source.send_goal(action[1], action[2])

@@ -163,8 +163,9 @@ class TaskRobotBridge(LeafSystem):
     """
 
     def __init__(self, scan, task, clock, initial_q, *, hand_closed_rad: float,
-                 faults: PileFaults | None = None, joint_period_s=0.01, depth_period_s=1.0 / 30.0, odometry_period_s=0.02,
-                 clock_period_s=0.01, command_period_s=0.01):
+                 faults: PileFaults | None = None, joint_period_s=0.01,
+                 depth_period_s=1.0 / 30.0, odometry_period_s=0.02, clock_period_s=0.01,
+                 command_period_s=0.01):
         super().__init__()
         self._scan, self._task, self._clock = scan, task, clock
         self._closed = float(hand_closed_rad)
