@@ -158,7 +158,9 @@ PILE_YAML = ("objects:\n  - name: lego/tower@rebuilt\nstation:\n  fidelity: dyna
     (["sim-robot", "--ros", "--scenario", "{nopile}"], "has no 'pile:' section"),
     (["run", "{pile}", "--backend", "ros", "--meshcat"],
      "--meshcat / --html show the simulation's ground truth"),
-    (["run", "{pile}", "--backend", "lcm"], "invalid choice: 'lcm'"),
+    (["run", "{pile}", "--backend", "lcm"], "station !Lcm: the robot's LCM station exports "
+     "the scan's ports"),
+    (["run", "{pile}", "--backend", "usb"], "invalid choice: 'usb'"),
 ])
 def test_pile_robot_and_runner_bad_input_is_named(tmp_path, capsys, argv, fragment):
     from kiip_drake.cli import main

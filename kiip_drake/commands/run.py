@@ -23,10 +23,11 @@ def register(subparsers):
                    "scenario's seed)")
     p.add_argument("--json", type=output_file_arg(".json"), default=None,
                    help="write the episode report here")
-    p.add_argument("--backend", choices=("sim", "ros"), default=None,
+    p.add_argument("--backend", choices=("sim", "ros", "lcm"), default=None,
                    help="sim: the dynamic simulation in this process; ros: the robot (or "
                    "kiip sim-robot --ros --scenario) over ROS 1, on the scenario's !Ros "
-                   "station or the default one (default: the scenario's station)")
+                   "station or the default one; lcm: not yet (default: the scenario's "
+                   "station)")
     add_meshcat_arguments(p)        # --meshcat, --html: the episode in Meshcat
     g = p.add_mutually_exclusive_group()
     g.add_argument("--train-data", type=dataset_dir_arg, default=None,
@@ -120,20 +121,25 @@ def run(args) -> int:
 
 def with_backend(scenario, backend):
     """The scenario on ``--backend``: ``sim`` keeps a !Sim station (or puts the default
-    dynamic one in place of a robot's), ``ros`` keeps a !Ros station (or puts the default
-    RosStationConfig in place of another), None keeps the scenario's."""
+    dynamic one in place of a robot's), ``ros`` / ``lcm`` keep a !Ros / !Lcm station (or put
+    the default config in place of another), None keeps the scenario's."""
     import dataclasses as dc
 
+    from kiip_drake.station.lcm import LcmStationConfig
     from kiip_drake.station.ros import RosStationConfig
     from kiip_drake.station.sim import SimStationConfig
 
-    if backend == "sim" and not isinstance(scenario.station, SimStationConfig):
-        return dc.replace(scenario, station=SimStationConfig(fidelity="dynamic"))
-    if backend == "ros" and not isinstance(scenario.station, RosStationConfig):
-        return dc.replace(scenario, station=RosStationConfig())
-    if backend not in (None, "sim", "ros"):
-        raise ValueError(f"--backend {backend!r}: expected sim or ros")
-    return scenario
+    kinds = {"sim": (SimStationConfig, lambda: SimStationConfig(fidelity="dynamic")),
+             "ros": (RosStationConfig, RosStationConfig),
+             "lcm": (LcmStationConfig, LcmStationConfig)}
+    if backend is None:
+        return scenario
+    if backend not in kinds:
+        raise ValueError(f"--backend {backend!r}: expected one of {sorted(kinds)}")
+    kind, default = kinds[backend]
+    if isinstance(scenario.station, kind):
+        return scenario
+    return dc.replace(scenario, station=default())
 
 
 def _run_on_robot(args, scenario, seed, classify) -> int:
