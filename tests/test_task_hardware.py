@@ -150,6 +150,8 @@ PILE_YAML = ("objects:\n  - name: lego/tower@rebuilt\nstation:\n  fidelity: dyna
      "--scenario runs behind the ROS task station only (--ros)"),
     (["sim-robot", "--ros", "--object", "box:0.05,0.03,0.07", "--truth-json", "{tmp}/t.json"],
      "--truth-json needs --scenario"),
+    (["sim-robot", "--ros", "--object", "box:0.05,0.03,0.07", "--depth-rate-hz", "10"],
+     "--depth-rate-hz needs --scenario"),
     (["sim-robot", "--ros", "--scenario", "{pile}", "--fault", "base-offset:5"],
      "'base-offset:5': value '5': expected a number <= 1.0"),
     (["sim-robot", "--ros", "--scenario", "{pile}", "--fault", "arm-stuck:yes"],

@@ -296,10 +296,10 @@ def register(subparsers):
     p.add_argument("--truth-json", type=output_file_arg(".json"), default=None,
                    help="with --scenario: on exit (SIGINT/SIGTERM, --duration-s) write where "
                    "every object ended up (ground truth) here")
-    p.add_argument("--depth-rate-hz", type=depth_rate_arg, default=30.0,
+    p.add_argument("--depth-rate-hz", type=depth_rate_arg, default=None,
                    help="with --scenario: publish the head depth at this rate (default 30, "
                    "the Xtion's; lower renders less, for slow machines)")
-    p.add_argument("--realtime-rate", type=nonnegative_float_arg, default=1.0,
+    p.add_argument("--realtime-rate", type=nonnegative_float_arg, default=None,
                    help="with --scenario: run at most this fast relative to the wall clock "
                    "(0: as fast as possible; default 1)")
     p.add_argument("--grasp-seed", type=seed_arg, default=0)
@@ -355,7 +355,7 @@ def depth_rate_arg(text: str) -> float:
 def _run(args, stop) -> int:
     if args.scenario is not None:
         return _run_pile(args, stop)
-    for name in ("seed", "truth_json"):
+    for name in ("seed", "truth_json", "depth_rate_hz", "realtime_rate"):
         if getattr(args, name) is not None:
             print(f"kiip sim-robot: error: --{name.replace('_', '-')} needs --scenario",
                   file=sys.stderr)
@@ -395,9 +395,10 @@ def _run_pile(args, stop) -> int:
     seed = scenario.seed if args.seed is None else args.seed
     try:
         return serve_pile(scenario, seed=seed, config=config, stop=stop,
-                          truth_path=args.truth_json, realtime_rate=args.realtime_rate,
+                          truth_path=args.truth_json,
+                          realtime_rate=1.0 if args.realtime_rate is None else args.realtime_rate,
                           duration_s=args.duration_s, depth_encoding=args.depth_encoding,
-                          depth_period_s=1.0 / args.depth_rate_hz, faults=faults)
+                          depth_period_s=1.0 / (args.depth_rate_hz or 30.0), faults=faults)
     except (ValueError, RuntimeError, ImportError) as e:
         print(f"kiip sim-robot: error: {e}", file=sys.stderr)
         return 2
