@@ -32,19 +32,20 @@ Physics (see the note on <mimic> in kiip_drake/robot.py):
     the table and the bins are rigid-hydroelastic; the floor is a rigid box. The robot's
     self-collisions are filtered out (its joints' limits keep it apart in this model).
   * The head camera is a continuous RgbdSensor (renders only when its port is evaluated),
-    followed by the seeded DepthNoise, exactly as in the kinematic station.
+    followed by the seeded DepthNoise, exactly as in the kinematic station. It renders from a
+    SceneGraph of its own (``station.render_scene``), posed from the plant's body poses only
+    when it renders: in the plant's SceneGraph every contact query (each step) would move
+    every VTK actor.
 """
 
 import dataclasses as dc
-import math
 
 import numpy as np
-from pydrake.common.schema import Transform
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import (AddCompliantHydroelasticProperties, AddContactMaterial,
                               AddRigidHydroelasticProperties, Box, CollisionFilterDeclaration,
                               GeometrySet, MakeRenderEngineVtk, ProximityProperties,
-                              RenderEngineVtkParams, Role, RoleAssign)
+                              RenderEngineVtkParams, RoleAssign)
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import (AddMultibodyPlant, CoulombFriction,
                                      MultibodyPlant, MultibodyPlantConfig)
@@ -59,6 +60,7 @@ from kiip_drake.robot import (BASE_JOINT, CAMERA_FRAME, FINGER_SIDES, GRIPPER_BO
                               GRIPPER_FRAME, MEASURED_JOINTS, HsrCoupling, add_hsr,
                               measured_joint_limits)
 from kiip_drake.station.depth_noise import DepthNoise, DepthNoiseConfig
+from kiip_drake.station.render_scene import add_render_scene
 from kiip_drake.station.sim import ClockStamp, head_camera_config
 from kiip_drake.systems.joint_state import NUM_BODY, NUM_MEASURED, STATE_SIZE
 
@@ -725,7 +727,12 @@ def MakeDynamicStation(*, scene: DynamicScene, config: DynamicStationConfig | No
     _set_robot_contact(plant, scene_graph, hsr, config)
 
     cam = config.camera
-    scene_graph.AddRenderer(cam.renderer_name, MakeRenderEngineVtk(RenderEngineVtkParams()))
+    camera_body = plant.GetBodyByName(CAMERA_FRAME, hsr)
+    # The camera renders from a SceneGraph of its own (station.render_scene: the plant's
+    # SceneGraph would move every VTK actor at every plant step).
+    render_graph, render_frames = add_render_scene(
+        builder, plant, scene_graph, renderer_name=cam.renderer_name,
+        render_engine=MakeRenderEngineVtk(RenderEngineVtkParams()), extra_bodies=[camera_body])
 
     coupling = HsrCoupling(plant, hsr)
     lower, upper, vmax = measured_joint_limits(plant, hsr)
@@ -760,11 +767,10 @@ def MakeDynamicStation(*, scene: DynamicScene, config: DynamicStationConfig | No
                                                              order, config)
 
     color_camera, depth_camera = cam.MakeCameras()
-    camera_body = plant.GetBodyByName(CAMERA_FRAME, hsr)
     sensor = builder.AddNamedSystem("head_rgbd", RgbdSensor(
-        parent_id=plant.GetBodyFrameIdOrThrow(camera_body.index()),
+        parent_id=render_frames[int(camera_body.index())],
         X_PB=RigidTransform(), color_camera=color_camera, depth_camera=depth_camera))
-    builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
+    builder.Connect(render_graph.get_query_output_port(), sensor.query_object_input_port())
     info = depth_camera.core().intrinsics()
     noise_config = dc.replace(config.noise, min_depth_m=cam.z_near, max_depth_m=cam.z_far)
     noise = builder.AddNamedSystem("depth_noise", DepthNoise(noise_config, info))
