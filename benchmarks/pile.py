@@ -81,6 +81,29 @@ def run_seed(seed: int, spec: str, data_dir: str | None, verbose: bool) -> dict:
                 table=table.getvalue(), classifier=desc)
 
 
+def profile_table(rows, out) -> None:
+    """Where each seed's wall time went (EpisodeResult.profile): one row per measure, one
+    column per seed; the phases (what the robot was doing, task.episode.PhaseClock) as wall
+    s / robot s and their ratio."""
+    profs = [r["doc"].get("profile", {}) for r in rows]
+    keys = sorted({k for p in profs for k in p})
+    plain = [k for k in keys if not k.startswith("phase.")]
+    phases = sorted({k.split(".")[1] for k in keys if k.startswith("phase.")})
+    width = max([len(k) for k in plain] + [len(f"phase {p}") for p in phases] + [8])
+    out("where the wall time went (s; the planner's handlers run inside the task's "
+        "simulation; a phase is wall s / robot s, and their ratio):")
+    out(f"{'':<{width}}  " + "  ".join(f"{'seed ' + str(r['seed']):>22}" for r in rows))
+    for k in plain:
+        out(f"{k:<{width}}  " + "  ".join(f"{p.get(k, 0.0):>22.1f}" for p in profs))
+    for ph in phases:
+        cells = []
+        for p in profs:
+            w, t = p.get(f"phase.{ph}.wall_s", 0.0), p.get(f"phase.{ph}.robot_s", 0.0)
+            ratio = f"{w / t:.2f}x" if t > 0 else "-"
+            cells.append(f"{w:.1f} / {t:.1f} ({ratio})")
+        out(f"{'phase ' + ph:<{width}}  " + "  ".join(f"{c:>22}" for c in cells))
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -147,13 +170,7 @@ def main(argv=None) -> int:
             f"{t['sim_time_s']:>7.0f}  {r['wall_s']:>6.0f}  {r['cpu_s']:>6.0f}  "
             f"{'ok' if not r['bad'] else '; '.join(r['bad'])}")
     out("")
-    out("where the wall time went (s; planner handlers are inside the task's simulation time):")
-    keys = sorted({k for r in rows for k in r["doc"].get("profile", {})})
-    out(f"{'seed':>4}  " + "  ".join(f"{k:>{max(8, len(k))}}" for k in keys))
-    for r in rows:
-        prof = r["doc"].get("profile", {})
-        out(f"{r['seed']:>4}  " + "  ".join(f"{prof.get(k, 0.0):>{max(8, len(k))}.1f}"
-                                            for k in keys))
+    profile_table(rows, out)
     rate = n_ok / n_att if n_att else float("nan")
     cleared = all(r["doc"]["totals"]["cleared"] == r["doc"]["totals"]["objects"] for r in rows)
     truth_ok = not any(r["bad"] for r in rows)

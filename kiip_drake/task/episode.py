@@ -262,6 +262,33 @@ class PileParking:
                   "out of the contact simulation during the scan")
 
 
+class PhaseClock:
+    """Where an episode's wall time goes, by what the robot is doing: the planner's mode (a
+    scan is ``scan``), wall and robot seconds each, from the monitor's ticks (each interval is
+    charged to the phase at its start). ``profile()``: {"phase.<mode>.wall_s": ...,
+    "phase.<mode>.robot_s": ...}."""
+
+    def __init__(self):
+        self.wall: dict = {}
+        self.robot: dict = {}
+        self._last = None
+
+    def tick(self, status, t_s: float) -> None:
+        now = time.perf_counter()
+        if self._last is not None:
+            phase, w, t = self._last
+            self.wall[phase] = self.wall.get(phase, 0.0) + now - w
+            self.robot[phase] = self.robot.get(phase, 0.0) + t_s - t
+        self._last = ("scan" if status.scanning else status.mode, now, t_s)
+
+    def profile(self) -> dict:
+        out = {}
+        for phase in sorted(self.wall):
+            out[f"phase.{phase}.wall_s"] = float(self.wall[phase])
+            out[f"phase.{phase}.robot_s"] = float(self.robot[phase])
+        return out
+
+
 def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | None = None,
                 faults: FaultInjection | None = None, log=sys.stderr, perception=None,
                 grasp_config=None, name: str = "", viz=None) -> EpisodeResult:
@@ -300,6 +327,7 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
     parking = PileParking(world, pile.park_pile_during_scan)
 
     next_check = [0.0]
+    phases = PhaseClock()
 
     def monitor(root):
         # The planner's status changes only in its updates (30 Hz): look at most that often.
@@ -308,6 +336,7 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
         next_check[0] = root.get_time() + 0.5 * STATUS_PERIOD_S
         if viz is not None:
             viz.on_step(world)
+        phases.tick(world.status(), root.get_time())
         if world.status().done:
             return EventStatus.ReachedTermination(world.planner, "task done")
         if disturb.due(world) or parking.due(world):
@@ -331,7 +360,7 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
     if viz is not None:
         viz.episode_finished(world)
     return _result(world, name, seed, report, sim_events, wall0,
-                   dict(pile_build_s=w_pile, task_s=w_task))
+                   dict(pile_build_s=w_pile, task_s=w_task, **phases.profile()))
 
 
 def _result(world: TaskWorld, name, seed, report, sim_events, wall0, profile) -> EpisodeResult:
