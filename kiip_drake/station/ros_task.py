@@ -35,7 +35,8 @@ NaN effort.
 After a fault the base is held where the odometry last put it, and the grasp is left as it is
 (dropping a held object is not a safe stop).
 
-The receiver (``RosTaskBridge``) keeps all of its state in one abstract state changed by a
+The receiver (``RosTaskBridge``, a ``task_receiver.TaskBridge``: the pure step and the faults
+are shared with the LCM station) keeps all of its state in one abstract state changed by a
 periodic unrestricted update every ``task_poll_period_s``: ``step`` is a pure function of the
 old state, the poll's time and messages and the commanded effort (tests drive it by hand); the
 goals and cancels it asks for are sent after it, in the update.
@@ -47,19 +48,17 @@ import math
 import threading
 
 import numpy as np
-from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.framework import DiagramBuilder
 
 from kiip_drake import station as ports
+from kiip_drake.station import task_receiver
 from kiip_drake.station._rospy_path import import_ros
 from kiip_drake.station.ros import (RosInterface, RosStationConfig, add_ros_scan_systems,
                                     ensure_node, make_trajectory)
-from kiip_drake.station.stamp_matching import HardwareStation, _Immutable, export_station_ports
-
-PENDING, ACTIVE, PREEMPTED, SUCCEEDED, ABORTED, REJECTED = range(6)
-STATUS_NAMES = ("PENDING", "ACTIVE", "PREEMPTED", "SUCCEEDED", "ABORTED", "REJECTED",
-                "PREEMPTING", "RECALLING", "RECALLED", "LOST")
-
+from kiip_drake.station.stamp_matching import HardwareStation, export_station_ports
+from kiip_drake.station.task_receiver import (  # noqa: F401 -- re-exported, the old home
+    ABORTED, ACTIVE, PENDING, PREEMPTED, REJECTED, STATUS_NAMES, SUCCEEDED, FaultWording,
+    FirstFault, GraspGoal, TaskBridge, TaskState, base_goal)
 
 # --- message codecs ---------------------------------------------------------------------------
 
@@ -93,159 +92,21 @@ def decode_hand(msg, joint: str):
     return np.array([msg.position[i], v, e, msg.header.stamp.to_sec()])
 
 
-def base_goal(target, odometry, config: RosStationConfig):
-    """(positions, duration_s) of the base trajectory goal to ``target`` (x, y, yaw) from the
-    odometry: the yaw unwrapped to within pi of the measured one."""
-    x, y, yaw = (float(v) for v in target)
-    yaw0 = float(odometry[2])
-    yaw = yaw0 + math.remainder(yaw - yaw0, 2.0 * math.pi)
-    f = config.trajectory_speed_fraction
-    dist = math.hypot(x - odometry[0], y - odometry[1])
-    duration = max(config.min_trajectory_duration_s, dist / (f * config.base_speed_mps),
-                   abs(yaw - yaw0) / (f * config.base_yaw_rate_radps))
-    return [x, y, yaw], duration
-
-
-# --- the receiver's state and its pure step ---------------------------------------------------
-
-@dc.dataclass(frozen=True)
-class GraspGoal(_Immutable):
-    """The grasp goal the station holds: its id, the port's effort (N*m), when it was sent
-    (Diagram time), the server's last status of it (-1 none yet) and its result, if any:
-    (effort, stalled)."""
-
-    goal_id: str
-    effort: float
-    sent_s: float
-    status: int = -1
-    result: tuple | None = None
-
-
-@dc.dataclass(frozen=True)
-class TaskState(_Immutable):
-    start_s: float | None = None
-    odometry: np.ndarray | None = None
-    last_odometry_s: float | None = None
-    hand: np.ndarray | None = None
-    goal: GraspGoal | None = None
-    goals_sent: int = 0
-    server_seen: bool = False        # a status message of the action has arrived
-    base_target: tuple | None = None   # the base pose commanded (x, y, yaw)
-    base_deadline_s: float | None = None   # by when the odometry must reach it (None: reached)
-    fault: str = ""
-
-
-def _grasp_events(goal: GraspGoal | None, events, server_seen: bool):
-    """Applies the action's status and result messages to ``goal``."""
-    for event in events:
-        if event[0] == "status":
-            server_seen = True
-            for goal_id, status in event[1]:
-                if goal is not None and goal_id == goal.goal_id and goal.result is None:
-                    goal = dc.replace(goal, status=int(status))
-        elif event[0] == "result":
-            server_seen = True
-            _, goal_id, status, effort, stalled = event
-            if goal is not None and goal_id == goal.goal_id:
-                goal = dc.replace(goal, status=int(status), result=(effort, bool(stalled)))
-    return goal, server_seen
-
-
-def _grasp_fault(goal: GraspGoal | None, t: float, server_seen: bool, config) -> str:
-    if goal is None:
-        return ""
-    what = (f"grasp action {config.grasp_action}: goal {goal.goal_id} (effort "
-            f"{goal.effort:g} N*m)")
-    waited = t - goal.sent_s
-    if goal.status < 0 and goal.result is None and waited > config.grasp_answer_timeout_s:
-        why = ("no action server (no status ever published on "
-               f"{config.grasp_action}/status)" if not server_seen else
-               "the action server never listed it")
-        return (f"{what} not answered within {config.grasp_answer_timeout_s} s "
-                f"(grasp_answer_timeout_s): {why}")
-    if goal.result is None and waited > config.grasp_result_timeout_s:
-        status = STATUS_NAMES[goal.status] if 0 <= goal.status < len(STATUS_NAMES) else "?"
-        return (f"{what} has no result within {config.grasp_result_timeout_s} s "
-                f"(grasp_result_timeout_s; last status {status})")
-    if goal.status == REJECTED:
-        return f"{what} was rejected by the action server"
-    return ""
-
-
-def _odometry_fault(s: TaskState, t: float, start: float, config) -> str:
-    if s.last_odometry_s is None:
-        if t - start > config.odometry_startup_timeout_s:
-            return (f"no odometry on {config.odometry_topic} within "
-                    f"{config.odometry_startup_timeout_s} s of start")
-        return ""
-    if t - s.last_odometry_s > config.odometry_timeout_s:
-        return (f"odometry on {config.odometry_topic} stale: none for "
-                f"{t - s.last_odometry_s:.2f} s (odometry_timeout_s = "
-                f"{config.odometry_timeout_s})")
-    return ""
-
-
-def _track_base_goal(s: TaskState, t: float, target, config):
-    """(base_target, base_deadline_s, fault) after this poll: a new commanded pose gets a
-    deadline from its goal's duration; a pose reached within the tolerances has none."""
-    if s.odometry is None or target is None or not np.all(np.isfinite(target)):
-        return s.base_target, s.base_deadline_s, ""
-    target = tuple(float(v) for v in target)
-    deadline = s.base_deadline_s
-    if target != s.base_target:
-        _, duration = base_goal(target, s.odometry, config)
-        deadline = t + config.base_goal_time_factor * duration + config.base_goal_slack_s
-    x, y, yaw = s.odometry[:3]
-    off_m = math.hypot(target[0] - x, target[1] - y)
-    off_rad = abs(math.remainder(target[2] - yaw, 2.0 * math.pi))
-    if off_m <= config.base_goal_tolerance_m and off_rad <= config.base_goal_tolerance_rad:
-        return target, None, ""
-    if deadline is not None and t > deadline:
-        return target, deadline, (
-            f"base goal ({target[0]:.3f}, {target[1]:.3f}, {target[2]:.3f}) not reached by "
-            f"its deadline ({config.base_goal_time_factor} x its duration + "
-            f"{config.base_goal_slack_s} s): the odometry on {config.odometry_topic} is at "
-            f"({x:.3f}, {y:.3f}, {yaw:.3f}), {off_m:.3f} m and {off_rad:.3f} rad away "
-            f"(base_goal_tolerance_m = {config.base_goal_tolerance_m}, "
-            f"base_goal_tolerance_rad = {config.base_goal_tolerance_rad})")
-    return target, deadline, ""
+def ros_wording(config: RosStationConfig) -> FaultWording:
+    """The ROS station's fault texts: its topics and the grasp action."""
+    ns = config.grasp_action
+    return FaultWording(
+        station="station (ros)", odometry=f"odometry on {config.odometry_topic}",
+        grasp=f"grasp action {ns}",
+        no_server=f"no action server (no status ever published on {ns}/status)",
+        not_listed="the action server never listed it", rejected_by="the action server")
 
 
 def step(s: TaskState, t: float, odometries, hands, events, errors, effort: float,
          config: RosStationConfig, base_target=None, effort_tolerance: float = 1e-6):
-    """One poll at Diagram time ``t`` with the commanded grasp ``effort`` and base pose
-    ``base_target`` (None: not connected): (new state, actions), the actions ("send", goal_id,
-    effort N*m of the port) and ("cancel", goal_id) for the caller to carry out."""
-    start = t if s.start_s is None else s.start_s
-    if s.fault:
-        return dc.replace(s, start_s=start), []
-    odometry, last_odometry = s.odometry, s.last_odometry_s
-    if odometries:
-        odometry, last_odometry = odometries[-1], t
-    hand = hands[-1] if hands else s.hand
-    goal, server_seen = _grasp_events(s.goal, events, s.server_seen)
-    actions, sent, fault = [], s.goals_sent, ""
-    for e in errors:
-        fault = fault or str(e)
-    if not (math.isfinite(effort) and effort >= 0):
-        fault = fault or (f"hand.effort_commanded is {effort}, expected a closing effort >= 0 "
-                          "N*m (0 = position control)")
-    elif effort > 0 and (goal is None or abs(goal.effort - effort) > effort_tolerance):
-        sent += 1
-        goal = GraspGoal(f"kiip_grasp_{sent}_{t:.3f}", float(effort), t)
-        actions.append(("send", goal.goal_id, goal.effort))
-    elif effort == 0 and goal is not None:
-        if goal.result is None:
-            actions.append(("cancel", goal.goal_id))
-        goal = None
-    new = dc.replace(s, start_s=start, odometry=odometry, last_odometry_s=last_odometry,
-                     hand=hand, goal=goal, goals_sent=sent, server_seen=server_seen)
-    fault = (fault or _odometry_fault(new, t, start, config)
-             or _grasp_fault(goal, t, server_seen, config))
-    target, deadline, base_fault = _track_base_goal(new, t, base_target, config)
-    fault = fault or base_fault
-    return dc.replace(new, base_target=target, base_deadline_s=deadline,
-                      fault=f"station (ros): {fault}" if fault else ""), actions
+    """``task_receiver.step`` with the ROS station's fault texts."""
+    return task_receiver.step(s, t, odometries, hands, events, errors, effort, config,
+                              base_target, effort_tolerance, wording=ros_wording(config))
 
 
 # --- the rospy side ---------------------------------------------------------------------------
@@ -301,7 +162,8 @@ class RosTaskInterface:
         self._events.append(("result", msg.status.goal_id.id, msg.status.status,
                              msg.result.effort, msg.result.stalled))
 
-    def drain(self):
+    def drain(self, t=None):
+        del t   # every message so far
         take = lambda q: [q.popleft() for _ in range(len(q))]  # noqa: E731
         return (take(self._odometry), take(self._hands), take(self._events),
                 take(self._errors))
@@ -344,8 +206,9 @@ class GripperGate:
 
 # --- the Drake side ---------------------------------------------------------------------------
 
-class RosTaskBridge(LeafSystem):
-    """The task ports of the ROS station, on a RosTaskInterface (see the module's docstring).
+class RosTaskBridge(TaskBridge):
+    """The task ports of the ROS station, on a RosTaskInterface (``task_receiver.TaskBridge``
+    with the ROS station's fault texts).
 
     .. pydrake_system::
 
@@ -357,77 +220,11 @@ class RosTaskBridge(LeafSystem):
         - odometry
         - hand_state
         - fault
+        - grasp_engaged
     """
 
     def __init__(self, source, config: RosStationConfig):
-        super().__init__()
-        self._source, self._config = source, config
-        self._index = self.DeclareAbstractState(AbstractValue.Make(TaskState()))
-        ticket = {self.abstract_state_ticket(self._index)}
-        self.base_input = self.DeclareVectorInputPort("base_pose_commanded", 3)
-        self.effort_input = self.DeclareVectorInputPort("hand_effort_commanded", 1)
-        self.odometry_output = self.DeclareVectorOutputPort(
-            "odometry", 7, lambda c, o: o.SetFromVector(self._or_nan(self._get(c).odometry, 7)),
-            prerequisites_of_calc=ticket)
-        self.hand_output = self.DeclareVectorOutputPort(
-            "hand_state", 4, lambda c, o: o.SetFromVector(self._or_nan(self._get(c).hand, 4)),
-            prerequisites_of_calc=ticket)
-        self.fault_output = self.DeclareAbstractOutputPort(
-            "fault", lambda: AbstractValue.Make(""),
-            lambda c, o: o.set_value(self._get(c).fault), prerequisites_of_calc=ticket)
-        self.DeclarePeriodicUnrestrictedUpdateEvent(config.task_poll_period_s, 0.0,
-                                                    self._update)
-        self.DeclarePeriodicPublishEvent(config.command_period_s, 0.0, self._publish_base)
-
-    @staticmethod
-    def _or_nan(value, n):
-        return np.full(n, np.nan) if value is None else value
-
-    def _get(self, context) -> TaskState:
-        return context.get_abstract_state(self._index).get_value()
-
-    def _update(self, context, state):
-        effort = (float(self.effort_input.Eval(context)[0])
-                  if self.effort_input.HasValue(context) else 0.0)
-        target = (self.base_input.Eval(context) if self.base_input.HasValue(context)
-                  else None)
-        new, actions = step(self._get(context), context.get_time(), *self._source.drain(),
-                            effort, self._config, base_target=target)
-        for action in actions:
-            if action[0] == "send":
-                self._source.send_goal(action[1], action[2])
-            else:
-                self._source.cancel(action[1])
-        self._source.grasp_engaged = new.goal is not None
-        state.get_mutable_abstract_state(self._index).set_value(new)
-
-    def _publish_base(self, context):
-        s = self._get(context)
-        if s.odometry is None:
-            return
-        if s.fault:   # hold the base where the odometry last put it
-            target = s.odometry[:3]
-        elif self.base_input.HasValue(context):
-            target = self.base_input.Eval(context)
-        else:
-            return
-        if np.all(np.isfinite(target)):
-            self._source.publish_base(*base_goal(target, s.odometry, self._config))
-
-
-class FirstFault(LeafSystem):
-    """``station.fault`` of a station with several receivers: the first non-empty of its
-    ``n`` string inputs ("" while all are healthy)."""
-
-    def __init__(self, n: int):
-        super().__init__()
-        self.fault_inputs = [self.DeclareAbstractInputPort(f"fault_{i}", AbstractValue.Make(""))
-                             for i in range(n)]
-        self.DeclareAbstractOutputPort("fault", lambda: AbstractValue.Make(""), self._calc)
-
-    def _calc(self, context, output):
-        faults = [p.Eval(context) for p in self.fault_inputs]
-        output.set_value(next((f for f in faults if f), ""))
+        super().__init__(source, config, ros_wording(config))
 
 
 def MakeRosTaskStation(config: RosStationConfig | None = None, *, name="ros_task_station"):
