@@ -455,11 +455,10 @@ def test_live_stale_odometry_is_a_named_fault_and_the_base_holds(live):
 
 # --- the task station factory -----------------------------------------------------------------
 
-def test_a_ros_scenario_can_serve_the_task_and_lcm_not_yet(tmp_path):
+def test_a_ros_scenario_can_serve_the_task(tmp_path):
     from kiip_drake.config import ConfigError
     from kiip_drake.scenario import load_scenario
     from kiip_drake.station.factory import check_task_station
-    from kiip_drake.station.lcm import LcmStationConfig
 
     good = tmp_path / "ros.yaml"
     objects = "objects:\n  - name: box:0.04,0.03,0.05\n"
@@ -471,8 +470,6 @@ def test_a_ros_scenario_can_serve_the_task_and_lcm_not_yet(tmp_path):
     bad.write_text(objects + "station: !Ros {base_joints: [odom_x]}\n")
     with pytest.raises((ConfigError, ValueError), match=r"base_joints=\['odom_x'\]"):
         check_task_station(load_scenario(bad).station)
-    with pytest.raises(ValueError, match="station !Lcm: .* not yet the task's base"):
-        check_task_station(LcmStationConfig())
 
 
 def test_the_factory_builds_the_ros_task_station_with_every_task_port(ros_env):

@@ -40,6 +40,7 @@ from kiip_drake.robot import BODY_JOINTS, HAND_JOINTS, MEASURED_JOINTS
 from kiip_drake.station.stamp_matching import (
     DepthFrame, HardwareCameraConfig, HardwareStation, JointSample, StampMatcher,
     StampMatchingConfig, StationInputError, export_station_ports, positions_by_name)
+from kiip_drake.station.task_receiver import check_task_fields
 
 
 @dc.dataclass
@@ -57,15 +58,65 @@ class LcmStationConfig:
     command_period_s: float = 0.02
     camera: HardwareCameraConfig = dc.field(default_factory=HardwareCameraConfig)
     matching: StampMatchingConfig = dc.field(default_factory=StampMatchingConfig)
+    # --- the task's ports (station.lcm_task: base, odometry, grasp, hand state) -------------
+    # Message types and fields: see station.lcm_task's docstring.
+    base_command_channel: str = "HSR_BASE_COMMAND"          # lcmt_robot_plan
+    odometry_channel: str = "HSR_BASE_ODOMETRY"             # lcmt_robot_state
+    grasp_command_channel: str = "HSR_GRIPPER_EFFORT"       # lcmt_robot_state
+    grasp_status_channel: str = "HSR_GRIPPER_GRASP_STATUS"  # lcmt_robot_state
+    hand_state_channel: str = "HSR_GRIPPER_STATE"           # lcmt_robot_state
+    # The base's virtual joints (as the omni base controller's): x, y, yaw.
+    base_joints: list[str] = dc.field(default_factory=lambda: ["odom_x", "odom_y", "odom_t"])
+    hand_joint: str = "hand_motor_joint"
+    # The grasp command's effort = grasp_effort_sign * hand.effort_commanded: the HSR closes on
+    # a negative effort; the station's port is a positive closing effort.
+    grasp_effort_sign: float = -1.0
+    # Base goals: duration from the distance to go at these speeds (times
+    # trajectory_speed_fraction), at least min_trajectory_duration_s.
+    base_speed_mps: float = 0.2
+    base_yaw_rate_radps: float = 0.5
+    trajectory_speed_fraction: float = 0.5
+    min_trajectory_duration_s: float = 0.2
+    # The task ports' receiver polls its messages at this period, s.
+    task_poll_period_s: float = 0.01
+    # Faults: no odometry within this long of start, or none for this long, s.
+    odometry_startup_timeout_s: float = 5.0
+    odometry_timeout_s: float = 0.5
+    # Faults: a grasp command the robot has not acknowledged on grasp_status_channel within
+    # this long, or that has no result within the second, s.
+    grasp_answer_timeout_s: float = 1.0
+    grasp_result_timeout_s: float = 5.0
+    # Faults: a base pose commanded and held that the odometry has not come within these
+    # tolerances of by base_goal_time_factor times its goal's duration plus base_goal_slack_s.
+    base_goal_tolerance_m: float = 0.05
+    base_goal_tolerance_rad: float = 0.05
+    base_goal_time_factor: float = 1.5
+    base_goal_slack_s: float = 3.0
 
     def validate(self):
         if not 1e-3 <= self.command_period_s <= 1.0:
             raise ValueError(f"command_period_s={self.command_period_s} must be in [0.001, 1] s")
         for name in ("joint_state_channel", "depth_channel", "arm_command_channel",
-                     "gripper_command_channel"):
+                     "gripper_command_channel", "base_command_channel", "odometry_channel",
+                     "grasp_command_channel", "grasp_status_channel", "hand_state_channel",
+                     "hand_joint"):
             if not getattr(self, name):
                 raise ValueError(f"LcmStationConfig.{name} must not be empty")
+        seen = {}
+        for name in TASK_CHANNEL_FIELDS:
+            channel = getattr(self, name)
+            if channel in seen:
+                raise ValueError(f"LcmStationConfig.{name}={channel!r} is also its "
+                                 f"{seen[channel]}; each channel needs its own name")
+            seen[channel] = name
+        check_task_fields(self, "LcmStationConfig")
         self.matching.validate()
+
+
+# The station's channels, each its own.
+TASK_CHANNEL_FIELDS = ("joint_state_channel", "depth_channel", "arm_command_channel",
+                       "gripper_command_channel", "base_command_channel", "odometry_channel",
+                       "grasp_command_channel", "grasp_status_channel", "hand_state_channel")
 
 
 # --- message codecs ---------------------------------------------------------------------------
@@ -334,23 +385,21 @@ class LcmLogRecorder(LeafSystem):
             self._log = None
 
 
-def MakeLcmStation(config: LcmStationConfig | None = None, *, lcm=None, log_path=None,
-                   name="lcm_station") -> HardwareStation:
-    """Builds the LCM station: subscribers for joint states and depth on ``lcm`` (a DrakeLcm;
-    made from ``config.lcm_url`` when None), or, with ``log_path``, LcmLogSources playing that
-    log (the commands then go to a private memq:// bus). Exports ``station.STATION_PORTS`` plus
-    ``station.fault`` and ``station.stats``."""
-    config = config or LcmStationConfig()
-    config.validate()
+def add_lcm_scan_systems(builder, config: LcmStationConfig, *, lcm=None, log_path=None):
+    """Adds the scan's part of an LCM station to ``builder``: the joint-state and depth
+    subscribers on ``lcm`` (a DrakeLcm; made from ``config.lcm_url`` when None) pumped by an
+    LcmInterfaceSystem, or, with ``log_path``, LcmLogSources playing that log (the commands
+    then go to a private memq:// bus); the stamp matcher; the arm command's encoder and
+    publisher; the gripper's encoder (published only with ``config.command_gripper``).
+    Returns (matcher, arm encoder, hand encoder, the DrakeLcm the commands go to)."""
     camera_info = config.camera.camera_info()
-    builder = DiagramBuilder()
     if log_path is not None:
         log = LcmLog(log_path, [config.joint_state_channel, config.depth_channel])
         joint_src = builder.AddNamedSystem("joint_state_log", LcmLogSource(
             log, config.joint_state_channel, lcmt_robot_state))
         depth_src = builder.AddNamedSystem("depth_log", LcmLogSource(
             log, config.depth_channel, lcmt_image_array))
-        bus = DrakeLcm("memq://")
+        lcm = bus = DrakeLcm("memq://")
     else:
         lcm = lcm if lcm is not None else DrakeLcm(config.lcm_url)
         bus = builder.AddNamedSystem("lcm", LcmInterfaceSystem(lcm))
@@ -371,10 +420,23 @@ def MakeLcmStation(config: LcmStationConfig | None = None, *, lcm=None, log_path
             config.gripper_command_channel, lcmt_robot_state, bus,
             publish_period=config.command_period_s))
         builder.Connect(hand.message_output, hand_pub.get_input_port())
+    return matcher, arm, hand, lcm
+
+
+def MakeLcmStation(config: LcmStationConfig | None = None, *, lcm=None, log_path=None,
+                   name="lcm_station") -> HardwareStation:
+    """Builds the LCM station: subscribers for joint states and depth on ``lcm`` (a DrakeLcm;
+    made from ``config.lcm_url`` when None), or, with ``log_path``, LcmLogSources playing that
+    log (the commands then go to a private memq:// bus). Exports ``station.STATION_PORTS`` plus
+    ``station.fault`` and ``station.stats``."""
+    config = config or LcmStationConfig()
+    config.validate()
+    builder = DiagramBuilder()
+    matcher, arm, hand, _ = add_lcm_scan_systems(builder, config, lcm=lcm, log_path=log_path)
     export_station_ports(builder, matcher, arm.command_input, hand.command_input)
     diagram = builder.Build()
     diagram.set_name(name)
-    return HardwareStation(diagram, camera_info, matcher, config)
+    return HardwareStation(diagram, config.camera.camera_info(), matcher, config)
 
 
 # --- the simulated robot's side of the LCM interface -----------------------------------------
