@@ -263,10 +263,12 @@ def test_the_robot_drives_to_the_base_goal_and_a_grasp_round_trip_answers_stalle
     assert rig.robot.task.grasp_goal_held()
     assert rig.robot.task.grasp_command() == pytest.approx(0.4)
     assert rig.bridge_state().goal.status == ACTIVE
-    # While the grasp holds the hand, no position command (one may have left in the poll
-    # before the effort was seen).
-    assert len(rig.sent(rig.config.gripper_command_channel)) <= n_gripper + 2
+    # While the grasp holds the hand, no position command (one may leave in the 10 ms poll
+    # before the effort is seen).
+    n_engaged = len(rig.sent(rig.config.gripper_command_channel))
+    assert n_gripper <= n_engaged <= n_gripper + 1
     rig.run_to(4.2)
+    assert len(rig.sent(rig.config.gripper_command_channel)) == n_engaged
     assert rig.robot.stalls == 1
     np.testing.assert_allclose(rig.out(ports.HAND_STATE_MEASURED)[[0, 2]], [0.2, -0.4],
                                rtol=1e-7)
@@ -274,6 +276,7 @@ def test_the_robot_drives_to_the_base_goal_and_a_grasp_round_trip_answers_stalle
     assert rig.robot.task.statuses == {grasps[0].utime: SUCCEEDED}
     rig.set(ports.HAND_EFFORT_COMMANDED, [0.0])    # the goal has ended: opened, no cancel
     rig.run_to(4.7)
+    assert len(rig.sent(rig.config.gripper_command_channel)) >= n_engaged + 20   # every 20 ms
     assert rig.out(ports.HAND_STATE_MEASURED)[0] == pytest.approx(1.0)
     assert rig.robot.task.cancels_received == 0 and rig.robot.task.grasp_command() == 0.0
     rig.set(ports.HAND_EFFORT_COMMANDED, [0.3])    # opened before it stalls: cancelled

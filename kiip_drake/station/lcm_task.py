@@ -299,7 +299,8 @@ class GatedCommandPublisher(LeafSystem):
             self._lcm.Publish(self._channel, self.message_input.Eval(context).encode())
 
 
-def hold_where_measured(root_context, *, station, lcm, config: LcmStationConfig) -> list[str]:
+def hold_where_measured(root_context, *, station, task: LcmTaskInterface, lcm,
+                        config: LcmStationConfig) -> list[str]:
     """The safe stop of an LCM task station whose Diagram stops advancing: one last arm and
     head command at their newest measured positions and a base goal at the newest odometry
     (within ``min_trajectory_duration_s``); the grasp is left as it is (dropping a held object
@@ -315,7 +316,7 @@ def hold_where_measured(root_context, *, station, lcm, config: LcmStationConfig)
         held += ["arm", "head"]
     odometry = bridge.odometry_output.Eval(bridge.GetMyContextFromRoot(root_context))
     if np.all(np.isfinite(odometry[:3])):
-        bridge._source.publish_base(odometry[:3], config.min_trajectory_duration_s)
+        task.publish_base(odometry[:3], config.min_trajectory_duration_s)
         held.append("base")
     return held
 
@@ -324,7 +325,8 @@ def MakeLcmTaskStation(config: LcmStationConfig | None = None, *, lcm=None,
                        name="lcm_task_station") -> HardwareStation:
     """The live LCM station with the task's ports: everything ``MakeLcmStation`` exports
     (``station.STATION_PORTS``, ``station.fault``, ``station.stats``) plus
-    ``station.TASK_PORTS``, on ``lcm`` (a DrakeLcm; made from ``config.lcm_url`` when None).
+    ``station.TASK_PORTS``, on ``lcm`` (a DrakeLcm; made from ``config.lcm_url`` when None;
+    the robot's own for memq://, which reaches only the DrakeLcm it was made on).
     ``station.fault`` is the stamp matcher's or the task bridge's, whichever came first. The
     gripper's position command is published (whatever ``command_gripper`` says) except while a
     grasp goal is held. The station has ``bridge`` (the TaskBridge), ``lcm``,
@@ -356,7 +358,7 @@ def MakeLcmTaskStation(config: LcmStationConfig | None = None, *, lcm=None,
                               close=task.close)
     station.bridge, station.lcm = bridge, lcm
     station.safe_stop = lambda root_context: hold_where_measured(
-        root_context, station=station, lcm=lcm, config=config)
+        root_context, station=station, task=task, lcm=lcm, config=config)
     return station
 
 
@@ -366,7 +368,8 @@ class LcmTaskRobotTransport:
     """The robot's side of the task channels, for a simulated HSR (with LcmRobotTransport for
     the joint states, depth and arm / head / gripper commands), as RosTaskRobotTransport is
     over ROS: keeps the newest base goal, serves grasp goals (a new goal preempts the held one;
-    an effort of 0 cancels it; the simulation ends a goal with ``finish_grasp``), and publishes
+    an effort of 0 cancels it; an opening effort is rejected; the simulation ends a goal with
+    ``finish_grasp`` or ``abort_grasp``), and publishes
     the odometry, the hand state and the grasp status (ACTIVE when a goal is taken, its final
     status when it ends, and ``publish_status()`` for a heartbeat). As on the HSR, the grip
     outlives its goal: the hand keeps squeezing with the goal's effort (``grasp_command``)
