@@ -451,3 +451,28 @@ def test_an_lcm_scenario_serves_the_task_through_the_factory(tmp_path):
     np.testing.assert_allclose(d.GetOutputPort(ports.BASE_ODOMETRY).Eval(ctx), np.r_[ODOM, 2.0],
                                rtol=1e-7)
     station.close()
+
+
+def test_the_task_diagram_builds_on_the_lcm_station_with_nothing_sim_only():
+    import dataclasses as dc
+
+    from kiip_drake.pile.classify import all_unknown
+    from kiip_drake.task.diagram import ROBOT_SIDE_SYSTEMS, build_task_diagram
+    from kiip_drake.task.structure import robot_side_violations
+    from tests.test_pile_physics import SHORT, lego_scenario
+
+    sc = dc.replace(lego_scenario(2), station=LcmStationConfig(lcm_url="memq://"))
+    task = build_task_diagram(scenario=sc, pile=sc.pile, seed=0, protocol=SHORT,
+                              classify=all_unknown)
+    try:
+        d = task.diagram
+        for name in ROBOT_SIDE_SYSTEMS + ("lcm_task_station",):
+            assert d.HasSubsystemNamed(name), name
+        assert task.observer is None and not d.HasSubsystemNamed("dynamic_station")
+        assert robot_side_violations(d, task.station.diagram, ROBOT_SIDE_SYSTEMS) == []
+        # Every station input is driven by the task (nothing left to fix by hand).
+        sd = task.station.diagram
+        driven = {int(i) for (system, i) in d.connection_map() if system is sd}
+        assert driven == set(range(sd.num_input_ports())) and sd.num_input_ports() == 5
+    finally:
+        task.station.close()
