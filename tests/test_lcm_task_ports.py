@@ -57,6 +57,23 @@ def test_messages_encode_and_decode_back_by_name():
                                "hand_motor_joint", "s", ids) == ("status", [])
 
 
+def test_the_robots_joint_states_with_efforts_carry_the_hand_state_too():
+    lcm, config = DrakeLcm("memq://"), LcmStationConfig(lcm_url="memq://")
+    got = {}
+    for channel in (config.joint_state_channel, config.hand_state_channel):
+        lcm.Subscribe(channel, lambda data, c=channel: got.setdefault(c, []).append(
+            lcmt_robot_state.decode(data)))
+    robot = LcmRobotTransport(lcm, config)
+    q, v = [0.1] * 7 + [0.6], [0.0] * 7 + [-0.05]
+    robot.publish_joint_state(2.0, MEASURED_JOINTS, q, None)          # the scan's robot
+    robot.publish_joint_state(3.0, MEASURED_JOINTS, q, v, effort=[math.nan] * 7 + [-0.3])
+    lcm.HandleSubscriptions(0)
+    assert [m.utime for m in got[config.joint_state_channel]] == [2_000_000, 3_000_000]
+    (hand,) = got[config.hand_state_channel]
+    np.testing.assert_allclose(decode_hand_state(hand, "hand_motor_joint", "hand"),
+                               [0.6, -0.05, -0.3, 3.0], rtol=1e-7)
+
+
 def test_malformed_messages_are_errors_naming_the_bad_value():
     swapped = encode_robot_state(1, ["x", "odom_y", "odom_t"] + [j + ".velocity" for j in BASE],
                                  ODOM)

@@ -130,6 +130,16 @@ def encode_robot_state(utime: int, names, positions) -> lcmt_robot_state:
     return msg
 
 
+# Value names in an lcmt_robot_state beyond a joint's position (station.lcm_task).
+VELOCITY, EFFORT = ".velocity", ".effort"
+
+
+def encode_hand_state(stamp_s, joint, q, v, effort) -> lcmt_robot_state:
+    """The hand state message of the task's channels: ``joint``, its velocity and effort."""
+    return encode_robot_state(round(stamp_s * 1e6), [joint, joint + VELOCITY, joint + EFFORT],
+                              [q, v, effort])
+
+
 def decode_joint_state(msg, channel: str) -> JointSample:
     q = positions_by_name(msg.joint_name, msg.joint_position, MEASURED_JOINTS,
                           f"lcmt_robot_state on {channel}")
@@ -461,10 +471,17 @@ class LcmRobotTransport:
     def latest_command(self) -> dict:
         return dict(self._command)
 
-    def publish_joint_state(self, stamp_s, names, q, v):
-        del v  # lcmt_robot_state has no velocities
+    def publish_joint_state(self, stamp_s, names, q, v, effort=None):
+        """Joint positions on the joint-state channel (lcmt_robot_state has no velocities);
+        with velocities and efforts (as RosRobotTransport's), also the hand joint's position,
+        velocity and effort on the task's hand-state channel (``hand_state_channel``)."""
         msg = encode_robot_state(round(stamp_s * 1e6), names, q)
         self._lcm.Publish(self._config.joint_state_channel, msg.encode())
+        names = list(names)
+        if effort is not None and v is not None and self._config.hand_joint in names:
+            i = names.index(self._config.hand_joint)
+            self._lcm.Publish(self._config.hand_state_channel, encode_hand_state(
+                stamp_s, self._config.hand_joint, q[i], v[i], effort[i]).encode())
 
     def publish_depth(self, stamp_s, seq, depth_m, encoding=None):
         pixel_format = lcmt_image.PIXEL_FORMAT_DEPTH

@@ -75,8 +75,8 @@ from drake import lcmt_robot_plan, lcmt_robot_state
 
 from kiip_drake import station as ports
 from kiip_drake.robot import BODY_JOINTS
-from kiip_drake.station.lcm import (LcmStationConfig, add_lcm_scan_systems,
-                                    encode_robot_state)
+from kiip_drake.station.lcm import (EFFORT, VELOCITY, LcmStationConfig,  # noqa: F401
+                                    add_lcm_scan_systems, encode_hand_state, encode_robot_state)
 from kiip_drake.station.stamp_matching import (HardwareStation, StationInputError,
                                                export_station_ports, positions_by_name)
 from kiip_drake.station.task_receiver import (ABORTED, ACTIVE, PREEMPTED, REJECTED,
@@ -84,7 +84,6 @@ from kiip_drake.station.task_receiver import (ABORTED, ACTIVE, PREEMPTED, REJECT
                                               FirstFault, TaskBridge)
 from kiip_drake.systems.joint_state import split_state
 
-VELOCITY, EFFORT = ".velocity", ".effort"
 STATUS, STALLED = "status", "stalled"
 RECALLED, LOST = 8, 9
 # The statuses that end a goal (and carry its result).
@@ -140,11 +139,6 @@ def decode_odometry(msg, joints, what: str) -> np.ndarray:
     """-> [x, y, yaw, vx, vy, wz, stamp s]."""
     values = values_by_name(msg, list(joints) + [j + VELOCITY for j in joints], what)
     return np.r_[values, msg.utime * 1e-6]
-
-
-def encode_hand_state(stamp_s, joint, q, v, effort) -> lcmt_robot_state:
-    return encode_robot_state(round(stamp_s * 1e6), [joint, joint + VELOCITY, joint + EFFORT],
-                              [q, v, effort])
 
 
 def decode_hand_state(msg, joint, what: str) -> np.ndarray:
