@@ -90,7 +90,8 @@ def test_malformed_messages_are_errors_naming_the_bad_value():
     odd = encode_robot_state(42, ["status"], [2.5])
     with pytest.raises(StationInputError, match="has status 2.5; expected an actionlib"):
         decode_grasp_status(odd, "hand_motor_joint", "s", str)
-    with pytest.raises(StationInputError, match="a base goal needs one state, got 0"):
+    with pytest.raises(StationInputError, match="a base goal needs at least one state, got "
+                                                "num_states 0 and 0 states"):
         decode_base_goal(lcmt_robot_plan(), BASE, "goal")
 
 

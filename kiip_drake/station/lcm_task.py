@@ -75,8 +75,8 @@ from drake import lcmt_robot_plan, lcmt_robot_state
 
 from kiip_drake import station as ports
 from kiip_drake.robot import BODY_JOINTS
-from kiip_drake.station.lcm import (EFFORT, VELOCITY, LcmStationConfig,  # noqa: F401
-                                    add_lcm_scan_systems, encode_hand_state, encode_robot_state)
+from kiip_drake.station.lcm import (EFFORT, VELOCITY, LcmStationConfig, add_lcm_scan_systems,
+                                    encode_hand_state, encode_robot_state)
 from kiip_drake.station.stamp_matching import (HardwareStation, StationInputError,
                                                export_station_ports, positions_by_name)
 from kiip_drake.station.task_receiver import (ABORTED, ACTIVE, PREEMPTED, REJECTED,
@@ -102,15 +102,15 @@ def lcm_wording(config: LcmStationConfig) -> FaultWording:
 
 # --- message codecs ---------------------------------------------------------------------------
 
-def values_by_name(msg, wanted, what: str, *, finite=True) -> np.ndarray:
+def values_by_name(msg, wanted, what: str) -> np.ndarray:
     """The values named ``wanted`` of an lcmt_robot_state; StationInputError naming the
-    missing names, or (``finite``) the NaN / inf ones."""
+    missing names, or the NaN / inf ones."""
     if msg.num_joints != len(msg.joint_name) or msg.num_joints != len(msg.joint_position):
         raise StationInputError(f"{what}: num_joints {msg.num_joints} but {len(msg.joint_name)}"
                                 f" names and {len(msg.joint_position)} values")
     values = positions_by_name(msg.joint_name, msg.joint_position, wanted, what)
     bad = {n: float(v) for n, v in zip(wanted, values) if not math.isfinite(v)}
-    if finite and bad:
+    if bad:
         raise StationInputError(f"{what} has non-finite values {bad}")
     return values
 
@@ -125,7 +125,8 @@ def encode_base_goal(utime: int, joints, positions, duration_s: float) -> lcmt_r
 def decode_base_goal(msg, joints, what: str):
     """(positions, duration_s) of an lcmt_robot_plan's last state over ``joints``."""
     if msg.num_states < 1 or len(msg.plan) < msg.num_states:
-        raise StationInputError(f"{what}: a base goal needs one state, got {msg.num_states}")
+        raise StationInputError(f"{what}: a base goal needs at least one state, got "
+                                f"num_states {msg.num_states} and {len(msg.plan)} states")
     point = msg.plan[msg.num_states - 1]
     return list(values_by_name(point, joints, what)), point.utime * 1e-6
 
@@ -216,7 +217,6 @@ class LcmTaskInterface:
         self._last_utime = 0
         self._closed = False
         self.grasp_engaged = False
-        self.sent = collections.Counter()   # messages published, by channel
         closed = lambda: self._closed  # noqa: E731
         c = config
         for channel, lcm_type, decode, sink in (
@@ -235,7 +235,6 @@ class LcmTaskInterface:
 
     def _publish(self, channel, msg):
         self._lcm.Publish(channel, msg.encode())
-        self.sent[channel] += 1
 
     def drain(self, t=None):
         """(odometries, hands, events, errors) received since the last call (``t`` unused:
