@@ -352,6 +352,28 @@ def test_a_grasp_the_robot_never_answers_is_a_named_fault():
     assert 1.3 < t <= 1.32 and rig.robot.task.goals_received == 1, t
 
 
+def test_a_grasp_cancelled_before_the_robot_answered_still_needs_its_answer():
+    # A planner that gives up on a grasp quickly must not hide a silent gripper driver.
+    rig = Rig(serve_grasp=False).run_to(0.3)
+    rig.set(ports.HAND_EFFORT_COMMANDED, [0.4])
+    rig.run_to(0.5)
+    rig.set(ports.HAND_EFFORT_COMMANDED, [0.0])
+    t = rig.run_until_fault(2.0)
+    assert rig.out(STATION_FAULT).startswith(
+        "station (lcm): grasp command on HSR_GRIPPER_EFFORT: goal kiip_grasp_1_0.300 (effort "
+        "0.4 N*m) not answered within 1.0 s")
+    assert 1.3 < t <= 1.32, t
+    assert [list(g.joint_position) for g in rig.sent(rig.config.grasp_command_channel)][1] == [
+        0.0]                                                          # the cancel went out
+    rig = Rig().run_to(0.3)                  # a robot that answers: its PREEMPTED clears it
+    rig.set(ports.HAND_EFFORT_COMMANDED, [0.4])
+    rig.run_to(0.301)
+    rig.set(ports.HAND_EFFORT_COMMANDED, [0.0])
+    rig.run_to(2.0)
+    assert rig.out(STATION_FAULT) == "" and rig.bridge_state().unanswered is None
+    assert list(rig.robot.task.statuses.values()) == [PREEMPTED]
+
+
 def test_a_grasp_taken_but_never_finished_or_rejected_is_a_named_fault():
     rig = Rig(answer=False, grasp_result_timeout_s=1.5).run_to(0.3)
     rig.set(ports.HAND_EFFORT_COMMANDED, [0.4])

@@ -119,6 +119,9 @@ class TaskState(_Immutable):
     server_seen: bool = False        # a status message of the grasp's server has arrived
     base_target: tuple | None = None   # the base pose commanded (x, y, yaw)
     base_deadline_s: float | None = None   # by when the odometry must reach it (None: reached)
+    # A goal cancelled before the server ever listed it: the server still owes an answer
+    # (a planner that gives up on a grasp quickly must not hide a dead grasp server).
+    unanswered: GraspGoal | None = None
     fault: str = ""
 
 
@@ -139,7 +142,9 @@ def grasp_events(goal: GraspGoal | None, events, server_seen: bool):
 
 
 def grasp_fault(goal: GraspGoal | None, t: float, server_seen: bool, config,
-                wording: FaultWording) -> str:
+                wording: FaultWording, answer_only: bool = False) -> str:
+    """The fault of a grasp goal at time ``t``: not answered in time, no result in time
+    (unless ``answer_only``: a cancelled goal owes only its answer), or rejected."""
     if goal is None:
         return ""
     what = f"{wording.grasp}: goal {goal.goal_id} (effort {goal.effort:g} N*m)"
@@ -148,6 +153,8 @@ def grasp_fault(goal: GraspGoal | None, t: float, server_seen: bool, config,
         why = wording.no_server if not server_seen else wording.not_listed
         return (f"{what} not answered within {config.grasp_answer_timeout_s} s "
                 f"(grasp_answer_timeout_s): {why}")
+    if answer_only:
+        return ""
     if goal.result is None and waited > config.grasp_result_timeout_s:
         status = STATUS_NAMES[goal.status] if 0 <= goal.status < len(STATUS_NAMES) else "?"
         return (f"{what} has no result within {config.grasp_result_timeout_s} s "
@@ -209,6 +216,9 @@ def step(s: TaskState, t: float, odometries, hands, events, errors, effort: floa
         odometry, last_odometry = odometries[-1], t
     hand = hands[-1] if hands else s.hand
     goal, server_seen = grasp_events(s.goal, events, s.server_seen)
+    unanswered, _ = grasp_events(s.unanswered, events, server_seen)
+    if unanswered is not None and (unanswered.status >= 0 or unanswered.result is not None):
+        unanswered = None   # the server has listed it after all
     actions, sent, fault = [], s.goals_sent, ""
     for e in errors:
         fault = fault or str(e)
@@ -222,11 +232,15 @@ def step(s: TaskState, t: float, odometries, hands, events, errors, effort: floa
     elif effort == 0 and goal is not None:
         if goal.result is None:
             actions.append(("cancel", goal.goal_id))
+            if goal.status < 0:
+                unanswered = goal
         goal = None
     new = dc.replace(s, start_s=start, odometry=odometry, last_odometry_s=last_odometry,
-                     hand=hand, goal=goal, goals_sent=sent, server_seen=server_seen)
+                     hand=hand, goal=goal, goals_sent=sent, server_seen=server_seen,
+                     unanswered=unanswered)
     fault = (fault or odometry_fault(new, t, start, config, wording)
-             or grasp_fault(goal, t, server_seen, config, wording))
+             or grasp_fault(goal, t, server_seen, config, wording)
+             or grasp_fault(unanswered, t, server_seen, config, wording, answer_only=True))
     target, deadline, base_fault = track_base_goal(new, t, base_target, config, wording)
     fault = fault or base_fault
     return dc.replace(new, base_target=target, base_deadline_s=deadline,
