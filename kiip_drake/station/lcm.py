@@ -103,7 +103,7 @@ class LcmStationConfig:
             if not getattr(self, name):
                 raise ValueError(f"LcmStationConfig.{name} must not be empty")
         seen = {}
-        for name in TASK_CHANNEL_FIELDS:
+        for name in CHANNEL_FIELDS:
             channel = getattr(self, name)
             if channel in seen:
                 raise ValueError(f"LcmStationConfig.{name}={channel!r} is also its "
@@ -114,7 +114,7 @@ class LcmStationConfig:
 
 
 # The station's channels, each its own.
-TASK_CHANNEL_FIELDS = ("joint_state_channel", "depth_channel", "arm_command_channel",
+CHANNEL_FIELDS = ("joint_state_channel", "depth_channel", "arm_command_channel",
                        "gripper_command_channel", "base_command_channel", "odometry_channel",
                        "grasp_command_channel", "grasp_status_channel", "hand_state_channel")
 
