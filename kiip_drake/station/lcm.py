@@ -115,8 +115,8 @@ class LcmStationConfig:
 
 # The station's channels, each its own.
 CHANNEL_FIELDS = ("joint_state_channel", "depth_channel", "arm_command_channel",
-                       "gripper_command_channel", "base_command_channel", "odometry_channel",
-                       "grasp_command_channel", "grasp_status_channel", "hand_state_channel")
+                  "gripper_command_channel", "base_command_channel", "odometry_channel",
+                  "grasp_command_channel", "grasp_status_channel", "hand_state_channel")
 
 
 # --- message codecs ---------------------------------------------------------------------------
