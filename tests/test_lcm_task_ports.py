@@ -516,3 +516,43 @@ def test_the_task_diagram_builds_on_the_lcm_station_with_nothing_sim_only():
         assert driven == set(range(sd.num_input_ports())) and sd.num_input_ports() == 5
     finally:
         task.station.close()
+
+
+def test_the_robot_transport_serves_grasp_goals_as_an_action_server_would():
+    from kiip_drake.station.lcm_task import encode_grasp_command
+
+    lcm, config = DrakeLcm("memq://"), LcmStationConfig(lcm_url="memq://")
+    robot = LcmTaskRobotTransport(lcm, config)
+    answers = []
+    lcm.Subscribe(config.grasp_status_channel, lambda data: answers.append(
+        decode_grasp_status(lcmt_robot_state.decode(data), "hand_motor_joint", "s", str)))
+
+    def command(utime, effort):
+        lcm.Publish(config.grasp_command_channel,
+                    encode_grasp_command(utime, "hand_motor_joint", effort).encode())
+        lcm.HandleSubscriptions(0)   # the robot's handler publishes its answer
+        lcm.HandleSubscriptions(0)   # the answer arrives
+
+    robot.publish_status()
+    lcm.HandleSubscriptions(0)
+    assert answers == [("status", [])]                              # a heartbeat, no goal yet
+    command(11, -0.4)                                               # closing: taken
+    command(11, -0.4)                                               # the same goal again
+    assert robot.grasp_command() == pytest.approx(0.4) and robot.goals_received == 1
+    command(12, -0.6)                                               # preempts the first
+    assert answers[1:] == [("status", [("11", ACTIVE)]), ("result", "11", PREEMPTED, 0.0, False),
+                           ("status", [("12", ACTIVE)])]
+    assert robot.finish_grasp(0.5, stalled=True) and not robot.finish_grasp(0.5, True)
+    assert robot.grasp_command() == pytest.approx(0.6)             # the grip outlives its goal
+    command(12, 0.0)                                                # nothing held: no answer
+    assert answers[-1] == ("result", "12", SUCCEEDED, -0.5, True)
+    assert robot.grasp_command() == pytest.approx(0.6) and robot.cancels_received == 1
+    lcm.Publish(config.gripper_command_channel,
+                encode_robot_state(1, ["hand_motor_joint"], [1.0]).encode())
+    lcm.HandleSubscriptions(0)
+    assert robot.grasp_command() == 0.0                             # a position command took over
+    command(13, 0.3)                                                # an opening effort
+    assert answers[-1] == ("result", "13", REJECTED, -0.0, False) and robot.grasp_command() == 0
+    robot.close()
+    command(14, -0.4)
+    assert robot.goals_received == 3                                # closed: no longer listening
