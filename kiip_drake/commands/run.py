@@ -26,8 +26,8 @@ def register(subparsers):
     p.add_argument("--backend", choices=("sim", "ros", "lcm"), default=None,
                    help="sim: the dynamic simulation in this process; ros: the robot (or "
                    "kiip sim-robot --ros --scenario) over ROS 1, on the scenario's !Ros "
-                   "station or the default one; lcm: not yet (default: the scenario's "
-                   "station)")
+                   "station or the default one; lcm: refused, not yet (default: the "
+                   "scenario's station)")
     add_meshcat_arguments(p)        # --meshcat, --html: the episode in Meshcat
     g = p.add_mutually_exclusive_group()
     g.add_argument("--train-data", type=dataset_dir_arg, default=None,
@@ -52,6 +52,7 @@ def run(args) -> int:
     from kiip_drake.scanfile import ScanFileError
     from kiip_drake.scenario import load_scenario
     from kiip_drake.station.factory import check_task_station
+    from kiip_drake.station.lcm import LcmStationConfig
     from kiip_drake.station.sim import SimStationConfig
     from kiip_drake.task.episode import run_episode
     from kiip_drake.task.report import print_table
@@ -69,6 +70,11 @@ def run(args) -> int:
     try:
         scenario = with_backend(scenario, args.backend)
         check_task_station(scenario.station)
+        if isinstance(scenario.station, LcmStationConfig):
+            raise ValueError("station !Lcm: the LCM station has the task's ports "
+                             "(station.lcm_task), but the runner on the robot "
+                             "(task.hardware) paces the Diagram to ROS time and does not run "
+                             "over LCM yet; use --backend ros or sim")
         if not isinstance(scenario.station, SimStationConfig) and (args.meshcat or args.html):
             raise ValueError("--meshcat / --html show the simulation's ground truth; on the "
                              "robot (--backend ros) there is none")
