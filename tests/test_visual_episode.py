@@ -117,7 +117,7 @@ def test_kiip_run_writes_an_html_replay_of_the_robot_the_pile_and_the_kiip_grid(
                     reason="no Chromium (apt-get install chromium)")
 def test_the_live_page_after_the_episode_shows_the_robot_and_the_last_grid(episode):
     """The live page (what ``--meshcat`` serves) at the end: the robot back at its look pose,
-    the pile cleared, the last scan's grid and answer beside it. (A replay mid-scan moves
+    the pile cleared, the last scan's grid beside it. (A replay mid-scan moves
     between screenshots; its content is checked above.)"""
     from tests.test_visual_browser import check_robot_and_grid
 
@@ -129,17 +129,21 @@ def test_the_live_page_after_the_episode_shows_the_robot_and_the_last_grid(episo
     robot = ["/drake/pile/hsrb"]
     shots = {}
 
+    # The answer's billboard is hidden in every shot (it is not what is checked here): its
+    # texture arrives in some page loads within the screenshot's virtual time and not in
+    # others (CI: consecutive loads differed by exactly its 12628 pixels), and a picture with
+    # it against one without would count it as the grid. Each shot is also taken until the
+    # page has settled (a load can miss the whole scene).
+    answer = [f"{viz.scans[-1].root}/inspect/label"]
+
     def take(key, hidden):
-        for path in hidden:
+        for path in hidden + answer:
             meshcat.SetProperty(path, "visible", False)
         shots[key] = settled_screenshot(viz.url, tmp / f"live_{key}.png", size=SIZE,
-                                        virtual_time_ms=3000)
-        for path in hidden:
+                                        virtual_time_ms=3000, max_shots=5)
+        for path in hidden + answer:
             meshcat.SetProperty(path, "visible", True)
 
-    # Each shot is taken until the page has settled: the answer's billboard texture can take
-    # longer to load than one screenshot's virtual time on a loaded machine, and a picture
-    # without it would count the billboard as the grid.
     for key, hidden in (("full", []), ("no_robot", robot), ("no_grid", grid),
                         ("background", ["/drake", "/kiip"])):
         take(key, hidden)
