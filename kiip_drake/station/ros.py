@@ -15,8 +15,10 @@ go at ``trajectory_speed_fraction`` of the joint velocity limits) every ``comman
 rospy runs its callbacks in its own threads: they decode each message (and check the image's
 encoding and size) into a thread-safe queue that the Diagram's StampMatcher drains every poll
 (see ``stamp_matching``); a watchdog thread asks the master for its pid every
-``master_check_period_s`` and reports a fault when it does not answer (roscore died: the
-existing connections would keep working, but nothing could reconnect). The scan's Simulator runs
+``master_check_period_s`` and reports a fault when it has not answered for
+``master_timeout_s`` (roscore died: the existing connections would keep working, but nothing
+could reconnect). One slow answer on a loaded machine is not a fault; a master that refuses the
+connection (its port closed: it died) is one at once. The scan's Simulator runs
 in real time (``run_scan(realtime_rate=1)``).
 
 A rosbag (ROS 1 bag, e.g. from ``rosbag record``) replays through the same Diagram with
@@ -70,6 +72,9 @@ class RosStationConfig:
     # Wait at most this long for the ROS master when the station is built, s.
     master_wait_s: float = 5.0
     master_check_period_s: float = 0.5
+    # The master is reported dead once it has not answered for this long, s (a refused
+    # connection is reported at once). One check timing out on a loaded machine is not a fault.
+    master_timeout_s: float = 5.0
     camera: HardwareCameraConfig = dc.field(default_factory=HardwareCameraConfig)
     matching: StampMatchingConfig = dc.field(default_factory=StampMatchingConfig)
     # --- the task's ports (station.ros_task: base, odometry, grasp, hand state) -------------
@@ -131,6 +136,9 @@ class RosStationConfig:
         if not 0.0 < self.master_wait_s <= 120 or not 0.05 <= self.master_check_period_s <= 10:
             raise ValueError("master_wait_s must be in (0, 120] s and master_check_period_s in "
                              "[0.05, 10] s")
+        if not self.master_check_period_s <= self.master_timeout_s <= 60:
+            raise ValueError(f"master_timeout_s={self.master_timeout_s} must be in "
+                             f"[master_check_period_s={self.master_check_period_s}, 60] s")
         self.matching.validate()
 
 
@@ -257,24 +265,30 @@ def ensure_node(name: str, master_wait_s: float):
 
 
 class _MasterWatchdog:
-    """Asks the master for its pid every period; ``error`` is set once it stops answering."""
+    """Asks the master for its pid every ``period_s``; ``error`` is set once it refuses the
+    connection, or has not answered for ``timeout_s``."""
 
-    def __init__(self, period_s):
+    def __init__(self, period_s, timeout_s):
         self.error = ""
         self._stop = threading.Event()
         self._uri = master_uri()
-        self._thread = threading.Thread(target=self._run, args=(period_s,), daemon=True,
-                                        name="kiip-ros-master-watchdog")
+        self._thread = threading.Thread(target=self._run, args=(period_s, timeout_s),
+                                        daemon=True, name="kiip-ros-master-watchdog")
         self._thread.start()
 
-    def _run(self, period_s):
+    def _run(self, period_s, timeout_s):
+        last_answer = time.monotonic()
         while not self._stop.wait(period_s):
             try:
-                master_pid(self._uri, timeout_s=max(0.2, period_s))
+                master_pid(self._uri, timeout_s=timeout_s)
+                last_answer = time.monotonic()
             except (OSError, xmlrpc.client.Error) as e:
-                self.error = (f"the ROS master at {self._uri} stopped answering "
-                              f"({type(e).__name__}: {e}); roscore died?")
-                return
+                silent = time.monotonic() - last_answer
+                if isinstance(e, ConnectionRefusedError) or silent >= timeout_s:
+                    self.error = (f"the ROS master at {self._uri} stopped answering "
+                                  f"({type(e).__name__}: {e}; no answer for {silent:.1f} s, "
+                                  f"master_timeout_s = {timeout_s}); roscore died?")
+                    return
 
     def stop(self):
         self._stop.set()
@@ -339,7 +353,7 @@ class RosInterface:
         if config.command_gripper:
             self._pubs["gripper"] = rospy.Publisher(config.gripper_command_topic,
                                                     self._Trajectory, queue_size=5)
-        self._watchdog = _MasterWatchdog(config.master_check_period_s)
+        self._watchdog = _MasterWatchdog(config.master_check_period_s, config.master_timeout_s)
 
     def _count(self, topic, msg):
         c = self.received[topic]
@@ -567,7 +581,7 @@ class RosRobotTransport:
                                        queue_size=10)
                       for topic in (config.arm_command_topic, config.head_command_topic,
                                     config.gripper_command_topic)]
-        self._watchdog = _MasterWatchdog(config.master_check_period_s)
+        self._watchdog = _MasterWatchdog(config.master_check_period_s, config.master_timeout_s)
 
     def _on_command(self, msg):
         if not msg.points:
