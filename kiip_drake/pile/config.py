@@ -78,6 +78,10 @@ class PileConfig:
     # simulation (in free fall far away) and put back exactly where they rested afterwards; a
     # scan is ~19 s of robot time, and resting contacts are most of a step's cost.
     park_pile_during_scan: bool = True
+    # Simulation shortcut, never seen by the robot (station.sleep.ObjectSleep): objects at
+    # rest with no robot link or moving object near them sleep (their floating joint locked,
+    # their resting contacts filtered out) and wake the moment something comes near.
+    sleep_resting_objects: bool = True
     # Dynamic station settings.
     time_step_s: float = 0.002
 

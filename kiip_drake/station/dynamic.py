@@ -62,6 +62,7 @@ from kiip_drake.robot import (BASE_JOINT, CAMERA_FRAME, FINGER_SIDES, GRIPPER_BO
 from kiip_drake.station.depth_noise import DepthNoise, DepthNoiseConfig
 from kiip_drake.station.render_scene import add_render_scene
 from kiip_drake.station.sim import ClockStamp, head_camera_config
+from kiip_drake.station.sleep import SleepingObjectForces
 from kiip_drake.systems.joint_state import NUM_BODY, NUM_MEASURED, STATE_SIZE
 
 # Parts whose largest dimension is at most this are visual only (LEGO studs: 4.8 mm).
@@ -582,6 +583,9 @@ class DynamicStation:
     camera_info: object
     coupling: HsrCoupling
     config: DynamicStationConfig
+    # The weight-cancelling forces of sleeping objects (station.sleep; none sleep unless a
+    # station.sleep.ObjectSleep puts them to sleep).
+    sleep_forces: SleepingObjectForces | None = None
 
     def initialize(self, root_context, *, q_measured=None, object_poses=None,
                    plant_state=None, base_pose=(0.0, 0.0, 0.0), setpoint_q=None):
@@ -763,6 +767,9 @@ def MakeDynamicStation(*, scene: DynamicScene, config: DynamicStationConfig | No
         v_indices=np.arange(base_joint.velocity_start(), base_joint.velocity_start() + 3))
     builder.Connect(plant.get_state_output_port(), base_holder.plant_state_input)
     builder.Connect(base_holder.force_output, plant.get_applied_generalized_force_input_port())
+    sleep_forces = builder.AddNamedSystem("sleeping_object_forces",
+                                          SleepingObjectForces(plant, bodies))
+    builder.Connect(sleep_forces.forces_output, plant.get_applied_spatial_force_input_port())
     odometry, hand_sampler = _add_odometry_and_hand_samplers(builder, plant, hsr, base_joint,
                                                              order, config)
 
@@ -811,4 +818,4 @@ def MakeDynamicStation(*, scene: DynamicScene, config: DynamicStationConfig | No
     diagram.set_name(name)
     return DynamicStation(diagram, plant, scene_graph, hsr, bodies, scene, interpolator,
                           sampler, sensor, noise, truth, base_holder, odometry, hand_sampler,
-                          info, coupling, config)
+                          info, coupling, config, sleep_forces)

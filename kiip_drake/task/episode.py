@@ -26,6 +26,7 @@ from kiip_drake.pile import scene as pscene
 from kiip_drake.pile.perception import camera_pose_W, median_depth
 from kiip_drake.pile.config import PileConfig
 from kiip_drake.protocol import KiipProtocol
+from kiip_drake.station.sleep import ObjectSleep
 from kiip_drake.systems.joint_state import split_state
 from kiip_drake.task.diagram import build_task_diagram
 from kiip_drake.task.motion_plan import floor_views
@@ -98,6 +99,10 @@ class TaskWorld:
         park_objects(self.station, self.context, s.q_home, self.objects)
         self.planner.set_hold(self.planner.GetMyMutableContextFromRoot(self.context), s.q_home)
         self.simulator.Initialize()
+        # Sleeping objects (station.sleep), driven by run_episode's monitor; None: off.
+        self.sleep = (ObjectSleep(self.station.plant, self.station.scene_graph,
+                                  self.station.object_bodies, self.station.sleep_forces)
+                      if pile.sleep_resting_objects else None)
 
     @property
     def time_s(self) -> float:
@@ -146,7 +151,9 @@ class TaskWorld:
         return self.planner.to_cloud(self.last_depth, X_WC), X_WC
 
     def put_object(self, i: int, X_WO: RigidTransform) -> None:
-        """Simulation side: sets object i at X_WO, at rest."""
+        """Simulation side: sets object i at X_WO, at rest (awake)."""
+        if self.sleep is not None:
+            self.sleep.wake(self.context, i)
         plant = self.station.plant
         ctx = plant.GetMyMutableContextFromRoot(self.context)
         plant.SetFreeBodyPose(ctx, self.station.object_bodies[i], X_WO)
@@ -338,6 +345,7 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
 
     next_check = [0.0]
     phases = PhaseClock()
+    sleep = world.sleep
 
     def monitor(root):
         # The planner's status changes only in its updates (30 Hz): look at most that often.
@@ -351,6 +359,8 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
             return EventStatus.ReachedTermination(world.planner, "task done")
         if disturb.due(world) or parking.due(world):
             return EventStatus.ReachedTermination(world.planner, "disturbance")
+        if sleep is not None and sleep.due(root):
+            return EventStatus.ReachedTermination(world.planner, "sleep or wake")
         return EventStatus.DidNothing()
 
     world.simulator.set_monitor(monitor)
@@ -362,15 +372,20 @@ def run_episode(scenario, *, seed: int = 0, classify, protocol: KiipProtocol | N
             disturb.apply(world, event)
         if parking.due(world):
             parking.apply(world, event)
+        if sleep is not None:
+            sleep.apply(world.context)
     if parking.active:
         parking.apply(world, event)
     world.simulator.clear_monitor()
+    if sleep is not None:
+        sleep.wake_all(world.context)      # the last 0.3 s and the final poses: all physics
     world.simulator.AdvanceTo(world.time_s + 0.3)
     w_task = time.perf_counter() - w_task
     if viz is not None:
         viz.episode_finished(world)
+    slept = {} if sleep is None else sleep.profile(world.time_s)
     return _result(world, name, seed, report, sim_events, wall0,
-                   dict(pile_build_s=w_pile, task_s=w_task, **phases.profile()))
+                   dict(pile_build_s=w_pile, task_s=w_task, **phases.profile(), **slept))
 
 
 def _result(world: TaskWorld, name, seed, report, sim_events, wall0, profile) -> EpisodeResult:
