@@ -485,12 +485,13 @@ class _CountedImage:
         self.system = Source()
 
 
-def _keyed_noise(depth, config=DepthNoiseConfig()):
+def _keyed_noise(depth, config=DepthNoiseConfig(), tolerance=0.0):
     """DepthNoise fed by a counted source, with its scene_positions (2 values) exported."""
     builder = DiagramBuilder()
     source = _CountedImage(depth)
     builder.AddSystem(source.system)
-    noise = builder.AddSystem(DepthNoise(config, camera_info(), scene_positions_size=2))
+    noise = builder.AddSystem(DepthNoise(config, camera_info(), scene_positions_size=2,
+                                         scene_tolerance=tolerance))
     builder.Connect(source.system.get_output_port(), noise.depth_image_input)
     builder.ExportInput(noise.scene_positions_input, "scene_positions")
     builder.ExportOutput(noise.depth_image_output, "depth")
@@ -519,6 +520,25 @@ def test_unchanged_scene_positions_reuse_the_render_with_fresh_noise():
     context.SetTime(3 * PERIOD)
     diagram.GetOutputPort("depth").Eval(context)
     assert source.renders == 2
+
+
+def test_with_a_scene_tolerance_positions_within_it_of_the_render_reuse_it():
+    diagram, noise, source = _keyed_noise(wall(1.0), tolerance=1e-4)
+    context = diagram.CreateDefaultContext()
+    port = diagram.GetInputPort("scene_positions")
+    # Drifting by 4e-5 per frame: within 1e-4 of the render's positions for frames 0-2, not
+    # at frame 3 (1.2e-4 away from frame 0's), which renders again and is the new reference.
+    for k, renders in enumerate([1, 1, 1, 2, 2]):
+        port.FixValue(context, [0.1 + 4e-5 * k, 0.2])
+        context.SetTime(k * PERIOD)
+        diagram.GetOutputPort("depth").Eval(context)
+        assert source.renders == renders, k
+
+
+def test_a_scene_tolerance_outside_its_range_is_refused_by_name():
+    with pytest.raises(ValueError, match=r"scene_tolerance = 0.01 must be in \[0, 1e-3\]"):
+        DepthNoise(DepthNoiseConfig(), camera_info(), scene_positions_size=2,
+                   scene_tolerance=0.01)
 
 
 def test_without_scene_positions_every_frame_is_rendered():

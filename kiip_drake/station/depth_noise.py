@@ -155,6 +155,14 @@ class DepthNoise(LeafSystem):
     (or without the port) every frame is rendered; a scene that moves during
     capture is rendered again at each new position either way.
 
+    ``scene_tolerance`` > 0 (the dynamic station) relaxes "bit-for-bit" to
+    "every position within ``scene_tolerance`` of the last render's" (metres
+    or radians, or quaternion components). In a contact simulation nothing
+    is ever exactly still: the arm at rest at a scan pose moves by 5-30 um
+    between frames as its PD controllers and the grip settle. Below 1e-4 m
+    the difference is far under the depth noise (axial sigma 1-3 mm) and the
+    disparity quantization; it is an approximation only in that sense.
+
     Behaviour, per valid (finite, > 0) input pixel p with clean depth z(p):
 
     1. Dropout masks are computed from the *clean* input geometry:
@@ -208,9 +216,13 @@ class DepthNoise(LeafSystem):
     """
 
     def __init__(self, config: DepthNoiseConfig, camera_info: CameraInfo, *,
-                 scene_positions_size: int | None = None):
+                 scene_positions_size: int | None = None, scene_tolerance: float = 0.0):
         super().__init__()
         config.validate()
+        if not (math.isfinite(scene_tolerance) and 0.0 <= scene_tolerance <= 1e-3):
+            raise ValueError(f"DepthNoise: scene_tolerance = {scene_tolerance!r} must be in "
+                             "[0, 1e-3] (m or rad)")
+        self._scene_tolerance = float(scene_tolerance)
         self._config = dataclasses.replace(config)  # private copy
         self._camera_info = camera_info
         self._width = int(camera_info.width())
@@ -288,11 +300,21 @@ class DepthNoise(LeafSystem):
         """k = round(t / frame_period_s): the index keying the random stream."""
         return int(round(float(time_s) / self._config.frame_period_s))
 
-    def _scene_key(self, context: Context) -> bytes | None:
+    def _scene_key(self, context: Context):
+        """The last render's positions are kept as bytes (exact match) or, with a
+        scene_tolerance, as an array."""
         port = self.scene_positions_input
         if port is None or not port.HasValue(context):
             return None
-        return port.Eval(context).tobytes()
+        q = port.Eval(context)
+        return np.array(q, float) if self._scene_tolerance > 0 else q.tobytes()
+
+    def _same_scene(self, rendered, key) -> bool:
+        if key is None or rendered is None:
+            return False
+        if self._scene_tolerance > 0:
+            return bool(np.max(np.abs(rendered - key), initial=0.0) <= self._scene_tolerance)
+        return rendered == key
 
     def _calc_depth_image(self, context: Context, output: AbstractValue) -> None:
         key = self._scene_key(context)
@@ -302,7 +324,7 @@ class DepthNoise(LeafSystem):
         out = out_image.mutable_data[:, :, 0]
         with self._lock:
             render = self._last_render
-            if key is None or render is None or render.key != key:
+            if render is None or not self._same_scene(render.key, key):
                 image = self.depth_image_input.Eval(context)   # renders (RgbdSensor + VTK)
                 if image.width() != self._width or image.height() != self._height:
                     raise ValueError(

@@ -51,7 +51,7 @@ from pydrake.multibody.plant import (AddMultibodyPlant, CoulombFriction,
                                      MultibodyPlant, MultibodyPlantConfig)
 from pydrake.multibody.tree import PdControllerGains, SpatialInertia, UnitInertia
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import Adder, MatrixGain, Multiplexer
+from pydrake.systems.primitives import Adder, Demultiplexer, MatrixGain, Multiplexer
 from pydrake.systems.sensors import CameraConfig, RgbdSensor
 
 from kiip_drake import station as ports
@@ -115,6 +115,11 @@ class DynamicStationConfig:
     object_dissipation_s_per_m: float = 5.0
     friction_coefficient: float = 0.8
     robot_friction_coefficient: float = 1.0
+    # A depth frame reuses the last clean render while every plant position is within this of
+    # the render's (m, rad or quaternion components; station.depth_noise.DepthNoise
+    # scene_tolerance): at a scan pose the arm moves 5-30 um between frames, far under the
+    # depth noise, so a pose's frames share one render. 0: every frame rendered.
+    render_reuse_tolerance: float = 1e-4
 
     def validate(self):
         if not 1e-4 <= self.time_step_s <= 0.01:
@@ -135,6 +140,9 @@ class DynamicStationConfig:
         if not 0 < self.hand_effort_limit_Nm <= 100:
             raise ValueError(f"hand_effort_limit_Nm={self.hand_effort_limit_Nm} must be in "
                              "(0, 100] N*m")
+        if not 0.0 <= self.render_reuse_tolerance <= 1e-3:
+            raise ValueError(f"render_reuse_tolerance={self.render_reuse_tolerance} must be "
+                             "in [0, 1e-3] (m or rad)")
         self.noise.validate()
 
 
@@ -780,8 +788,14 @@ def MakeDynamicStation(*, scene: DynamicScene, config: DynamicStationConfig | No
     builder.Connect(render_graph.get_query_output_port(), sensor.query_object_input_port())
     info = depth_camera.core().intrinsics()
     noise_config = dc.replace(config.noise, min_depth_m=cam.z_near, max_depth_m=cam.z_far)
-    noise = builder.AddNamedSystem("depth_noise", DepthNoise(noise_config, info))
-    builder.Connect(sensor.depth_image_32F_output_port(), noise.get_input_port(0))
+    noise = builder.AddNamedSystem("depth_noise", DepthNoise(
+        noise_config, info, scene_positions_size=nq,
+        scene_tolerance=config.render_reuse_tolerance))
+    builder.Connect(sensor.depth_image_32F_output_port(), noise.depth_image_input)
+    if config.render_reuse_tolerance > 0:
+        positions = builder.AddNamedSystem("plant_positions", Demultiplexer([nq, nx - nq]))
+        builder.Connect(plant.get_state_output_port(), positions.get_input_port(0))
+        builder.Connect(positions.get_output_port(0), noise.scene_positions_input)
     clock = builder.AddNamedSystem("depth_clock", ClockStamp())
     fingers = tuple([plant.GetBodyByName(f"hand_{side}_{part}_link", hsr) for part in
                      ("proximal", "spring_proximal", "mimic_distal", "distal")
