@@ -7,14 +7,15 @@ import tempfile
 from pathlib import Path
 
 
-def write_bytes_atomic(path, data: bytes) -> Path:
-    """Writes ``data`` to ``path`` atomically (creating parent folders); returns the path."""
+def write_atomic(path, write) -> Path:
+    """Calls ``write(f)`` on a binary file that becomes ``path`` atomically once it returns
+    (creating parent folders); returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
-            f.write(data)
+            write(f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -22,6 +23,11 @@ def write_bytes_atomic(path, data: bytes) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def write_bytes_atomic(path, data: bytes) -> Path:
+    """Writes ``data`` to ``path`` atomically (creating parent folders); returns the path."""
+    return write_atomic(path, lambda f: f.write(data))
 
 
 def write_text_atomic(path, text: str) -> Path:

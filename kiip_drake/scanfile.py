@@ -16,12 +16,12 @@ reads it as any npz.
 """
 
 import io
-import os
-import tempfile
 import zipfile
 from pathlib import Path
 
 import numpy as np
+
+from kiip_drake.atomic import write_atomic
 
 _REQUIRED = {"occupancy": np.uint8, "counts": np.int32, "voxel_size": np.floating,
              "grid_origin_G": np.floating, "X_GO": np.floating, "object": np.str_,
@@ -49,18 +49,7 @@ def save_scan(path, result) -> Path:
         complete=np.bool_(result.complete),
         faults=np.array([str(f) for f in result.faults], dtype=np.str_),
         protocol_digest=np.str_(result.protocol_digest))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write_npz(f, arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return write_atomic(path, lambda f: write_npz(f, arrays))
 
 
 def write_npz(f, arrays: dict) -> None:

@@ -22,14 +22,13 @@ from __future__ import annotations
 
 import hashlib
 import io
-import os
 import pickle
-import tempfile
 import zipfile
 from pathlib import Path
 
 import torch
 
+from kiip_drake.atomic import write_bytes_atomic
 from kiip_drake.learning.frames import FRAMES
 from kiip_drake.learning.model import TrainedModel
 from kiip_drake.learning.networks import build_network
@@ -92,20 +91,7 @@ def checkpoint_bytes(model: TrainedModel) -> bytes:
 
 def save_checkpoint(path, model: TrainedModel) -> Path:
     """Writes ``model``'s checkpoint to ``path`` atomically (temporary file + rename)."""
-    path = Path(path)
-    data = checkpoint_bytes(model)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return write_bytes_atomic(path, checkpoint_bytes(model))
 
 
 def load_checkpoint(source, *, name: str | None = None) -> TrainedModel:
