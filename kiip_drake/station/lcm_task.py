@@ -73,15 +73,14 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from drake import lcmt_robot_plan, lcmt_robot_state
 
-from kiip_drake import station as ports
 from kiip_drake.robot import BODY_JOINTS
 from kiip_drake.station.lcm import (EFFORT, VELOCITY, LcmStationConfig, add_lcm_scan_systems,
                                     encode_hand_state, encode_robot_state)
 from kiip_drake.station.stamp_matching import (HardwareStation, StationInputError,
-                                               export_station_ports, positions_by_name)
+                                               positions_by_name)
 from kiip_drake.station.task_receiver import (ABORTED, ACTIVE, PREEMPTED, REJECTED,
                                               STATUS_NAMES, SUCCEEDED, FaultWording,
-                                              FirstFault, TaskBridge)
+                                              TaskBridge, export_task_ports)
 from kiip_drake.systems.joint_state import split_state
 
 STATUS, STALLED = "status", "stalled"
@@ -336,15 +335,7 @@ def MakeLcmTaskStation(config: LcmStationConfig | None = None, *, lcm=None,
         lcm, config.gripper_command_channel, config.command_period_s))
     builder.Connect(hand.message_output, gripper.message_input)
     builder.Connect(bridge.engaged_output, gripper.engaged_input)
-    faults = builder.AddNamedSystem("first_fault", FirstFault(2))
-    builder.Connect(matcher.fault_output, faults.fault_inputs[0])
-    builder.Connect(bridge.fault_output, faults.fault_inputs[1])
-    export_station_ports(builder, matcher, arm.command_input, hand.command_input,
-                         fault_output=faults.get_output_port(0))
-    builder.ExportInput(bridge.base_input, ports.BASE_POSE_COMMANDED)
-    builder.ExportInput(bridge.effort_input, ports.HAND_EFFORT_COMMANDED)
-    builder.ExportOutput(bridge.odometry_output, ports.BASE_ODOMETRY)
-    builder.ExportOutput(bridge.hand_output, ports.HAND_STATE_MEASURED)
+    export_task_ports(builder, matcher, bridge, arm.command_input, hand.command_input)
     diagram = builder.Build()
     diagram.set_name(name)
     station = HardwareStation(diagram, config.camera.camera_info(), matcher, config,

@@ -50,16 +50,15 @@ import threading
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
-from kiip_drake import station as ports
 from kiip_drake.station import task_receiver
 from kiip_drake.station._rospy_path import import_ros
 from kiip_drake.station.ros import (ARM_JOINTS, HEAD_JOINTS, ReceiptQueue, RosInterface,
                                     RosStationConfig, add_ros_scan_systems, ensure_node,
                                     make_trajectory, release_until)
-from kiip_drake.station.stamp_matching import HardwareStation, export_station_ports
+from kiip_drake.station.stamp_matching import HardwareStation
 from kiip_drake.station.task_receiver import (  # noqa: F401 -- re-exported, the old home
     ABORTED, ACTIVE, PENDING, PREEMPTED, REJECTED, STATUS_NAMES, SUCCEEDED, FaultWording,
-    FirstFault, GraspGoal, TaskBridge, TaskState, base_goal)
+    FirstFault, GraspGoal, TaskBridge, TaskState, base_goal, export_task_ports)
 from kiip_drake.systems.joint_state import split_state
 
 # --- message codecs ---------------------------------------------------------------------------
@@ -247,15 +246,7 @@ def MakeRosTaskStation(config: RosStationConfig | None = None, *, name="ros_task
     matcher, commander, _ = add_ros_scan_systems(builder, config, interface=scan,
                                                  sink=GripperGate(scan, task))
     bridge = builder.AddNamedSystem("task_bridge", RosTaskBridge(task, config))
-    faults = builder.AddNamedSystem("first_fault", FirstFault(2))
-    builder.Connect(matcher.fault_output, faults.fault_inputs[0])
-    builder.Connect(bridge.fault_output, faults.fault_inputs[1])
-    export_station_ports(builder, matcher, commander.body_input, commander.hand_input,
-                         fault_output=faults.get_output_port(0))
-    builder.ExportInput(bridge.base_input, ports.BASE_POSE_COMMANDED)
-    builder.ExportInput(bridge.effort_input, ports.HAND_EFFORT_COMMANDED)
-    builder.ExportOutput(bridge.odometry_output, ports.BASE_ODOMETRY)
-    builder.ExportOutput(bridge.hand_output, ports.HAND_STATE_MEASURED)
+    export_task_ports(builder, matcher, bridge, commander.body_input, commander.hand_input)
     diagram = builder.Build()
     diagram.set_name(name)
 

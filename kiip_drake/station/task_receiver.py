@@ -28,7 +28,8 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from kiip_drake.station.stamp_matching import _Immutable
+from kiip_drake import station as ports
+from kiip_drake.station.stamp_matching import _Immutable, export_station_ports
 
 # actionlib_msgs/GoalStatus codes (the LCM station uses the same numbers).
 PENDING, ACTIVE, PREEMPTED, SUCCEEDED, ABORTED, REJECTED = range(6)
@@ -347,3 +348,19 @@ class FirstFault(LeafSystem):
     def _calc(self, context, output):
         faults = [p.Eval(context) for p in self.fault_inputs]
         output.set_value(next((f for f in faults if f), ""))
+
+
+def export_task_ports(builder, matcher, bridge, body_input, hand_input) -> None:
+    """Exports a hardware task station's ports (``station.TASK_PORTS``): the scan's (from the
+    stamp matcher and the arm/head and hand command inputs) and the task bridge's (base,
+    grasp effort, odometry, hand state), with ``fault`` the first of the matcher's and the
+    bridge's faults (FirstFault). The LCM and the ROS task stations share it."""
+    faults = builder.AddNamedSystem("first_fault", FirstFault(2))
+    builder.Connect(matcher.fault_output, faults.fault_inputs[0])
+    builder.Connect(bridge.fault_output, faults.fault_inputs[1])
+    export_station_ports(builder, matcher, body_input, hand_input,
+                         fault_output=faults.get_output_port(0))
+    builder.ExportInput(bridge.base_input, ports.BASE_POSE_COMMANDED)
+    builder.ExportInput(bridge.effort_input, ports.HAND_EFFORT_COMMANDED)
+    builder.ExportOutput(bridge.odometry_output, ports.BASE_ODOMETRY)
+    builder.ExportOutput(bridge.hand_output, ports.HAND_STATE_MEASURED)
