@@ -90,18 +90,51 @@ def test_ros_time_that_stops_is_a_named_fault(monkeypatch):
     monkeypatch.setattr("kiip_drake.task.hardware.time.monotonic", lambda: wall[0])
     rospy = Rospy()
     clock = RosClock(rospy, stall_s=2.0)
+
+    def poll_until(w, step=0.1):      # the runner waiting: a call every 0.1 s
+        while wall[0] < w - 1e-9:
+            wall[0] = min(w, wall[0] + step)
+            t = clock.now()
+        return t
+
     assert clock.now() == 5.0
-    wall[0], rospy.t = 1.9, 5.0
-    assert clock.now() == 5.0
-    wall[0], rospy.t = 3.0, 5.5      # it moved: the watch starts again
-    assert clock.now() == 5.5
-    wall[0] = 5.1
+    assert poll_until(1.9) == 5.0
+    rospy.t = 5.5                     # it moved: the watch starts again
+    assert poll_until(3.0) == 5.5
     with pytest.raises(RobotFault, match=r"ROS time stopped at 5.500 s: it has not moved for "
-                                         r"2.1 s of wall time \(clock_stall_s = 2.0\)"):
-        clock.now()
+                                         r"2\.[01] s of wall time \(clock_stall_s = 2.0\)"):
+        poll_until(5.2)
     rospy.t = 0.0
     with pytest.raises(RobotFault, match="ROS time is still 0 after 0.0 s: /use_sim_time"):
         RosClock(rospy, 2.0).wait_until_running(0.0)
+
+
+def test_a_long_step_of_the_runner_is_not_a_stopped_clock(monkeypatch):
+    # The runner was busy for 6 s (one long AdvanceTo); rospy's /clock thread has not caught
+    # up at the first call after it. Not a fault; a stall counted from there still is.
+    class Rospy:
+        t = 5.0
+
+        def get_time(self):
+            return self.t
+
+    wall = [0.0]
+    monkeypatch.setattr("kiip_drake.task.hardware.time.monotonic", lambda: wall[0])
+    rospy = Rospy()
+    clock = RosClock(rospy, stall_s=2.0)
+    assert clock.now() == 5.0
+    wall[0] = 6.0
+    assert clock.now() == 5.0
+    wall[0] = 6.1
+    rospy.t = 11.0                    # the backlog arrives
+    assert clock.now() == 11.0
+    for k in range(1, 30):            # then it really stops
+        wall[0] = 6.1 + 0.1 * k
+        if wall[0] - 6.1 > 2.0 + 1e-9:
+            with pytest.raises(RobotFault, match="ROS time stopped at 11.000 s"):
+                clock.now()
+            break
+        assert clock.now() == 11.0
 
 
 def test_a_grasp_goal_ends_when_the_hand_has_stopped_stalled_or_closed():

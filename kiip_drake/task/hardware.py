@@ -54,16 +54,25 @@ class RobotFault(RuntimeError):
 
 class RosClock:
     """ROS time (``rospy.get_time()``), watched: ``now()`` raises RobotFault when it has
-    not moved for ``stall_s`` of wall time."""
+    not moved for ``stall_s`` of wall time while the runner was polling it.
+
+    A gap of more than ``BUSY_GAP_S`` between two calls (the runner busy in a long step, e.g.
+    a grasp choice's IK on a loaded machine) restarts the watch: the /clock messages of that
+    time may still wait in rospy's receive thread, which needs the GIL the step held."""
+
+    BUSY_GAP_S = 0.5
 
     def __init__(self, rospy, stall_s: float):
         self._rospy, self._stall_s = rospy, stall_s
         self._last, self._wall = None, time.monotonic()
+        self._called = None
 
     def now(self) -> float:
         t = self._rospy.get_time()
         wall = time.monotonic()
-        if t != self._last:
+        busy = self._called is not None and wall - self._called > self.BUSY_GAP_S
+        self._called = wall
+        if t != self._last or busy:
             self._last, self._wall = t, wall
         elif wall - self._wall > self._stall_s:
             raise RobotFault(f"ROS time stopped at {t:.3f} s: it has not moved for "
