@@ -9,6 +9,7 @@ grid's (viridis colours), and both must differ from the background-only render.
 
 import os
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -78,15 +79,33 @@ def test_a_settled_screenshot_waits_for_a_page_that_agrees_with_itself(tmp_path)
     assert png == tmp_path / "still.png" and sorted(p.name for p in tmp_path.iterdir()) == [
         "still.html", "still.png"]                   # the tries are not left behind
     assert (load_rgb(png) == [200, 40, 40]).all()
-    # A page that is different at every load (a random colour) never settles: a named error.
-    flicker = tmp_path / "flicker.html"
-    flicker.write_text("<body style='margin:0'><script>document.body.style.background = "
-                       "`rgb(${Math.random() * 255},${Math.random() * 255},0)`</script></body>")
+
+
+def test_settling_compares_consecutive_shots_and_names_a_page_that_never_settles(tmp_path,
+                                                                                 monkeypatch):
+    # The browser stood in for by a fake that draws a given colour per call: a page that
+    # differs at every load must give the named error whatever the machine's load (a real
+    # page with a random colour once loaded twice alike on CI's loaded cores).
+    from PIL import Image
+
+    from kiip_drake.viz import browser
+
+    def fake(colours):
+        calls = iter(colours)
+
+        def shoot(target, png, **kwargs):
+            Image.new("RGB", (64, 48), next(calls)).save(png)
+            return Path(png)
+        return shoot
+
+    monkeypatch.setattr(browser, "screenshot", fake([(255, 0, 0), (0, 255, 0), (0, 255, 0)]))
+    png = settled_screenshot("page.html", tmp_path / "p.png", max_shots=3)
+    assert (load_rgb(png) == [0, 255, 0]).all()     # settled at the third shot
+    monkeypatch.setattr(browser, "screenshot", fake([(255, 0, 0), (0, 255, 0), (0, 0, 255)]))
     with pytest.raises(BrowserError, match=r"flicker.html did not settle: consecutive "
-                                           r"screenshots differ in \[\d+, \d+\] pixels"):
-        settled_screenshot(flicker, tmp_path / "flicker.png", size=(64, 48), max_shots=3,
-                           virtual_time_ms=100)
-    assert not list(tmp_path.glob("flicker*.png"))
+                                           r"screenshots differ in \[3072, 3072\] pixels"):
+        settled_screenshot("flicker.html", tmp_path / "flicker.png", max_shots=3)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.png"]   # no tries left behind
 
 
 @pytest.fixture(scope="module")
