@@ -392,8 +392,7 @@ def serve_pile(scenario, *, seed: int, config, stop, truth_path=None, realtime_r
 
     from kiip_drake.station.ros import RosRobotTransport, ensure_node
     from kiip_drake.station.ros_task import RosTaskRobotTransport
-    from kiip_drake.station.sleep import ObjectSleep
-    from kiip_drake.task.episode import STATUS_PERIOD_S, drop_pile, park_objects
+    from kiip_drake.task.episode import drop_pile, park_objects
 
     log = log or sys.stderr
     scan = RosRobotTransport(config, depth_encoding=depth_encoding)
@@ -416,17 +415,12 @@ def serve_pile(scenario, *, seed: int, config, stop, truth_path=None, realtime_r
         print(f"kiip sim-robot: ros pile robot with {len(robot.objects)} objects "
               f"({', '.join(f'{o.name}={o.label}' for o in robot.objects)}; pile "
               f"{'settled' if report.settled else 'NOT settled'}) is up", file=log, flush=True)
-        st = robot.station
-        # Sleeping objects (station.sleep), checked as often as run_episode's monitor does.
-        sleep = (ObjectSleep(st.plant, st.scene_graph, st.object_bodies, st.sleep_forces)
-                 if robot.pile.sleep_resting_objects else None)
+        # No sleeping objects here (station.sleep): with them, CI twice saw /clock stop for
+        # 5 s at the first grasp's approach (cause not found yet); run_episode has them.
         wall0, t0 = time.monotonic(), context.get_time()
         try:
             while stop["signal"] is None and context.get_time() - t0 < duration_s:
-                simulator.AdvanceTo(min(context.get_time() + 0.5 * STATUS_PERIOD_S,
-                                        t0 + duration_s))
-                if sleep is not None and sleep.due(context):
-                    sleep.apply(context)
+                simulator.AdvanceTo(min(context.get_time() + 0.05, t0 + duration_s))
         finally:
             if truth_path is not None:
                 write_truth(truth_path, robot, context)
