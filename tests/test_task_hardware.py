@@ -79,17 +79,23 @@ def test_messages_are_released_by_their_ros_receive_time():
     assert q.take(release_until(None, 0.0)) == ["c"] and q.take(None) == []
 
 
-def test_ros_time_that_stops_is_a_named_fault(monkeypatch):
-    class Rospy:
-        t = 5.0
+class _Rospy:
+    t = 5.0
 
-        def get_time(self):
-            return self.t
+    def get_time(self):
+        return self.t
 
+
+def _watched_clock(monkeypatch):
+    """A RosClock (stall_s 2) on a fake rospy and a fake wall clock: (rospy, wall, clock)."""
     wall = [0.0]
     monkeypatch.setattr("kiip_drake.task.hardware.time.monotonic", lambda: wall[0])
-    rospy = Rospy()
-    clock = RosClock(rospy, stall_s=2.0)
+    rospy = _Rospy()
+    return rospy, wall, RosClock(rospy, stall_s=2.0)
+
+
+def test_ros_time_that_stops_is_a_named_fault(monkeypatch):
+    rospy, wall, clock = _watched_clock(monkeypatch)
 
     def poll_until(w, step=0.1):      # the runner waiting: a call every 0.1 s
         while wall[0] < w - 1e-9:
@@ -112,16 +118,7 @@ def test_ros_time_that_stops_is_a_named_fault(monkeypatch):
 def test_a_long_step_of_the_runner_is_not_a_stopped_clock(monkeypatch):
     # The runner was busy for 6 s (one long AdvanceTo); rospy's /clock thread has not caught
     # up at the first call after it. Not a fault; a stall counted from there still is.
-    class Rospy:
-        t = 5.0
-
-        def get_time(self):
-            return self.t
-
-    wall = [0.0]
-    monkeypatch.setattr("kiip_drake.task.hardware.time.monotonic", lambda: wall[0])
-    rospy = Rospy()
-    clock = RosClock(rospy, stall_s=2.0)
+    rospy, wall, clock = _watched_clock(monkeypatch)
     assert clock.now() == 5.0
     wall[0] = 6.0
     assert clock.now() == 5.0

@@ -100,20 +100,10 @@ class SleepConfig:
 
 
 def _shape_points(shape) -> np.ndarray:
-    """Points (N, 3) in the geometry's frame whose convex hull holds ``shape``."""
-    if isinstance(shape, Box):
-        h = np.array([shape.width(), shape.depth(), shape.height()]) / 2
-        return np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1)
-                         for sz in (-1, 1)]) * h
-    if isinstance(shape, Sphere):
-        return np.vstack([np.eye(3), -np.eye(3)]) * shape.radius()
-    if isinstance(shape, (Cylinder, Capsule)):
-        r = shape.radius()
-        z = shape.length() / 2 + (r if isinstance(shape, Capsule) else 0.0)
-        return np.array([[sx * r, sy * r, sz * z] for sx in (-1, 1) for sy in (-1, 1)
-                         for sz in (-1, 1)])
-    raise ValueError(f"sleeping objects: no bounding sphere for a {type(shape).__name__} "
-                     "collision geometry (Box, Sphere, Cylinder, Capsule are handled)")
+    """The 8 corners (in the geometry's frame) of the box that holds ``shape``."""
+    kind, dims = _robot_shape(shape)
+    h = dims if kind == "box" else np.array([dims[0], dims[0], dims[1]])
+    return np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
 
 
 def _bounding_sphere(inspector, geometry_ids):
@@ -128,15 +118,16 @@ def _bounding_sphere(inspector, geometry_ids):
 
 
 def _robot_shape(shape):
-    """('box', half extents) or ('cylinder', (radius, half length)) holding ``shape``."""
+    """('box', half extents) or ('cylinder', (radius, half length)) holding ``shape`` (a
+    sphere as the cylinder around it)."""
     if isinstance(shape, Box):
         return "box", np.array([shape.width(), shape.depth(), shape.height()]) / 2
     if isinstance(shape, Sphere):
-        return "cylinder", (shape.radius(), 0.0)
+        return "cylinder", (shape.radius(), shape.radius())
     if isinstance(shape, (Cylinder, Capsule)):
         cap = shape.radius() if isinstance(shape, Capsule) else 0.0
         return "cylinder", (shape.radius(), shape.length() / 2 + cap)
-    raise ValueError(f"sleeping objects: no distance to a {type(shape).__name__} robot "
+    raise ValueError(f"sleeping objects: no bounds for a {type(shape).__name__} collision "
                      "geometry (Box, Sphere, Cylinder, Capsule are handled)")
 
 
