@@ -54,7 +54,8 @@ def _classifier(spec: str, data_dir: str | None):
                  f"{len(info['classes'])} classes")
 
 
-def run_seed(seed: int, spec: str, data_dir: str | None, verbose: bool) -> dict:
+def run_seed(seed: int, spec: str, data_dir: str | None, verbose: bool,
+             scenario_path: Path = PILE) -> dict:
     """One episode (in a worker process): the report, the truth check and the times."""
     import io
 
@@ -63,10 +64,10 @@ def run_seed(seed: int, spec: str, data_dir: str | None, verbose: bool) -> dict:
     from kiip_drake.task.report import print_table, truth_disagreements
 
     clf, desc = _classifier(spec, data_dir)
-    scenario = load_scenario(PILE)
+    scenario = load_scenario(scenario_path)
     print(f"[pile] seed {seed}: start", file=sys.stderr, flush=True)
     c0, w0 = time.process_time(), time.perf_counter()
-    r = run_episode(scenario, seed=seed, classify=clf, name=PILE.name,
+    r = run_episode(scenario, seed=seed, classify=clf, name=Path(scenario_path).name,
                     log=sys.stderr if verbose else None)
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     table = io.StringIO()
@@ -107,6 +108,8 @@ def profile_table(rows, out) -> None:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--scenario", type=Path, default=PILE,
+                   help="the pile scenario (default: scenarios/lego_clutter.yaml)")
     p.add_argument("--classifier", choices=["learn", "unknown"], default="learn")
     p.add_argument("--train-data", type=Path, default=None,
                    help="a kiip collect folder: fit the fallback classifier on it instead")
@@ -132,9 +135,10 @@ def main(argv=None) -> int:
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as ex:
             rows = list(ex.map(run_seed, args.seeds, [spec] * len(args.seeds),
-                               [data_dir] * len(args.seeds), [args.verbose] * len(args.seeds)))
+                               [data_dir] * len(args.seeds), [args.verbose] * len(args.seeds),
+                               [args.scenario] * len(args.seeds)))
     else:
-        rows = [run_seed(s, spec, data_dir, args.verbose) for s in args.seeds]
+        rows = [run_seed(s, spec, data_dir, args.verbose, args.scenario) for s in args.seeds]
     if tmp is not None:
         tmp.cleanup()
     total = time.perf_counter() - t0
@@ -145,7 +149,9 @@ def main(argv=None) -> int:
     out(f"pile benchmark ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
         f"--jobs {args.jobs}, load avg {load[0]:.2f}/{load[1]:.2f}/{load[2]:.2f} at the end)")
-    out(f"scenario {PILE.relative_to(ROOT)}: 5-object piles, full 20-pose scans, dynamic "
+    where = args.scenario.resolve()
+    shown = where.relative_to(ROOT) if where.is_relative_to(ROOT) else where
+    out(f"scenario {shown}: 5-object piles, full 20-pose scans, dynamic "
         "fidelity (SAP, 2 ms)")
     out(f"classifier: {rows[0]['classifier']}"
         + (f" (training scans collected in {learn_s:.0f} s)" if learn_s else ""))
