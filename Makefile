@@ -15,10 +15,10 @@ $(STAMP): pyproject.toml constraints.txt
 	touch $(STAMP)
 
 system-packages-demo:
-	@sh scripts/system-packages.sh demo
+	@PYTHON=$(PYTHON) sh scripts/system-packages.sh demo
 
 system-packages-test:
-	@sh scripts/system-packages.sh test
+	@PYTHON=$(PYTHON) sh scripts/system-packages.sh test
 
 venv: $(STAMP)
 

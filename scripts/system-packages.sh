@@ -11,6 +11,12 @@ case "$target" in
   test) wanted=$(awk '!/^#/ && NF >= 2 && ($2 == "demo" || $2 == "test") {print $1}' "$list") ;;
   *) echo "system-packages.sh: unknown target '$target' (expected demo or test)" >&2; exit 2 ;;
 esac
+# python3-venv only where the Python that makes the venv ($PYTHON, as in the Makefile) has no
+# ensurepip (Debian's own python3); a pyenv or python.org Python brings its own.
+python="${PYTHON:-python3}"
+if "$python" -c "import ensurepip" >/dev/null 2>&1; then
+  wanted=$(echo "$wanted" | grep -vx python3-venv || true)
+fi
 if ! command -v dpkg-query >/dev/null 2>&1; then
   echo "note: cannot check system packages here (no dpkg); kiip needs the equivalents of:" \
     $wanted >&2

@@ -85,11 +85,19 @@ def test_without_root_the_script_prints_the_command_and_stops(tmp_path):
     # A machine where nothing is installed and we are not root: dpkg-query and id are shims.
     _shim(tmp_path, "dpkg-query", "echo 'unknown ok not-installed'")
     _shim(tmp_path, "id", "echo 1000")
-    env = dict(os.environ, PATH=f"{tmp_path}:{os.environ['PATH']}")
+    # Debian's own python3, which has no ensurepip without python3-venv (`python3 -m venv`
+    # fails: the first stop of a fresh bookworm, docs/fresh_machine_check.md).
+    _shim(tmp_path, "debian-python3", "exit 1")
+    env = dict(os.environ, PATH=f"{tmp_path}:{os.environ['PATH']}", PYTHON="debian-python3")
     r = subprocess.run(["sh", str(SCRIPT), "demo"], capture_output=True, text=True, env=env)
     assert r.returncode == 1
     assert ("sudo apt-get install -y --no-install-recommends " + " ".join(listed(("demo",)))
             in r.stderr), r.stderr
+    assert "python3-venv" in listed(("demo",))
+    # A Python with ensurepip (pyenv's, python.org's) needs no python3-venv.
+    r = subprocess.run(["sh", str(SCRIPT), "demo"], capture_output=True, text=True,
+                       env=dict(env, PYTHON=sys.executable))
+    assert r.returncode == 1 and "libusb-1.0-0" in r.stderr and "python3-venv" not in r.stderr
     r = subprocess.run(["sh", str(SCRIPT), "test"], capture_output=True, text=True, env=env)
     assert r.returncode == 1 and "ros-core" in r.stderr and "libusb-1.0-0" in r.stderr
     r = subprocess.run(["sh", str(SCRIPT), "bench"], capture_output=True, text=True, env=env)
