@@ -40,13 +40,19 @@ def _nearest_existing(path: Path) -> Path:
 
 def _check_writable_dir(folder: Path, what: str):
     """Raises InputError unless a file can be created in ``folder`` (tried for real: os.access
-    says yes to root on a read-only mount)."""
+    says yes to root where creating fails, e.g. in /proc). The folder's times are put back,
+    so that a refused command leaves even the folder's listing as it was."""
     try:
+        before = os.stat(folder)
         fd, probe = tempfile.mkstemp(prefix=".kiip-write-check.", dir=folder)
     except OSError as e:
         raise InputError(f"{what}: cannot write in {str(folder)!r} ({e.strerror})") from None
     os.close(fd)
     os.unlink(probe)
+    try:
+        os.utime(folder, ns=(before.st_atime_ns, before.st_mtime_ns))
+    except OSError:
+        pass
 
 
 def check_output_file(value, *, suffixes=(), what="output file", overwrite=True,

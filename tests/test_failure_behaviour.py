@@ -57,13 +57,31 @@ def ws(tmp_path, monkeypatch):
                                        "station: !Lcm {}\n")
     (tmp_path / "negseed.yaml").write_text("seed: -3\nobjects:\n  - name: box:0.04,0.03,0.05\n")
     (tmp_path / "noobj.yaml").write_text("objects:\n  - name: teapot/blue\n")
+    (tmp_path / "empty.yaml").write_text("# nothing yet\n")
+    (tmp_path / "huge.yaml").write_text("grasps_per_object: 1000000000\n"
+                                        "objects:\n  - name: box:0.04,0.03,0.05\n")
+    (tmp_path / "hugeobj.yaml").write_text("objects:\n  - name: box:0.04,0.03,0.05\n"
+                                           "    grasps: 20000\n")
+    (tmp_path / "clash.yaml").write_text("objects:\n  - name: box:0.04,0.03,0.05\n"
+                                         "    label: a b\n  - name: box:0.04,0.03,0.05\n"
+                                         "    label: a_b\n")
+    # A dataset folder collected from another scenario (seed 7, a sphere).
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "manifest.json").write_text(
+        '{"seed": 0, "protocol_digest": "x", "scans": [{"file": "s/s__g000.npz", '
+        '"object": "sphere:0.03", "label": "sphere"}]}')
+    (tmp_path / "seed7.yaml").write_text("seed: 7\nobjects:\n  - name: box:0.04,0.03,0.05\n")
     return tmp_path
 
 
 def tree(root: Path) -> dict:
-    return {str(p.relative_to(root)): (hashlib.sha256(p.read_bytes()).hexdigest()
-                                       if p.is_file() else "dir")
-            for p in sorted(root.rglob("*"))}
+    """Every file's bytes and every folder's modification time (a file created and removed
+    again, such as a write check, changes its folder's)."""
+    out = {str(p.relative_to(root)): (hashlib.sha256(p.read_bytes()).hexdigest()
+                                      if p.is_file() else p.stat().st_mtime_ns)
+           for p in sorted(root.rglob("*"))}
+    out["."] = root.stat().st_mtime_ns
+    return out
 
 
 def run_cli(argv, capsys):
@@ -116,6 +134,13 @@ COLLECT = [
     (["negseed.yaml", "--out", "d"], "scenario field 'seed' = -3"),
     (["noobj.yaml", "--out", "d"], "teapot/blue"),
     (["nowhere.yaml", "--out", "d"], "nowhere.yaml"),
+    (["empty.yaml", "--out", "d"], "empty.yaml: scenario field 'objects' is empty"),
+    (["huge.yaml", "--out", "d"], "'grasps_per_object' = 1000000000: expected an integer in"),
+    (["hugeobj.yaml", "--out", "d"], "grasps = 20000, expected an integer in [0, 10000]"),
+    (["clash.yaml", "--out", "d"], "would both write 'a_b/box_0.04_0.03_0.05__g000.npz'"),
+    (["seed7.yaml", "--out", "data"], "'data' holds another scenario's dataset (1 scans in its "
+                                      "manifest.json: seed 0, not 7)"),
+    (["scenario.yaml", "--out", "data"], "another protocol"),
 ]
 
 
@@ -336,6 +361,73 @@ def test_collect_removes_the_folder_it_created_when_it_fails_before_any_scan(tmp
     with pytest.raises(ValueError, match="workers = 0"):
         dataset.collect(scenario, tmp_path / "data", workers=0, progress=False)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["new", "s.yaml"]
+
+
+def test_a_dataset_folder_is_resumed_only_by_the_scenario_that_made_it(tmp_path):
+    """Another object list would drop the old scans from the manifest; the same objects with
+    fewer grasps keep every file (and a later run with more grasps resumes them)."""
+    import json
+
+    from kiip_drake.dataset import check_collectable
+    box = load_scenario(_write(tmp_path / "box.yaml", "objects:\n  - name: box:0.04,0.03,0.05\n"))
+    (tmp_path / "data").mkdir()
+    rows = [{"file": f"box/box__g{k:03d}.npz", "object": "box:0.04,0.03,0.05",
+             "label": "box:0.04,0.03,0.05"} for k in range(12)]
+    manifest = {"seed": 0, "protocol_digest": box.protocol.digest(), "scans": rows}
+    (tmp_path / "data" / "manifest.json").write_text(json.dumps(manifest))
+    check_collectable(box, tmp_path / "data")              # 8 of its 12 grasps: resumable
+    sphere = load_scenario(_write(tmp_path / "sphere.yaml", "objects:\n  - name: sphere:0.03\n"))
+    with pytest.raises(ValueError, match=r"'.*data' holds another scenario's dataset \(12 "
+                       r"scans .*: 1 object\(s\) that this scenario does not list, e.g. "
+                       r"'box:0.04,0.03,0.05'"):
+        check_collectable(sphere, tmp_path / "data")
+    (tmp_path / "data" / "manifest.json").write_text("{\"scans\": 3}")
+    with pytest.raises(ValueError, match="manifest.json is not a readable dataset manifest"):
+        check_collectable(box, tmp_path / "data")
+
+
+def test_collect_removes_its_own_temporaries_and_nothing_else(tmp_path):
+    from kiip_drake.dataset import _remove_own_temporaries, plan
+    scenario = load_scenario(_write(tmp_path / "s.yaml", "grasps_per_object: 2\n"
+                                    "objects:\n  - name: box:0.04,0.03,0.05\n"))
+    out = tmp_path / "home"
+    items = plan(scenario)
+    ours = [out / ".manifest.abc.tmp",
+            (out / items[1].relpath).with_name(f".{Path(items[1].relpath).name}.x1.tmp")]
+    theirs = [out / ".editor.swp.tmp", out / "notes" / ".draft.tmp",
+              (out / items[0].relpath).with_name(".someone-else.tmp")]
+    for f in ours + theirs:
+        f.parent.mkdir(parents=True, exist_ok=True)
+        f.write_text("x")
+    _remove_own_temporaries(out, items)
+    assert [f.exists() for f in ours] == [False, False]
+    assert all(f.exists() for f in theirs)
+
+
+def test_collect_starts_no_more_worker_processes_than_scans(monkeypatch):
+    import multiprocessing
+
+    import kiip_drake.dataset as dataset
+    started = []
+
+    class FakePool:
+        def __init__(self, n, **kw):
+            started.append(n)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+        def imap_unordered(self, f, args):
+            return [a[0] for a in args]
+
+    monkeypatch.setattr(multiprocessing, "get_context",
+                        lambda kind: types.SimpleNamespace(Pool=FakePool))
+    done = []
+    dataset._run_local(["a", "b", "c"], "", "out", 100000, done.append)
+    assert started == [3] and done == ["a", "b", "c"]
 
 
 def _write(path, text):
