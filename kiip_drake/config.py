@@ -90,8 +90,8 @@ def load_typed(schema, *, path: str | Path | None = None, data: str | None = Non
         raw = yaml.load(data, Loader=_Loader)  # noqa: S506 -- a SafeLoader subclass
     except yaml.YAMLError as e:
         raise ConfigError(f"{source}: malformed YAML: {e}") from e
-    if raw is None:
-        raw = {}
+    if raw is None:          # an empty file (or only comments): every field at its default
+        raw, data = {}, "{}"
     if not isinstance(raw, dict):
         raise ConfigError(f"{source}: expected a mapping of {schema.__name__} fields at the top "
                           f"level, got {type(raw).__name__}: {raw!r}")

@@ -150,6 +150,7 @@ def _run_local(todo, scenario_yaml, out_dir, workers, on_done):
         for item in todo:
             on_done(scan_item(item, scenario_yaml, out_dir))
         return
+    workers = min(workers, len(todo))   # no idle processes (a typo of 100000 would start them)
     import multiprocessing as mp
     # spawn, not fork: each worker gets fresh Drake/VTK state. multiprocessing.Pool, not
     # concurrent.futures: ProcessPoolExecutor(max_tasks_per_child=...) deadlocks on Python 3.11
@@ -201,6 +202,57 @@ def check_collectable(scenario, out_dir, *, workers: int = 1, backend: str = "lo
                          "`kiip scan --backend lcm|ros`)")
     scenario.validate()
     check_output_dir(out_dir, what="dataset folder")
+    items = plan(scenario)
+    seen = {}
+    for it in items:
+        if it.relpath in seen:
+            raise ValueError(f"scenario objects {seen[it.relpath].name!r} and {it.name!r} "
+                             f"(labels {seen[it.relpath].label!r}, {it.label!r}) would both "
+                             f"write {it.relpath!r}: give them distinct names or labels")
+        seen[it.relpath] = it
+    _check_same_dataset(scenario, Path(out_dir), items)
+
+
+def _check_same_dataset(scenario, out: Path, items):
+    """A folder that already holds a dataset is resumed (with more or fewer grasps) only by a
+    scenario of the same seed, protocol and objects: another seed or protocol would keep or
+    overwrite scans that the manifest then misdescribes, and another object list would drop
+    the old objects' scans from the manifest."""
+    path = out / MANIFEST
+    if not path.is_file():
+        return
+    try:
+        old = json.loads(path.read_text())
+        objects = {(r["label"], r["object"]) for r in old["scans"]}
+        seed, digest, n = old["seed"], old["protocol_digest"], len(old["scans"])
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"dataset folder '{out}': {MANIFEST} is not a readable dataset "
+                         f"manifest ({e}); collect into a new folder") from None
+    unplanned = sorted(objects - {(it.label, it.name) for it in items})
+    if seed != scenario.seed:
+        why = f"seed {seed}, not {scenario.seed}"
+    elif digest != scenario.protocol.digest():
+        why = "another protocol"
+    elif unplanned:
+        why = (f"{len(unplanned)} object(s) that this scenario does not list, e.g. "
+               f"{unplanned[0][1]!r} labelled {unplanned[0][0]!r}")
+    else:
+        return
+    raise ValueError(f"dataset folder '{out}' holds another scenario's dataset "
+                     f"({n} scans in its {MANIFEST}: {why}); collect into a new folder (a "
+                     "re-run of the same scenario resumes)")
+
+
+def _remove_own_temporaries(out: Path, items):
+    """Removes the temporaries that this dataset's atomic writes leave when stopped mid-write
+    (``.NAME.*.tmp`` beside each planned scan file and the manifest), and nothing else: the
+    folder may be one with other files in it."""
+    patterns = [(out, ".manifest.*.tmp")] + [
+        ((out / it.relpath).parent, f".{Path(it.relpath).name}.*.tmp") for it in items]
+    for folder, pattern in patterns:
+        if folder.is_dir():
+            for stale in folder.glob(pattern):
+                stale.unlink(missing_ok=True)
 
 
 def collect(scenario, out_dir, *, workers: int = 1, backend: str = "local",
@@ -216,17 +268,15 @@ def collect(scenario, out_dir, *, workers: int = 1, backend: str = "local",
     try:
         return _collect_into(scenario, out, workers, backend, ray_address, progress)
     except BaseException:
-        for stale in out.rglob(".*.tmp"):   # temporaries of workers stopped mid-write
-            stale.unlink(missing_ok=True)
+        _remove_own_temporaries(out, plan(scenario))   # of workers stopped mid-write
         if created and not any(p.is_file() for p in out.rglob("*")):
             shutil.rmtree(out, ignore_errors=True)
         raise
 
 
 def _collect_into(scenario, out: Path, workers, backend, ray_address, progress) -> dict:
-    for stale in out.rglob(".*.tmp"):   # temporaries of a killed run
-        stale.unlink()
     items = plan(scenario)
+    _remove_own_temporaries(out, items)   # of a killed run
     digest = scenario.protocol.digest()
     todo = [it for it in items if not _is_done(out / it.relpath, digest)]
     bar = Progress(len(items), len(items) - len(todo), stream=None if progress else open(

@@ -73,6 +73,11 @@ def grasp_kind(selection: str, grasp_index: int) -> tuple[str, int | None]:
     return selection, (grasp_index if selection == "spread" else None)
 
 
+# Scans of one object at most (a scan is ~20 s of robot time: 10000 are two days); a larger
+# count is a typo, and planning it would fill the memory before the first scan.
+MAX_GRASPS = 10000
+
+
 @dc.dataclass
 class Scenario:
     description: str = ""
@@ -98,9 +103,9 @@ class Scenario:
             raise ValueError(str(e)) from None
         if not self.objects:
             raise ValueError("scenario field 'objects' is empty: list at least one object")
-        if self.grasps_per_object < 1:
+        if not 1 <= self.grasps_per_object <= MAX_GRASPS:
             raise ValueError(f"scenario field 'grasps_per_object' = {self.grasps_per_object}: "
-                             "expected an integer >= 1")
+                             f"expected an integer in [1, {MAX_GRASPS}]")
         if self.grasp_selection not in GRASP_SELECTIONS:
             raise ValueError(f"scenario field 'grasp_selection' = {self.grasp_selection!r}: "
                              f"expected one of {GRASP_SELECTIONS}")
@@ -111,9 +116,9 @@ class Scenario:
                 raise ValueError(f"scenario objects[{i}] ({entry.name}): label = "
                                  f"{entry.label!r}, expected a category name without "
                                  "surrounding spaces, not 'unknown'")
-            if entry.grasps < 0:
+            if not 0 <= entry.grasps <= MAX_GRASPS:
                 raise ValueError(f"scenario objects[{i}] ({entry.name}): grasps = "
-                                 f"{entry.grasps}, expected >= 0")
+                                 f"{entry.grasps}, expected an integer in [0, {MAX_GRASPS}]")
             try:
                 get_object(entry.name)
             except ObjectSpecError as e:
