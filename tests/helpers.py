@@ -48,3 +48,20 @@ def simulate(builder: DiagramBuilder, until_s: float, fix=None):
         diagram.GetInputPort(name).FixValue(ctx, value)
     sim.AdvanceTo(until_s)
     return diagram, sim
+
+
+def tiny_pile_model(directory) -> str:
+    """A tiny OL-E2E checkpoint (``kiip train``'s format) over the test piles' labels, fitted
+    in seconds on synthetic shells, for tests about where objects end up, not accuracy."""
+    import torch
+
+    from kiip_drake.learning.checkpoint import save_checkpoint
+    from kiip_drake.learning.train import TrainConfig, train_classifier
+    from tests.test_learning_networks import separable
+
+    torch.set_num_threads(1)
+    x, y = separable(4, 0)
+    trained = train_classifier("ol-e2e", x, y, ["lego/tower", "lego/pyramid", "lego/ell"],
+                               config=TrainConfig(epochs=5, min_steps=60, seed=0,
+                                                  input_frame="gripper"))
+    return str(save_checkpoint(directory / "m.pt", trained))

@@ -24,6 +24,7 @@ import xmlrpc.client
 import pytest
 
 from kiip_drake.task.report import IN_BIN_OUTCOMES
+from tests.helpers import tiny_pile_model
 from tests.test_hardware_ros import Ros
 
 pytestmark = pytest.mark.skipif(shutil.which("roscore") is None,
@@ -67,20 +68,8 @@ def ros(tmp_path):
 
 @pytest.fixture(scope="module")
 def model(tmp_path_factory):
-    """A tiny OL-E2E checkpoint (`kiip train`'s format) over the pile's labels, fitted in
-    seconds on synthetic shells: the test is about where objects end up, not accuracy."""
-    import torch
-
-    from kiip_drake.learning.checkpoint import save_checkpoint
-    from kiip_drake.learning.train import TrainConfig, train_classifier
-    from tests.test_learning_networks import separable
-
-    torch.set_num_threads(1)
-    x, y = separable(4, 0)
-    trained = train_classifier("ol-e2e", x, y, ["lego/tower", "lego/pyramid", "lego/ell"],
-                               config=TrainConfig(epochs=5, min_steps=60, seed=0,
-                                                  input_frame="gripper"))
-    return str(save_checkpoint(tmp_path_factory.mktemp("model") / "m.pt", trained))
+    """A tiny checkpoint: the test is about where objects end up, not accuracy."""
+    return tiny_pile_model(tmp_path_factory.mktemp("model"))
 
 
 def start_robot(ros, scen, *faults, truth=None):

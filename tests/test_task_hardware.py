@@ -176,8 +176,13 @@ PILE_YAML = ("objects:\n  - name: lego/tower@rebuilt\nstation:\n  fidelity: dyna
 
 
 @pytest.mark.parametrize("argv, fragment", [
-    (["sim-robot", "--lcm", "--scenario", "{pile}"],
-     "--scenario runs behind the ROS task station only (--ros)"),
+    (["sim-robot", "--lcm", "--lcm-url", "memq://", "--scenario", "{pile}"],
+     "LCM URL 'memq://': memq:// reaches only this process, so no kiip run could talk to "
+     "this robot"),
+    (["sim-robot", "--ros", "--lcm-url", "udpm://239.255.76.67:7667", "--scenario", "{pile}"],
+     "--lcm-url is for --lcm"),
+    (["sim-robot", "--lcm", "--scenario", "{pile}", "--station-config", "{tmp}/none.yaml"],
+     "none.yaml"),
     (["sim-robot", "--ros", "--object", "box:0.05,0.03,0.07", "--truth-json", "{tmp}/t.json"],
      "--truth-json needs --scenario"),
     (["sim-robot", "--ros", "--object", "box:0.05,0.03,0.07", "--depth-rate-hz", "10"],
@@ -190,9 +195,10 @@ PILE_YAML = ("objects:\n  - name: lego/tower@rebuilt\nstation:\n  fidelity: dyna
     (["sim-robot", "--ros", "--scenario", "{nopile}"], "has no 'pile:' section"),
     (["run", "{pile}", "--backend", "ros", "--meshcat"],
      "--meshcat / --html show the simulation's ground truth"),
-    (["run", "{pile}", "--backend", "lcm"], "station !Lcm: the LCM station has the task's "
-     "ports (station.lcm_task), but the runner on the robot (task.hardware) paces the Diagram "
-     "to ROS time and does not run over LCM yet"),
+    (["run", "{lcmpile}", "--backend", "lcm"], "station !Lcm: lcm_url 'memq://' reaches only "
+     "this process, where no robot runs"),
+    (["run", "{pile}", "--backend", "lcm", "--meshcat"], "--meshcat / --html show the "
+     "simulation's ground truth; on the robot (--backend ros / lcm) there is none"),
     (["run", "{pile}", "--backend", "usb"], "invalid choice: 'usb'"),
 ])
 def test_pile_robot_and_runner_bad_input_is_named(tmp_path, capsys, argv, fragment):
@@ -200,8 +206,10 @@ def test_pile_robot_and_runner_bad_input_is_named(tmp_path, capsys, argv, fragme
 
     (tmp_path / "pile.yaml").write_text(PILE_YAML)
     (tmp_path / "nopile.yaml").write_text("objects:\n  - name: lego/tower@rebuilt\n")
+    (tmp_path / "lcmpile.yaml").write_text(PILE_YAML.replace(
+        "station:\n  fidelity: dynamic\n", "station: !Lcm\n  lcm_url: memq://\n"))
     argv = [a.format(pile=tmp_path / "pile.yaml", nopile=tmp_path / "nopile.yaml",
-                     tmp=tmp_path) for a in argv]
+                     lcmpile=tmp_path / "lcmpile.yaml", tmp=tmp_path) for a in argv]
     try:
         code = main(argv)
     except SystemExit as e:
@@ -209,7 +217,8 @@ def test_pile_robot_and_runner_bad_input_is_named(tmp_path, capsys, argv, fragme
     err = capsys.readouterr().err
     assert code == 2, err
     assert fragment in err and "Traceback" not in err, err
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["nopile.yaml", "pile.yaml"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["lcmpile.yaml", "nopile.yaml",
+                                                           "pile.yaml"]
 
 
 # --- the simulated pile robot's Diagram, on fake transports (no ROS) --------------------------

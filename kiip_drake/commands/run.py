@@ -1,8 +1,8 @@
 """``kiip run SCENARIO``: clear a scenario's pile in simulation (dynamic fidelity) and print a
 per-object table: true label, predicted label, confidence, grasp attempts, scan time. With
-``--backend ros`` (or a scenario whose station is ``!Ros``) the same task Diagram runs on the
-robot over ROS 1 (``task.hardware``): the robot's table, no ground truth, exit code 1 on a
-named fault (the report is written in every case)."""
+``--backend ros`` or ``lcm`` (or a scenario whose station is ``!Ros`` or ``!Lcm``) the same task
+Diagram runs on the robot over ROS 1 or LCM (``task.hardware``): the robot's table, no ground
+truth, exit code 1 on a named fault (the report is written in every case)."""
 
 import json
 import sys
@@ -24,9 +24,9 @@ def register(subparsers):
     p.add_argument("--json", type=output_file_arg(".json"), default=None,
                    help="write the episode report here")
     p.add_argument("--backend", choices=("sim", "ros", "lcm"), default=None,
-                   help="sim: the dynamic simulation in this process; ros: the robot (or "
-                   "kiip sim-robot --ros --scenario) over ROS 1, on the scenario's !Ros "
-                   "station or the default one; lcm: refused, not yet (default: the "
+                   help="sim: the dynamic simulation in this process; ros / lcm: the robot "
+                   "(or kiip sim-robot --ros / --lcm --scenario) over ROS 1 / LCM, on the "
+                   "scenario's !Ros / !Lcm station or the default one (default: the "
                    "scenario's station)")
     add_meshcat_arguments(p)        # --meshcat, --html: the episode in Meshcat
     g = p.add_mutually_exclusive_group()
@@ -70,14 +70,13 @@ def run(args) -> int:
     try:
         scenario = with_backend(scenario, args.backend)
         check_task_station(scenario.station)
-        if isinstance(scenario.station, LcmStationConfig):
-            raise ValueError("station !Lcm: the LCM station has the task's ports "
-                             "(station.lcm_task), but the runner on the robot "
-                             "(task.hardware) paces the Diagram to ROS time and does not run "
-                             "over LCM yet; use --backend ros or sim")
+        if (isinstance(scenario.station, LcmStationConfig)
+                and scenario.station.lcm_url.startswith("memq:")):
+            raise ValueError(f"station !Lcm: lcm_url {scenario.station.lcm_url!r} reaches only "
+                             "this process, where no robot runs; use the robot's udpm:// URL")
         if not isinstance(scenario.station, SimStationConfig) and (args.meshcat or args.html):
             raise ValueError("--meshcat / --html show the simulation's ground truth; on the "
-                             "robot (--backend ros) there is none")
+                             "robot (--backend ros / lcm) there is none")
     except ValueError as e:
         print(f"kiip run: error: {args.scenario}: {e}", file=sys.stderr)
         return 2
@@ -149,8 +148,8 @@ def with_backend(scenario, backend):
 
 
 def _run_on_robot(args, scenario, seed, classify) -> int:
-    """``kiip run --backend ros``: the task Diagram on the robot (task.hardware). Exit code 0
-    when the planner finished, 1 on a fault (the report is written either way)."""
+    """``kiip run --backend ros|lcm``: the task Diagram on the robot (task.hardware). Exit
+    code 0 when the planner finished, 1 on a fault (the report is written either way)."""
     from kiip_drake.atomic import write_text_atomic
     from kiip_drake.task.hardware import RobotFault, run_on_robot
 

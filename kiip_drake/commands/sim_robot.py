@@ -6,11 +6,14 @@ at 100 Hz and head depth frames at 30 Hz out, arm / head / gripper position comm
 ROS 1 (``--ros``: the HSR's topics) or LCM (``--lcm``: the LCM station's channels). A
 ``kiip scan --backend ros|lcm`` then scans against it exactly as against the robot.
 
-With ``--scenario SCENARIO [--seed N] [--truth-json T]`` (``--ros`` only) it is the whole pile
-task's robot instead (``task.sim_robot``): the dynamic pile simulation of ``kiip run`` for that
-scenario and seed behind every topic and action of the ROS task station (joint states, depth,
-odometry, arm / head / base / gripper commands, the grasp action), publishing ``/clock`` (both
-sides can run on simulation time, ``/use_sim_time``); on SIGINT/SIGTERM it writes T, where
+With ``--scenario SCENARIO [--seed N] [--truth-json T]`` it is the whole pile task's robot
+instead (``task.sim_robot``): the dynamic pile simulation of ``kiip run`` for that scenario and
+seed behind every topic and action of the ROS task station (``--ros``: joint states, depth,
+odometry, arm / head / base / gripper commands, the grasp action) or every channel of the LCM
+one (``--lcm``), publishing its clock (``/clock``, or ``HSR_CLOCK`` over LCM: both sides can
+run on simulation time, ``/use_sim_time`` or ``use_sim_clock``); its topics or channels are
+``--station-config``'s, else the scenario's own ``!Ros`` / ``!Lcm`` station's, else the
+defaults. On SIGINT/SIGTERM it writes T, where
 each object ended up (ground truth: ``bin:LABEL``, ``table``, ``floor``, ``hand``). Its
 faults: ``odometry-stop:S``, ``joint-stop:S`` (S s after the first command), ``grasp-silent``
 (no grasp action server), ``base-offset:M`` (the base settles M m behind every goal).
@@ -289,8 +292,8 @@ def register(subparsers):
     what = p.add_mutually_exclusive_group(required=True)
     what.add_argument("--object", help="the held object (box:a,b,c | ... ): the in-hand scan")
     what.add_argument("--scenario", type=input_file_arg,
-                      help="a scenario with a 'pile:' section: the whole pile task (--ros "
-                      "only; kiip_drake/task/sim_robot.py)")
+                      help="a scenario with a 'pile:' section: the whole pile task "
+                      "(kiip_drake/task/sim_robot.py)")
     p.add_argument("--seed", type=seed_arg, default=None,
                    help="with --scenario: the pile seed (default: the scenario's seed)")
     p.add_argument("--truth-json", type=output_file_arg(".json"), default=None,
@@ -364,21 +367,17 @@ def _run(args, stop) -> int:
 
 
 def _run_pile(args, stop) -> int:
-    """``--scenario``: the whole pile task's simulated robot (task.sim_robot)."""
-    from kiip_drake.config import ConfigError, load_typed
+    """``--scenario``: the whole pile task's simulated robot (task.sim_robot) behind the ROS
+    task station's topics (``--ros``) or the LCM one's channels (``--lcm``)."""
+    from kiip_drake.config import ConfigError
     from kiip_drake.scenario import load_scenario
+    from kiip_drake.task.sim_robot import (PileFaults, lcm_robot_link, parse_pile_fault,
+                                           ros_robot_link, serve_pile)
 
-    if not args.ros:
-        print("kiip sim-robot: error: --scenario runs behind the ROS task station only "
-              "(--ros); over LCM the task's base and gripper ports do not exist yet",
-              file=sys.stderr)
-        return 2
     if args.protocol or args.no_noise:
         print("kiip sim-robot: error: --protocol and --no-noise are for the held object "
               "(--object); the pile's scenario sets its protocol and noise", file=sys.stderr)
         return 2
-    from kiip_drake.station.ros import RosStationConfig
-    from kiip_drake.task.sim_robot import PileFaults, parse_pile_fault, serve_pile
     try:
         faults = PileFaults()
         for f in args.fault:
@@ -386,22 +385,54 @@ def _run_pile(args, stop) -> int:
         scenario = load_scenario(args.scenario)
         if scenario.pile is None:
             raise ValueError(f"{args.scenario} has no 'pile:' section")
-        config = (load_typed(RosStationConfig, path=args.station_config)
-                  if args.station_config else RosStationConfig())
-        config.validate()
+        config = _pile_station_config(args, scenario)
     except (ConfigError, InputError, ValueError, FileNotFoundError) as e:
         print(f"kiip sim-robot: error: {e}", file=sys.stderr)
         return 2
     seed = scenario.seed if args.seed is None else args.seed
     try:
-        return serve_pile(scenario, seed=seed, config=config, stop=stop,
+        if args.ros:
+            link = ros_robot_link(config, depth_encoding=args.depth_encoding, faults=faults)
+        else:
+            link = lcm_robot_link(config, faults=faults, depth_format=(
+                "32F" if args.depth_encoding == "32FC1" else "16U"))
+        return serve_pile(scenario, seed=seed, link=link, stop=stop,
                           truth_path=args.truth_json,
                           realtime_rate=1.0 if args.realtime_rate is None else args.realtime_rate,
-                          duration_s=args.duration_s, depth_encoding=args.depth_encoding,
+                          duration_s=args.duration_s,
                           depth_period_s=1.0 / (args.depth_rate_hz or 30.0), faults=faults)
     except (ValueError, RuntimeError, ImportError) as e:
         print(f"kiip sim-robot: error: {e}", file=sys.stderr)
         return 2
+
+
+def _pile_station_config(args, scenario):
+    """The pile robot's topics or channels: ``--station-config``, else the scenario's own
+    station when it is of the kind asked for (``!Ros`` with --ros, ``!Lcm`` with --lcm),
+    else the defaults; ``--lcm-url`` replaces the LCM URL. Validated; ValueError naming the
+    option for an LCM URL no other process can reach."""
+    from kiip_drake.config import load_typed
+    from kiip_drake.station.lcm import LcmStationConfig
+    from kiip_drake.station.ros import RosStationConfig
+
+    kind = RosStationConfig if args.ros else LcmStationConfig
+    if args.station_config:
+        config = load_typed(kind, path=args.station_config)
+    elif isinstance(scenario.station, kind):
+        config = dc.replace(scenario.station)
+    else:
+        config = kind()
+    if args.lcm_url:
+        if args.ros:
+            raise ValueError("--lcm-url is for --lcm")
+        config.lcm_url = args.lcm_url
+    if args.lcm and config.lcm_url.startswith("memq:"):
+        raise ValueError(f"LCM URL {config.lcm_url!r}: memq:// reaches only this process, so "
+                         "no kiip run could talk to this robot; use a udpm:// URL (in one "
+                         "process, task.sim_robot.PileServer with LockstepClock does it: "
+                         "tests/test_hardware_task_lcm.py)")
+    config.validate()
+    return config
 
 
 def _run_held_object(args, stop) -> int:

@@ -65,6 +65,12 @@ class LcmStationConfig:
     grasp_command_channel: str = "HSR_GRIPPER_EFFORT"       # lcmt_robot_state
     grasp_status_channel: str = "HSR_GRIPPER_GRASP_STATUS"  # lcmt_robot_state
     hand_state_channel: str = "HSR_GRIPPER_STATE"           # lcmt_robot_state
+    # The robot's clock: an lcmt_header whose utime is its time in us (kiip sim-robot --lcm
+    # --scenario publishes it). With use_sim_clock the runner (kiip run --backend lcm) runs on
+    # it, as a ROS node on /clock under /use_sim_time (a simulation slower than real time);
+    # without, on this machine's wall clock (a real robot's stamps are its wall clock).
+    clock_channel: str = "HSR_CLOCK"
+    use_sim_clock: bool = False
     # The base's virtual joints (as the omni base controller's): x, y, yaw.
     base_joints: list[str] = dc.field(default_factory=lambda: ["odom_x", "odom_y", "odom_t"])
     hand_joint: str = "hand_motor_joint"
@@ -99,7 +105,7 @@ class LcmStationConfig:
         for name in ("joint_state_channel", "depth_channel", "arm_command_channel",
                      "gripper_command_channel", "base_command_channel", "odometry_channel",
                      "grasp_command_channel", "grasp_status_channel", "hand_state_channel",
-                     "hand_joint"):
+                     "clock_channel", "hand_joint"):
             if not getattr(self, name):
                 raise ValueError(f"LcmStationConfig.{name} must not be empty")
         seen = {}
@@ -116,7 +122,8 @@ class LcmStationConfig:
 # The station's channels, each its own.
 CHANNEL_FIELDS = ("joint_state_channel", "depth_channel", "arm_command_channel",
                   "gripper_command_channel", "base_command_channel", "odometry_channel",
-                  "grasp_command_channel", "grasp_status_channel", "hand_state_channel")
+                  "grasp_command_channel", "grasp_status_channel", "hand_state_channel",
+                  "clock_channel")
 
 
 # --- message codecs ---------------------------------------------------------------------------

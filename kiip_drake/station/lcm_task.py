@@ -322,7 +322,8 @@ def MakeLcmTaskStation(config: LcmStationConfig | None = None, *, lcm=None,
     ``station.fault`` is the stamp matcher's or the task bridge's, whichever came first. The
     gripper's position command is published (whatever ``command_gripper`` says) except while a
     grasp goal is held. The station has ``bridge`` (the TaskBridge), ``lcm``,
-    ``safe_stop(root_context)`` (``hold_where_measured``) and ``close()``."""
+    ``safe_stop(root_context)`` (``hold_where_measured``), ``set_time_origin`` (as the ROS
+    station's; nothing to do here) and ``close()``."""
     config = dc.replace(config or LcmStationConfig(), command_gripper=True)
     config.validate()
     lcm = lcm if lcm is not None else DrakeLcm(config.lcm_url)
@@ -341,6 +342,9 @@ def MakeLcmTaskStation(config: LcmStationConfig | None = None, *, lcm=None,
     station = HardwareStation(diagram, config.camera.camera_info(), matcher, config,
                               close=task.close)
     station.bridge, station.lcm = bridge, lcm
+    # The runner ties Diagram time to the robot's clock; over LCM there is nothing to tie:
+    # messages are taken when the Diagram's LcmInterfaceSystem pumps, at Diagram time.
+    station.set_time_origin = lambda t0_s: None
     station.safe_stop = lambda root_context: hold_where_measured(
         root_context, station=station, task=task, lcm=lcm, config=config)
     return station

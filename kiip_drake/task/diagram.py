@@ -48,15 +48,15 @@ class TaskSystems:
 
 def build_task_diagram(*, scenario, pile, seed: int, protocol, classify, perception=None,
                        grasp_config=None, forced_miss_attempts=(), log=None,
-                       viz=None) -> TaskSystems:
+                       viz=None, lcm=None) -> TaskSystems:
     """Builds the task Diagram for ``scenario``'s pile (``pile``) with pile seed ``seed``.
     ``viz`` (optional, ``viz.episode_meshcat.EpisodeMeshcat``) adds its systems before
-    Build."""
+    Build. ``lcm``: the DrakeLcm of an ``!Lcm`` station (``make_task_station``)."""
     kin = HsrKinematics()
     scan_q0, targets = scan_start_q(protocol, kin, 0.5)
     builder = DiagramBuilder()
     objects, station, q_home = make_pile_station(scenario.station, scenario=scenario,
-                                                 pile=pile, seed=seed, kin=kin)
+                                                 pile=pile, seed=seed, kin=kin, lcm=lcm)
     builder.AddSystem(station.diagram)
     sd = station.diagram
     kiip = AddKiipSystems(builder=builder, station=sd, camera_info=station.camera_info,
@@ -82,7 +82,7 @@ def build_task_diagram(*, scenario, pile, seed: int, protocol, classify, percept
                        q_home)
 
 
-def make_pile_station(station_config, *, scenario, pile, seed: int, kin=None):
+def make_pile_station(station_config, *, scenario, pile, seed: int, kin=None, lcm=None):
     """(objects, station, q_home) of a pile episode with pile seed ``seed``: the scenario's
     objects chosen for the pile (``pile.scene.choose_objects``), the station
     ``station_config`` names for them (``station.factory.make_task_station``; the simulated
@@ -92,7 +92,7 @@ def make_pile_station(station_config, *, scenario, pile, seed: int, kin=None):
     q_home = perceive_pose(HsrIk(kin or HsrKinematics()), pile)
     station = make_task_station(station_config, scene=pscene.make_scene(pile, objects),
                                 time_step_s=pile.time_step_s, noise_seed=seed,
-                                initial_q=q_home)
+                                initial_q=q_home, lcm=lcm)
     return objects, station, q_home
 
 

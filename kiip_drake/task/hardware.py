@@ -1,17 +1,21 @@
-"""Runs the task Diagram on the robot (``kiip run --backend ros``): the same Diagram as in
+"""Runs the task Diagram on the robot (``kiip run --backend ros|lcm``): the same Diagram as in
 simulation (``task.diagram.build_task_diagram``) on the ROS task station
-(``station.ros_task.MakeRosTaskStation``), advanced by one Simulator paced to ROS time.
+(``station.ros_task.MakeRosTaskStation``) or the LCM one (``station.lcm_task``), advanced by
+one Simulator paced to the robot's clock.
 
-* Time. The Diagram's time is ROS time (``rospy.get_time()``: the simulated robot's
-  ``/clock`` under ``/use_sim_time``, else the wall clock) since an origin: the runner
-  advances the Simulator to "now" and waits for ROS time to move on, so every timeout of the
-  station (stale odometry, a silent grasp action, ...) is measured on the robot's clock, and
-  each poll of the station takes the messages received by its time
-  (``set_time_origin``). When the Diagram falls behind (a slow handler), the origin moves on
-  instead of the Diagram catching up in a burst (``Pacing``). The stamps on the station's
-  ports are ROS times (the robot's header stamps); the planner and the KIIP systems only
-  compare them with each other, never with the Diagram's time. ROS time that stops moving for
-  ``clock_stall_s`` of wall time (no more ``/clock``) is a fault.
+* Time. The Diagram's time is the robot's time since an origin: ROS time
+  (``rospy.get_time()``: the simulated robot's ``/clock`` under ``/use_sim_time``, else the
+  wall clock), or over LCM the newest ``lcmt_header`` on ``clock_channel`` with
+  ``use_sim_clock`` (the simulated robot's), else the wall clock. The runner advances the
+  Simulator to "now" and waits for the clock to move on, so every timeout of the station
+  (stale odometry, a silent grasp action, ...) is measured on the robot's clock, and each poll
+  of the ROS station takes the messages received by its time (``set_time_origin``). When the
+  Diagram falls behind (a slow handler), the origin moves on instead of the Diagram catching up
+  in a burst (``Pacing``). The stamps on the station's ports are the robot's; the planner and
+  the KIIP systems only compare them with each other, never with the Diagram's time. A robot
+  clock that stops moving for ``clock_stall_s`` of wall time (no more ``/clock``) is a fault.
+  With the simulated robot in this process (``memq://``), ``task.sim_robot.LockstepClock``
+  is the clock: the robot and the Diagram take turns.
 * Start. The runner waits for the first joint state and odometry (``robot_wait_s``), holds
   the robot where they put it (arm, head, hand and base), and starts the planner there; the
   odometry frame is the pile's world frame (``pile.config``: the table and bins are given in
@@ -52,45 +56,92 @@ class RobotFault(RuntimeError):
     """A fault the runner finds itself (the robot never answered, ROS time stopped)."""
 
 
-class RosClock:
-    """ROS time (``rospy.get_time()``), watched: ``now()`` raises RobotFault when it has
-    not moved for ``stall_s`` of wall time while the runner was polling it.
+class WatchedClock:
+    """A robot's clock (``read()``: its time in s, 0 until it starts), watched: ``now()``
+    raises RobotFault when it has not moved for ``stall_s`` of wall time while the runner was
+    polling it; the fault texts name the clock (``what``) and what its stopping means
+    (``stopped``, ``never``).
 
     A gap of more than ``BUSY_GAP_S`` between two calls (the runner busy in a long step, e.g.
-    a grasp choice's IK on a loaded machine) restarts the watch: the /clock messages of that
-    time may still wait in rospy's receive thread, which needs the GIL the step held."""
+    a grasp choice's IK on a loaded machine) restarts the watch: the clock messages of that
+    time may still wait in a receive thread (rospy's), which needs the GIL the step held."""
 
     BUSY_GAP_S = 0.5
 
-    def __init__(self, rospy, stall_s: float):
-        self._rospy, self._stall_s = rospy, stall_s
+    def __init__(self, read, stall_s: float, *, what: str, stopped: str, never: str):
+        self._read, self._stall_s = read, stall_s
+        self._what, self._stopped, self._never = what, stopped, never
         self._last, self._wall = None, time.monotonic()
         self._called = None
 
     def now(self) -> float:
-        t = self._rospy.get_time()
+        t = self._read()
         wall = time.monotonic()
         busy = self._called is not None and wall - self._called > self.BUSY_GAP_S
         self._called = wall
         if t != self._last or busy:
             self._last, self._wall = t, wall
         elif wall - self._wall > self._stall_s:
-            raise RobotFault(f"ROS time stopped at {t:.3f} s: it has not moved for "
+            raise RobotFault(f"{self._what} stopped at {t:.3f} s: it has not moved for "
                              f"{wall - self._wall:.1f} s of wall time (clock_stall_s = "
-                             f"{self._stall_s}); with /use_sim_time, no /clock is coming "
-                             "(the simulated robot stopped?)")
+                             f"{self._stall_s}); {self._stopped}")
         return t
 
     def wait_until_running(self, timeout_s: float) -> float:
-        """The first non-zero ROS time (zero until the first /clock under use_sim_time)."""
+        """The first non-zero time (zero until the first clock message)."""
         deadline = time.monotonic() + timeout_s
-        while (t := self._rospy.get_time()) <= 0.0:
+        while (t := self._read()) <= 0.0:
             if time.monotonic() >= deadline:
-                raise RobotFault(f"ROS time is still 0 after {timeout_s} s: /use_sim_time is "
-                                 "set but nothing publishes /clock")
+                raise RobotFault(f"{self._what} is still 0 after {timeout_s} s: {self._never}")
             time.sleep(0.01)
         self._last, self._wall = t, time.monotonic()
         return t
+
+
+class RosClock(WatchedClock):
+    """ROS time (``rospy.get_time()``), watched."""
+
+    def __init__(self, rospy, stall_s: float):
+        super().__init__(rospy.get_time, stall_s, what="ROS time",
+                         stopped="with /use_sim_time, no /clock is coming (the simulated "
+                         "robot stopped?)",
+                         never="/use_sim_time is set but nothing publishes /clock")
+
+
+class LcmClock(WatchedClock):
+    """The robot's clock over LCM (``use_sim_clock``): the utime of the newest
+    ``lcmt_header`` on ``channel``, watched; each reading first pumps ``lcm`` (the station's
+    DrakeLcm: its handlers store what came, the Diagram takes it at its next step)."""
+
+    def __init__(self, lcm, channel: str, stall_s: float):
+        from drake import lcmt_header
+
+        self._utime = 0
+
+        def on_clock(data):
+            self._utime = max(self._utime, lcmt_header.decode(data).utime)
+
+        def read():
+            lcm.HandleSubscriptions(0)
+            return self._utime * 1e-6
+
+        lcm.Subscribe(channel, on_clock)
+        super().__init__(read, stall_s, what=f"the robot's clock on {channel}",
+                         stopped="with use_sim_clock, no clock message is coming (the "
+                         "simulated robot stopped?)",
+                         never=f"use_sim_clock is set but nothing publishes {channel}")
+
+
+class WallClock:
+    """This machine's wall clock (``time.time()``), for a robot whose stamps are its wall
+    clock (LCM without ``use_sim_clock``). It cannot stall."""
+
+    def now(self) -> float:
+        return time.time()
+
+    def wait_until_running(self, timeout_s: float) -> float:
+        del timeout_s
+        return time.time()
 
 
 def wait_for_robot(config, timeout_s: float):
@@ -113,6 +164,71 @@ def wait_for_robot(config, timeout_s: float):
                              "ROS_MASTER_URI / ROS_IP set?") from None
     q = decode_joint_state(got[config.joint_state_topic], config.joint_state_topic).q
     return q, decode_odometry(got[config.odometry_topic])
+
+
+def wait_for_lcm_robot(lcm, config, timeout_s: float, clock):
+    """As ``wait_for_robot``, over LCM (``config``: an LcmStationConfig): the first joint
+    state and odometry on ``lcm``, pumping it (and reading ``clock``, which steps a robot in
+    this process) until both came or ``timeout_s`` of wall time passed."""
+    from drake import lcmt_robot_state
+
+    from kiip_drake.station.lcm import decode_joint_state
+    from kiip_drake.station.lcm_task import decode_odometry
+    from kiip_drake.station.stamp_matching import StationInputError
+
+    got, listening = {}, [True]
+    decoders = {config.joint_state_channel: lambda m, c: decode_joint_state(m, c).q,
+                config.odometry_channel: lambda m, c: decode_odometry(m, config.base_joints,
+                                                                      f"odometry on {c}")}
+
+    def handler(channel):
+        def handle(data):
+            if listening[0] and channel not in got:
+                try:
+                    got[channel] = decoders[channel](lcmt_robot_state.decode(data), channel)
+                except (StationInputError, ValueError) as e:
+                    got[channel] = RobotFault(f"the first message on {channel} is bad: {e}")
+        return handle
+
+    for channel in decoders:
+        lcm.Subscribe(channel, handler(channel))
+    deadline = time.monotonic() + timeout_s
+    try:
+        while len(got) < len(decoders):
+            if time.monotonic() >= deadline:
+                silent = [c for c in decoders if c not in got]
+                raise RobotFault(f"no message on {', '.join(silent)} within {timeout_s} s "
+                                 f"(robot_wait_s) on {config.lcm_url}: is the robot (or kiip "
+                                 "sim-robot --lcm --scenario) running on that LCM URL?")
+            clock.now()
+            lcm.HandleSubscriptions(5)
+    finally:
+        listening[0] = False      # pydrake's Subscribe gives no handle to unsubscribe
+    for value in got.values():
+        if isinstance(value, RobotFault):
+            raise value
+    return got[config.joint_state_channel], got[config.odometry_channel]
+
+
+def robot_link(station, clock_stall_s: float, clock=None):
+    """(clock, wait(timeout_s) -> (q, odometry)) of the station's robot: ROS time and the
+    first messages on its topics for a ROS station; for an LCM one ``LcmClock`` (with
+    ``use_sim_clock``) or ``WallClock``, and the first messages on its channels. ``clock``
+    replaces the station's (``task.sim_robot.LockstepClock``)."""
+    from kiip_drake.station.lcm import LcmStationConfig
+    from kiip_drake.station._rospy_path import import_ros
+
+    config = station.config
+    if isinstance(config, LcmStationConfig):
+        if clock is None:
+            clock = (LcmClock(station.lcm, config.clock_channel, clock_stall_s)
+                     if config.use_sim_clock else WallClock())
+        return clock, lambda timeout_s: wait_for_lcm_robot(station.lcm, config, timeout_s,
+                                                           clock)
+    if clock is None:
+        (rospy,) = import_ros("rospy")
+        clock = RosClock(rospy, clock_stall_s)
+    return clock, lambda timeout_s: wait_for_robot(config, timeout_s)
 
 
 def robot_records(memory) -> tuple[list, list]:
@@ -144,6 +260,7 @@ class RobotRun:
     result: EpisodeResult
     fault: str = ""
     stopped: str = ""
+    backend: str = "ros"
     held: list = dc.field(default_factory=list)
     floor_sightings: list = dc.field(default_factory=list)
     given_up: list = dc.field(default_factory=list)
@@ -164,7 +281,7 @@ class RobotRun:
 
     def to_json(self) -> dict:
         doc = self.result.to_json()
-        doc.update(backend="ros", ground_truth=False, fault=self.fault, stopped=self.stopped,
+        doc.update(backend=self.backend, ground_truth=False, fault=self.fault, stopped=self.stopped,
                    safe_stop_held=list(self.held), floor_sightings=self.floor_sightings,
                    given_up=self.given_up, totals=self.totals())
         return doc
@@ -187,7 +304,8 @@ class RobotRun:
               f"{'FAULT: ' + self.fault if self.fault else self.stopped}", file=out)
 
 
-def _robot_run(systems, context, *, name, seed, wall0, t_run, fault, stopped, held):
+def _robot_run(systems, context, *, name, seed, wall0, t_run, fault, stopped, held,
+               backend):
     planner = systems.planner
     mem = planner.memory(planner.GetMyContextFromRoot(context))
     records, attempts = robot_records(mem)
@@ -197,7 +315,7 @@ def _robot_run(systems, context, *, name, seed, wall0, t_run, fault, stopped, he
     floor = [dict(p_W=[float(v) for v in f.p_W], why=f.why) for f in mem.floor_sightings]
     given_up = [dict(p_W=[float(v) for v in g.p_W], look=g.look, attempt=g.attempt)
                 for g in mem.given_up]
-    return RobotRun(result, fault, stopped, held, floor, given_up)
+    return RobotRun(result, fault, stopped, backend, held, floor, given_up)
 
 
 def _fault_of(systems, context) -> str:
@@ -224,7 +342,7 @@ class Pacing:
     hold_backs: int = 0
 
     def target(self, ros_now_s: float, t: float, station) -> float:
-        """The Diagram time to advance to at ROS time ``ros_now_s`` (Diagram at ``t``)."""
+        """The Diagram time to advance to at robot time ``ros_now_s`` (Diagram at ``t``)."""
         behind = ros_now_s - self.t0_s - t
         if behind > self.max_lag_s:
             self.t0_s += behind
@@ -234,10 +352,10 @@ class Pacing:
         return ros_now_s - self.t0_s
 
 
-def _advance(simulator, systems, clock: RosClock, pacing: Pacing,
+def _advance(simulator, systems, clock, pacing: Pacing,
              max_episode_s: float) -> str:
-    """Advances the Diagram with ROS time until the planner is done (""), or a fault (its
-    text)."""
+    """Advances the Diagram with the robot's clock until the planner is done (""), or a
+    fault (its text)."""
     context = simulator.get_mutable_context()
     planner = systems.planner
     pctx = planner.GetMyContextFromRoot(context)
@@ -274,32 +392,34 @@ def _advance(simulator, systems, clock: RosClock, pacing: Pacing,
 
 def run_on_robot(scenario, *, seed: int, classify, protocol=None,
                  write_report=None, name: str = "", log=sys.stderr, robot_wait_s=30.0,
-                 clock_stall_s=5.0, max_episode_s=3600.0) -> RobotRun:
-    """Clears the pile in front of the robot that ``scenario.station`` (a RosStationConfig)
-    reaches, with ``classify`` (as ``run_episode``'s). ``write_report(run)`` is called with
-    the report in every case (done, fault, interrupt, an error after the Diagram is built)
-    before the station is closed. A SIGINT/SIGTERM (``interrupts.Interrupted``) propagates
-    after that. See the module docstring."""
+                 clock_stall_s=5.0, max_episode_s=3600.0, lcm=None, clock=None) -> RobotRun:
+    """Clears the pile in front of the robot that ``scenario.station`` (a RosStationConfig or
+    an LcmStationConfig) reaches, with ``classify`` (as ``run_episode``'s). ``lcm``: the
+    DrakeLcm of an LCM station (default: one made from its ``lcm_url``; for ``memq://``, the
+    robot's own). ``clock``: the robot's clock instead of the station's (``robot_link``).
+    ``write_report(run)`` is called with the report in every case (done, fault, interrupt,
+    an error after the Diagram is built) before the station is closed. A SIGINT/SIGTERM
+    (``interrupts.Interrupted``) propagates after that. See the module docstring."""
     from kiip_drake.interrupts import Interrupted
     from kiip_drake.pile.config import PileConfig
-    from kiip_drake.station._rospy_path import import_ros
+    from kiip_drake.station.lcm import LcmStationConfig
 
     wall0 = time.perf_counter()
     pile = scenario.pile or PileConfig()
     pile.validate()
     protocol = protocol or scenario.protocol
     systems = build_task_diagram(scenario=scenario, pile=pile, seed=seed, protocol=protocol,
-                                 classify=classify, log=log)
+                                 classify=classify, log=log, lcm=lcm)
     station = systems.station
+    backend = "lcm" if isinstance(station.config, LcmStationConfig) else "ros"
     simulator = Simulator(systems.diagram)
     context = simulator.get_mutable_context()
     fault, stopped, held, t_run, pacing = "", "", [], 0.0, None
     try:
-        (rospy,) = import_ros("rospy")
-        clock = RosClock(rospy, clock_stall_s)
+        clock, wait = robot_link(station, clock_stall_s, clock)
         try:
             clock.wait_until_running(robot_wait_s)
-            q, odometry = wait_for_robot(station.config, robot_wait_s)
+            q, odometry = wait(robot_wait_s)
             pacing = Pacing(clock.now())
             station.set_time_origin(pacing.t0_s)
             _start(simulator, systems, q, odometry, log)
@@ -326,7 +446,7 @@ def run_on_robot(scenario, *, seed: int, classify, protocol=None,
             print(f"safe stop ({stopped}): held {', '.join(held) or 'nothing'} where last "
                   "measured; the grasp is left as it is", file=log, flush=True)
         run = _robot_run(systems, context, name=name, seed=seed, wall0=wall0, t_run=t_run,
-                         fault=fault, stopped=stopped, held=held)
+                         fault=fault, stopped=stopped, held=held, backend=backend)
         if pacing is not None:
             run.result.profile.update({"runner.held_back_s": pacing.held_back_s,
                                        "runner.hold_backs": float(pacing.hold_backs)})

@@ -1,24 +1,31 @@
-"""The simulated HSR of the whole pile task behind the robot's ROS interface
-(``kiip sim-robot --ros --scenario SCENARIO --seed N``): the dynamic pile simulation that
+"""The simulated HSR of the whole pile task behind the robot's interface (``kiip sim-robot
+--ros|--lcm --scenario SCENARIO --seed N``): the dynamic pile simulation that
 ``task.episode.run_episode`` runs for the same scenario and seed (the same objects, station and
 pile: ``task.diagram.make_pile_station``, ``task.episode.park_objects`` and ``drop_pile``),
 without the robot's side, behind every topic and action of the ROS task station
-(``station.ros_task.MakeRosTaskStation``):
+(``station.ros_task.MakeRosTaskStation``) or every channel of the LCM one
+(``station.lcm_task.MakeLcmTaskStation``):
 
-* out: ``/hsrb/joint_states`` (100 Hz, the hand's motor effort in ``effort``; the other joints'
-  efforts are not simulated: NaN), the head depth image (30 Hz), ``/hsrb/odom`` (50 Hz) and
-  ``/clock`` (rosgraph_msgs/Clock, every ``clock_period_s`` of simulated time);
+* out: the joint states (100 Hz, the hand's motor effort in ``effort``; the other joints'
+  efforts are not simulated: NaN; over LCM the hand's state also on its own channel), the head
+  depth image (30 Hz), the odometry (50 Hz) and the robot's clock (every ``clock_period_s`` of
+  simulated time: ``/clock``, rosgraph_msgs/Clock, over ROS; an ``lcmt_header`` whose utime is
+  the time in us on ``LcmStationConfig.clock_channel`` over LCM);
 * in: the arm, head and gripper trajectory commands, the omni base's trajectory goals
   (followed linearly from where the base's set-point is to the goal's point by its
-  time_from_start, as a trajectory controller would), and the grasp action
-  ``/hsrb/gripper_controller/grasp`` (``station.ros_task.RosTaskRobotTransport``): while a goal
-  is held the hand squeezes with its effort, and the goal ends (SUCCEEDED) once the hand has
-  stopped moving, ``stalled`` when the fingers stopped on something before closing fully.
+  time_from_start, as a trajectory controller would), and the grasp goals (ROS: the action
+  ``/hsrb/gripper_controller/grasp``, ``station.ros_task.RosTaskRobotTransport``; LCM:
+  ``station.lcm_task.LcmTaskRobotTransport``): while a goal is held the hand squeezes with its
+  effort, and the goal ends (SUCCEEDED) once the hand has stopped moving, ``stalled`` when the
+  fingers stopped on something before closing fully.
 
-Every stamp, and ``/clock``, is ``stamp_offset_s`` + the simulation's time, with the offset
+Every stamp, and the clock, is ``stamp_offset_s`` + the simulation's time, with the offset
 set so that they start at the wall clock when the pile has been dropped (the robot is "up"):
-both sides run on simulation time with ``/use_sim_time`` true (the simulation may be slower
-than real time), or on the wall clock while the simulation keeps up with it.
+both sides run on simulation time (ROS: ``/use_sim_time`` true; LCM: ``use_sim_clock``; the
+simulation may be slower than real time), or on the wall clock while the simulation keeps up
+with it. ``PileServer`` is the simulation stepped by its caller: ``serve_pile`` paces it to
+the wall clock, ``LockstepClock`` steps it from the runner's own loop (the robot and the
+runner in one process over ``memq://``, deterministic).
 
 Nothing is published while the pile is dropped. The ground truth (``final_locations``: where
 each object is, in the report's vocabulary, ``pile.scene.where_is``) is for the operator's
@@ -35,6 +42,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F
 
+from drake import lcmt_header
 from kiip_drake import station as ports
 from kiip_drake.robot import MEASURED_JOINTS
 from kiip_drake.systems.joint_state import NUM_BODY, STATE_SIZE, split_state
@@ -136,9 +144,12 @@ def grasp_outcome(watch: GraspWatch, t: float, hand, closed_rad: float):
 
 
 class TaskRobotBridge(LeafSystem):
-    """Connects the dynamic station to the robot's ROS transports (``scan``:
-    ``station.ros.RosRobotTransport``; ``task``: ``station.ros_task.RosTaskRobotTransport``;
-    ``clock``: a callable publishing /clock at a ROS time in s).
+    """Connects the dynamic station to the robot's transports (``scan``:
+    ``station.ros.RosRobotTransport`` or ``station.lcm.LcmRobotTransport``; ``task``:
+    ``station.ros_task.RosTaskRobotTransport`` or ``station.lcm_task.LcmTaskRobotTransport``;
+    ``clock``: a callable publishing the robot's clock at a time in s; ``pump``: a callable
+    that delivers the commands received, or None when the transports' own threads do, as
+    rospy's).
 
     .. pydrake_system::
 
@@ -158,16 +169,17 @@ class TaskRobotBridge(LeafSystem):
     A periodic unrestricted update every ``command_period_s`` takes the newest commands (joint
     positions by name; joints never commanded keep ``initial_q``), the base goal and the grasp
     effort, and ends a held grasp goal when the hand has stopped (``grasp_outcome``). Periodic
-    publish events send the joint states, depth frames, odometry and /clock. Nothing is taken
-    or sent before ``go_live(stamp_offset_s)``.
+    publish events send the joint states, depth frames, odometry, the clock and, where the
+    task transport has one (LCM: ``publish_status``), the grasp status heartbeat. Nothing is
+    taken or sent before ``go_live(stamp_offset_s)``.
     """
 
     def __init__(self, scan, task, clock, initial_q, *, hand_closed_rad: float,
-                 faults: PileFaults | None = None, joint_period_s=0.01,
+                 faults: PileFaults | None = None, pump=None, joint_period_s=0.01,
                  depth_period_s=1.0 / 30.0, odometry_period_s=0.02, clock_period_s=0.01,
-                 command_period_s=0.01):
+                 command_period_s=0.01, status_period_s=0.1):
         super().__init__()
-        self._scan, self._task, self._clock = scan, task, clock
+        self._scan, self._task, self._clock, self._pump = scan, task, clock, pump
         self._closed = float(hand_closed_rad)
         self._depth_period = depth_period_s
         self.faults = faults or PileFaults()
@@ -202,10 +214,13 @@ class TaskRobotBridge(LeafSystem):
                 self.faults.base_offset_m if self.live else 0.0, 0.0, 0.0]),
             prerequisites_of_calc=ticket | {self.time_ticket()})
         self.DeclarePeriodicUnrestrictedUpdateEvent(command_period_s, 0.0, self._take_commands)
-        for period, handler in ((joint_period_s, self._publish_joints),
-                                (depth_period_s, self._publish_depth),
-                                (odometry_period_s, self._publish_odometry),
-                                (clock_period_s, self._publish_clock)):
+        publishers = [(joint_period_s, self._publish_joints),
+                      (depth_period_s, self._publish_depth),
+                      (odometry_period_s, self._publish_odometry),
+                      (clock_period_s, self._publish_clock)]
+        if hasattr(task, "publish_status"):   # over ROS the action server's thread does it
+            publishers.append((status_period_s, self._publish_status))
+        for period, handler in publishers:
             self.DeclarePeriodicPublishEvent(period, 0.0, handler)
 
     def _get(self, context):
@@ -222,6 +237,8 @@ class TaskRobotBridge(LeafSystem):
     def _take_commands(self, context, state):
         if not self.live:
             return
+        if self._pump is not None:
+            self._pump()
         t = context.get_time()
         target, track, watch, _ = self._get(context)
         target = target.copy()
@@ -274,6 +291,11 @@ class TaskRobotBridge(LeafSystem):
         if self.live:
             self._clock(self.stamp_offset_s + context.get_time())
 
+    def _publish_status(self, context):
+        del context
+        if self.live:
+            self._task.publish_status()
+
 
 class ClockPublisher:
     """/clock (rosgraph_msgs/Clock) of the simulated robot."""
@@ -293,6 +315,76 @@ class ClockPublisher:
 
     def close(self):
         self._pub.unregister()
+
+
+class LcmClockPublisher:
+    """The simulated robot's clock over LCM: an ``lcmt_header`` on ``channel`` whose utime is
+    the robot's time in us (seq counts the messages)."""
+
+    def __init__(self, lcm, channel: str):
+        self._lcm, self._channel, self._seq = lcm, channel, 0
+
+    def __call__(self, t_s: float) -> None:
+        msg = lcmt_header()
+        msg.seq, msg.utime, msg.frame_name = self._seq, round(t_s * 1e6), ""
+        self._seq += 1
+        self._lcm.Publish(self._channel, msg.encode())
+
+
+@dc.dataclass
+class RobotLink:
+    """The simulated robot's transports for one interface: ``scan`` (joint states, depth, arm
+    / head / gripper commands), ``task`` (odometry, base goals, the grasp), ``clock`` (publishes
+    the robot's time, s), ``pump`` (delivers what was received; None when the transports' own
+    threads do) and ``closers`` (called in reverse order when the robot stops)."""
+
+    name: str
+    scan: object
+    task: object
+    clock: object
+    pump: object = None
+    closers: list = dc.field(default_factory=list)
+
+    def close(self) -> None:
+        for close in reversed(self.closers):
+            close()
+
+
+def ros_robot_link(config, *, depth_encoding="16UC1", faults: PileFaults | None = None):
+    """The robot's ROS topics and actions (``config``: a RosStationConfig); initialises this
+    process's rospy node."""
+    from kiip_drake.station.ros import RosRobotTransport, ensure_node
+    from kiip_drake.station.ros_task import RosTaskRobotTransport
+
+    scan = RosRobotTransport(config, depth_encoding=depth_encoding)
+    link = RobotLink("ros", scan, None, None, closers=[scan.close])
+    try:
+        link.task = RosTaskRobotTransport(config, serve_grasp=not (faults or PileFaults()
+                                                                   ).grasp_silent)
+        link.closers.append(link.task.close)
+        link.clock = ClockPublisher(ensure_node("kiip_sim_robot", config.master_wait_s))
+        link.closers.append(link.clock.close)
+    except BaseException:
+        link.close()
+        raise
+    return link
+
+
+def lcm_robot_link(config, *, lcm=None, depth_format="16U",
+                   faults: PileFaults | None = None):
+    """The robot's LCM channels (``config``: an LcmStationConfig) on ``lcm`` (a DrakeLcm, or
+    one made from ``config.lcm_url``; for ``memq://`` pass the one the station uses too)."""
+    from pydrake.lcm import DrakeLcm
+
+    from kiip_drake.station.lcm import LcmRobotTransport
+    from kiip_drake.station.lcm_task import LcmTaskRobotTransport
+
+    lcm = lcm if lcm is not None else DrakeLcm(config.lcm_url)
+    task = LcmTaskRobotTransport(lcm, config,
+                                 serve_grasp=not (faults or PileFaults()).grasp_silent)
+    scan = LcmRobotTransport(lcm, config, depth_format=depth_format)
+    return RobotLink("lcm", scan, task, LcmClockPublisher(lcm, config.clock_channel),
+                     pump=lambda: lcm.HandleSubscriptions(0), closers=[scan.close, task.close])
 
 
 @dc.dataclass
@@ -329,8 +421,8 @@ def sim_station_config(config):
     return SimStationConfig(fidelity="dynamic")
 
 
-def build_pile_robot(scenario, *, seed: int, scan, task, clock, depth_period_s=1.0 / 30.0,
-                     faults: PileFaults | None = None) -> PileRobot:
+def build_pile_robot(scenario, *, seed: int, scan, task, clock, pump=None,
+                     depth_period_s=1.0 / 30.0, faults: PileFaults | None = None) -> PileRobot:
     """The dynamic station of ``scenario``'s pile with seed ``seed`` (the objects and station
     ``run_episode`` builds) and a TaskRobotBridge on the transports, in one Diagram."""
     from pydrake.systems.framework import DiagramBuilder
@@ -349,7 +441,7 @@ def build_pile_robot(scenario, *, seed: int, scan, task, clock, depth_period_s=1
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
     bridge = builder.AddNamedSystem("task_robot_bridge", TaskRobotBridge(
-        scan, task, clock, q_home, hand_closed_rad=float(lower[-1]), faults=faults,
+        scan, task, clock, q_home, hand_closed_rad=float(lower[-1]), faults=faults, pump=pump,
         depth_period_s=depth_period_s))
     d = station.diagram
     for port, into in ((ports.ARM_STATE_MEASURED, bridge.state_input),
@@ -379,59 +471,150 @@ def write_truth(path, robot: PileRobot, root_context) -> None:
         sim_time_s=float(root_context.get_time())), indent=1))
 
 
-def serve_pile(scenario, *, seed: int, config, stop, truth_path=None, realtime_rate=1.0,
-               duration_s=math.inf, depth_encoding="16UC1", depth_period_s=1.0 / 30.0,
+class PileServer:
+    """The simulated pile robot on ``link``, stepped by its caller: ``start()`` parks the
+    objects, drops the pile and goes live (stamps from then on are ``stamp_offset_s`` + sim
+    time); ``advance_to(t)`` simulates up to sim time t; ``robot_time_s`` is the time its
+    stamps and clock give now; ``final_locations()`` the ground truth.
+
+    ``sleeping``: resting objects sleep (``station.sleep``, as in ``run_episode`` with
+    ``pile.sleep_resting_objects``), checked every ``SLEEP_CHECK_S`` of sim time. Off for
+    ``kiip sim-robot --ros``: with it, CI twice saw /clock stop for 5 s at the first grasp's
+    approach (cause not found yet)."""
+
+    SLEEP_CHECK_S = 1.0 / 60.0
+
+    def __init__(self, scenario, *, seed: int, link: RobotLink, depth_period_s=1.0 / 30.0,
+                 faults: PileFaults | None = None, sleeping: bool = False):
+        from pydrake.systems.analysis import Simulator
+        from pydrake.systems.framework import EventStatus
+
+        from kiip_drake.station.sleep import ObjectSleep
+
+        self.seed, self.link = seed, link
+        self.robot = build_pile_robot(scenario, seed=seed, scan=link.scan, task=link.task,
+                                      clock=link.clock, pump=link.pump,
+                                      depth_period_s=depth_period_s, faults=faults)
+        self.simulator = Simulator(self.robot.diagram)
+        self.context = self.simulator.get_mutable_context()
+        self.drop = None
+        self.sleep = None
+        if sleeping:
+            st = self.robot.station
+            self.sleep = ObjectSleep(st.plant, st.scene_graph, st.object_bodies, st.sleep_forces)
+            next_check = [0.0]
+
+            def monitor(root):
+                if root.get_time() < next_check[0] or not self.robot.bridge.live:
+                    return EventStatus.DidNothing()
+                next_check[0] = root.get_time() + self.SLEEP_CHECK_S
+                if self.sleep.due(root):
+                    return EventStatus.ReachedTermination(self.robot.bridge, "sleep or wake")
+                return EventStatus.DidNothing()
+
+            self._monitor = monitor
+
+    def start(self, stamp_offset_s: float | None = None):
+        """Drops the pile and goes live, stamped from ``stamp_offset_s`` (default: so that the
+        stamps start at the wall clock now). Returns the drop's report."""
+        import time
+
+        from kiip_drake.task.episode import drop_pile, park_objects
+
+        robot = self.robot
+        park_objects(robot.station, self.context, robot.q_home, robot.objects)
+        self.simulator.Initialize()
+        self.drop = drop_pile(self.simulator, robot.station, robot.pile, self.seed)
+        t = self.context.get_time()
+        robot.bridge.go_live(time.time() - t if stamp_offset_s is None else stamp_offset_s)
+        if self.sleep is not None:
+            self.simulator.set_monitor(self._monitor)
+        return self.drop
+
+    def describe(self) -> str:
+        objects = ", ".join(f"{o.name}={o.label}" for o in self.robot.objects)
+        settled = "settled" if self.drop is not None and self.drop.settled else "NOT settled"
+        return (f"{self.link.name} pile robot with {len(self.robot.objects)} objects "
+                f"({objects}; pile {settled})")
+
+    @property
+    def robot_time_s(self) -> float:
+        return self.robot.bridge.stamp_offset_s + self.context.get_time()
+
+    def advance_to(self, t_s: float) -> None:
+        while self.context.get_time() < t_s:
+            self.simulator.AdvanceTo(t_s)
+            if self.sleep is not None:
+                self.sleep.apply(self.context)
+
+    def _all_awake(self) -> None:
+        if self.sleep is not None:
+            self.sleep.wake_all(self.context)
+
+    def final_locations(self) -> list[dict]:
+        """Where every object is (ground truth), with every object awake first."""
+        self._all_awake()
+        return self.robot.final_locations(self.context)
+
+    def write_truth(self, path) -> None:
+        self._all_awake()
+        write_truth(path, self.robot, self.context)
+
+
+class LockstepClock:
+    """The runner's clock (``task.hardware``) when the simulated robot runs in the runner's
+    own process (``memq://``): each ``now()`` first simulates the robot ``step_s`` further,
+    then gives its time, so the robot and the task Diagram take turns, deterministically, at
+    whatever speed the machine has. It never stalls."""
+
+    def __init__(self, server: PileServer, step_s: float = 0.01):
+        self._server, self._step_s = server, float(step_s)
+
+    def now(self) -> float:
+        s = self._server
+        s.advance_to(s.context.get_time() + self._step_s)
+        return s.robot_time_s
+
+    def wait_until_running(self, timeout_s: float) -> float:
+        del timeout_s
+        return self.now()
+
+
+def serve_pile(scenario, *, seed: int, link: RobotLink, stop, truth_path=None,
+               realtime_rate=1.0, duration_s=math.inf, depth_period_s=1.0 / 30.0,
                faults: PileFaults | None = None, log=None) -> int:
-    """Runs the simulated pile robot over ROS (``config``: a RosStationConfig's topics)
-    until ``stop["signal"]`` is set (by a signal handler) or ``duration_s`` of robot time
-    have passed; then writes the truth file ``truth_path`` (if given). Returns 0."""
+    """Runs the simulated pile robot on ``link`` (``ros_robot_link`` or ``lcm_robot_link``),
+    at most ``realtime_rate`` times as fast as the wall clock, until ``stop["signal"]`` is set
+    (by a signal handler) or ``duration_s`` of robot time have passed; then writes the truth
+    file ``truth_path`` (if given). Closes the link. Returns 0."""
     import sys
     import time
 
-    from pydrake.systems.analysis import Simulator
-
-    from kiip_drake.station.ros import RosRobotTransport, ensure_node
-    from kiip_drake.station.ros_task import RosTaskRobotTransport
-    from kiip_drake.task.episode import drop_pile, park_objects
-
     log = log or sys.stderr
-    scan = RosRobotTransport(config, depth_encoding=depth_encoding)
-    closers = [scan.close]
     try:
-        faults = faults or PileFaults()
-        task = RosTaskRobotTransport(config, serve_grasp=not faults.grasp_silent)
-        closers.append(task.close)
-        clock = ClockPublisher(ensure_node("kiip_sim_robot", config.master_wait_s))
-        closers.append(clock.close)
-        robot = build_pile_robot(scenario, seed=seed, scan=scan, task=task, clock=clock,
-                                 depth_period_s=depth_period_s, faults=faults)
-        simulator = Simulator(robot.diagram)
-        context = simulator.get_mutable_context()
-        park_objects(robot.station, context, robot.q_home, robot.objects)
-        simulator.Initialize()
-        report = drop_pile(simulator, robot.station, robot.pile, seed)
-        robot.bridge.go_live(time.time() - context.get_time())
-        simulator.set_target_realtime_rate(realtime_rate)
-        print(f"kiip sim-robot: ros pile robot with {len(robot.objects)} objects "
-              f"({', '.join(f'{o.name}={o.label}' for o in robot.objects)}; pile "
-              f"{'settled' if report.settled else 'NOT settled'}) is up", file=log, flush=True)
+        server = PileServer(scenario, seed=seed, link=link, depth_period_s=depth_period_s,
+                            faults=faults)
+        server.start()
+        server.simulator.set_target_realtime_rate(realtime_rate)
+        print(f"kiip sim-robot: {server.describe()} is up", file=log, flush=True)
         # No sleeping objects here (station.sleep): with them, CI twice saw /clock stop for
         # 5 s at the first grasp's approach (cause not found yet); run_episode has them.
+        context = server.context
         wall0, t0 = time.monotonic(), context.get_time()
         try:
             while stop["signal"] is None and context.get_time() - t0 < duration_s:
-                simulator.AdvanceTo(min(context.get_time() + 0.05, t0 + duration_s))
+                server.advance_to(min(context.get_time() + 0.05, t0 + duration_s))
         finally:
             if truth_path is not None:
-                write_truth(truth_path, robot, context)
+                server.write_truth(truth_path)
             ran = context.get_time() - t0
+            task = link.task
             print(f"kiip sim-robot: stopped after {ran:.2f} s robot time in "
-                  f"{time.monotonic() - wall0:.2f} s wall; {scan.commands_received} "
+                  f"{time.monotonic() - wall0:.2f} s wall; {link.scan.commands_received} "
                   f"trajectory commands, {task.goals_received} grasp goals "
-                  f"({robot.bridge.grasps_finished} finished), {task.cancels_received} "
+                  f"({server.robot.bridge.grasps_finished} finished), {task.cancels_received} "
                   f"cancels received" + (f"; wrote {truth_path}" if truth_path else ""),
                   file=log, flush=True)
     finally:
-        for close in reversed(closers):
-            close()
+        link.close()
     return 0
