@@ -79,7 +79,25 @@ def run_seed(seed: int, spec: str, data_dir: str | None, verbose: bool,
           f"{t['successful_attempts']}/{t['attempts']} grasps, {wall:.0f} s wall",
           file=sys.stderr, flush=True)
     return dict(seed=seed, doc=doc, bad=truth_disagreements(doc), wall_s=wall, cpu_s=cpu,
-                table=table.getvalue(), classifier=desc)
+                table=table.getvalue(), classifier=desc, scans=r.scans)
+
+
+def save_scans(rows, folder: Path) -> int:
+    """Writes every grid the robot classified (``EpisodeResult.scans``) as
+    ``seed<S>_attempt<A>.npz``: occupancy (uint8 grid), true_label, predicted, confidence,
+    unknown, seed, attempt. Returns how many."""
+    import numpy as np
+
+    folder.mkdir(parents=True, exist_ok=True)
+    n = 0
+    for r in rows:
+        for sc in r["scans"]:
+            np.savez_compressed(folder / f"seed{r['seed']}_attempt{sc['attempt']}.npz",
+                                occupancy=sc["occupancy"], true_label=sc["true_label"],
+                                predicted=sc["predicted"], confidence=sc["confidence"],
+                                unknown=sc["unknown"], seed=r["seed"], attempt=sc["attempt"])
+            n += 1
+    return n
 
 
 def profile_table(rows, out) -> None:
@@ -117,6 +135,9 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=RESULTS, help="report file ('-': none)")
     p.add_argument("--json", type=Path, default=None, help="write the episode reports here")
     p.add_argument("--verbose", action="store_true", help="episode events on stderr")
+    p.add_argument("--save-scans", type=Path, default=None,
+                   help="write every grid the robot classified, with its true label, here "
+                   "(a bank of pile scans to evaluate classifiers on)")
     args = p.parse_args(argv)
     t0 = time.perf_counter()
     spec = "train-data" if args.train_data else args.classifier
@@ -188,6 +209,9 @@ def main(argv=None) -> int:
     write_report("\n".join(lines) + "\n", args.out)
     if args.json:
         args.json.write_text(json.dumps([r["doc"] for r in rows], indent=1))
+    if args.save_scans:
+        n = save_scans(rows, args.save_scans)
+        print(f"wrote {n} pile scans to {args.save_scans}", file=sys.stderr)
     return 0 if rate >= 0.9 and cleared and truth_ok else 1
 
 

@@ -22,3 +22,35 @@ def test_benchmark_imports_and_shows_its_help(name, capsys):
         mod.main(["--help"])
     assert e.value.code == 0
     assert "usage" in capsys.readouterr().out
+
+
+def test_the_pile_scan_bank_round_trips_and_its_rates_count_by_hand(tmp_path, capsys):
+    import numpy as np
+
+    from benchmarks.pile import save_scans
+    from benchmarks.pile_scans import load_bank, main, rates
+
+    g = np.zeros((4, 4, 4), np.uint8)
+    g[0, 1, 2] = 1
+    scans = [dict(attempt=1, true_label="a", predicted="a", confidence=0.9, unknown=False,
+                  occupancy=g),
+             dict(attempt=2, true_label="b", predicted="a", confidence=0.6, unknown=False,
+                  occupancy=g),
+             dict(attempt=3, true_label="", predicted="c", confidence=0.2, unknown=True,
+                  occupancy=g)]                 # the truth does not know: not in the bank
+    assert save_scans([dict(seed=7, scans=scans)], tmp_path / "bank") == 3
+    bank = load_bank(tmp_path / "bank")
+    assert [(d["name"], d["true_label"], d["seed"]) for d in bank] == [
+        ("seed7_attempt1", "a", 7), ("seed7_attempt2", "b", 7)]
+    assert (bank[0]["occupancy"] == g).all()
+    answers = [("a", 0.9, False), ("b", 0.4, False), ("b", 0.8, True)]
+    assert rates(answers, ["a", "b", "b"], 0.5) == dict(right=1.0, unknown=1 / 3,
+                                                         own_bin=1 / 3)
+    assert rates(answers, ["a", "b", "b"], 0.0)["own_bin"] == 2 / 3
+    # No classifier variant: the table of the episodes' own answers (1 of 2 right).
+    assert main([str(tmp_path / "bank"), "--scans-per-object", "--out", "-"]) == 0
+    out = capsys.readouterr().out
+    assert "2 grids the robot classified in pile episodes of seeds [7]" in out
+    assert "the episodes' own" in out and "50%" in out
+    with pytest.raises(SystemExit, match="no pile scans with a true label"):
+        load_bank(tmp_path)

@@ -40,6 +40,19 @@ def test_forced_miss_is_retried_and_a_drop_during_the_scan_is_detected():
     # After the drop the object is picked again (or given up on where it fell): in no case
     # is it reported placed without being in its bin.
     assert doc["objects"][0]["scans"] >= 1
+    # The grids the robot classified, with the truth of what each attempt held: the dropped
+    # scan was never classified; every classified one is of obj0, as judged.
+    classified = [e for e in result.events if "classified as" in e]
+    assert len(result.scans) == len(classified) >= 1
+    for sc in result.scans:
+        assert sc["object"] == 0 and sc["true_label"] == sc_label(sc, result)
+        assert sc["predicted"] == "lego/tower" and sc["confidence"] == 0.9
+        assert sc["occupancy"].shape == (SHORT.grid_size,) * 3 and sc["occupancy"].any()
+        assert a[sc["attempt"] - 1].success and a[sc["attempt"] - 1].held_truth == 0
+
+
+def sc_label(scan, result):
+    return result.objects[scan["object"]].true_label
 
 
 def location_from_truth(pile, xyz):

@@ -309,3 +309,24 @@ def test_the_simulated_pile_robot_publishes_measurements_only_and_follows_comman
     assert q[-1] < robot.q_home[-1]
     assert {o["name"]: o["final_location"] for o in robot.final_locations(context)} == {
         "obj0": "floor"}   # parked beside the table: never dropped in this test
+
+
+def test_scan_grids_join_the_robots_classified_grids_with_what_each_attempt_held():
+    import types
+
+    from kiip_drake.task.memory import Item
+    from kiip_drake.task.report import scan_grids
+
+    g = np.zeros((3, 3, 3), np.uint8)
+    g[1, 1, 1] = 1
+    memory = types.SimpleNamespace(items=[
+        Item(attempt=1, predicted="a", confidence=0.75, unknown=False, grid=g),
+        Item(attempt=2),                                     # dropped before classifying
+        Item(attempt=4, predicted="b", confidence=0.25, unknown=True, grid=2 * g)])
+    truth = types.SimpleNamespace(attempt_held={1: 1, 2: 0})    # attempt 4: not known
+    objects = [types.SimpleNamespace(label="lego/tower"), types.SimpleNamespace(label="lego/ell")]
+    out = scan_grids(memory, truth, objects)
+    assert [(s["attempt"], s["object"], s["true_label"], s["predicted"], s["confidence"],
+             s["unknown"]) for s in out] == [(1, 1, "lego/ell", "a", 0.75, False),
+                                             (4, -1, "", "b", 0.25, True)]
+    assert out[0]["occupancy"].dtype == np.uint8 and int(out[1]["occupancy"].sum()) == 2

@@ -48,14 +48,16 @@ def fit_classifier(scans):
 
 
 def learn(learn_scenario_path, data_dir, *, scans_per_object=8, workers=2, log=sys.stderr,
-          grasp_selection: str | None = PILE_GRASPS):
+          grasp_selection: str | None = PILE_GRASPS, seed: int | None = None):
     """Collects ``scans_per_object`` scans of each object of the learning scenario into
     ``data_dir`` (resumable) and trains OL-E2E on them. Returns (classifier, info dict).
     ``grasp_selection``: how the training grasps are drawn (default ``PILE_GRASPS``, top-down
     picks as the pile episode makes them; None: the scenario's own, spread over each
-    object's grasp axes for the shipped one)."""
+    object's grasp axes for the shipped one). ``seed``: the scenario's seed instead of its own
+    (other grasps and noise)."""
     scenario = load_scenario(learn_scenario_path)
     scenario = dc.replace(scenario, grasps_per_object=scans_per_object,
+                          seed=scenario.seed if seed is None else int(seed),
                           grasp_selection=grasp_selection or scenario.grasp_selection,
                           objects=[dc.replace(o, grasps=0) for o in scenario.objects])
     scenario.validate()

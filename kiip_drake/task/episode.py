@@ -30,7 +30,7 @@ from kiip_drake.station.sleep import ObjectSleep
 from kiip_drake.systems.joint_state import split_state
 from kiip_drake.task.diagram import build_task_diagram
 from kiip_drake.task.motion_plan import floor_views
-from kiip_drake.task.report import EpisodeResult, join_report
+from kiip_drake.task.report import EpisodeResult, join_report, scan_grids
 
 # Objects whose origin is this close to the gripper's stay in the simulation during a scan
 # (PileParking): the held object and anything that came up with it, m.
@@ -402,7 +402,8 @@ def _result(world: TaskWorld, name, seed, report, sim_events, wall0, profile) ->
     return EpisodeResult(name, seed, records, attempts, events, report.settled,
                          report.sim_time_s, world.time_s,
                          time.perf_counter() - wall0,
-                         {k: float(v) for k, v in truth.stability.items()}, profile)
+                         {k: float(v) for k, v in truth.stability.items()}, profile,
+                         scan_grids(mem, truth, world.objects))
 
 
 def _event_time(line: str) -> float:

@@ -293,7 +293,8 @@ class LoopHandlers:
                                                    s.cur["X_WG"]))
         self._event(s, m, f"classified as {label!r} (confidence {conf:.2f}"
                     f"{', unknown' if unknown else ''}) -> bin {use!r}")
-        s.mem.update_item(s.cur["attempt"], predicted=label, confidence=conf, unknown=unknown)
+        s.mem.update_item(s.cur["attempt"], predicted=label, confidence=conf, unknown=unknown,
+                          grid=s.cur["scan"]["occupancy"])
         s.status = dc.replace(s.status, classified=(s.scan_id, label, conf, unknown, use))
         self._push(s, Then("carry", (use,)))
 

@@ -40,6 +40,9 @@ class Item:
     bin: str = ""
     # placed | unscanned | misplaced | dropped | carrying (still in hand)
     outcome: str = "carrying"
+    # The grid the classifier judged ((n, n, n) uint8), None before: the robot's own scan of
+    # the item, kept for learning and evaluation (``task.report.scan_grids``).
+    grid: np.ndarray | None = None
 
 
 @dc.dataclass(frozen=True)

@@ -69,6 +69,8 @@ class EpisodeResult:
     stability: dict
     # Where the wall time went (``task.profile``): {phase: seconds}.
     profile: dict = dc.field(default_factory=dict)
+    # The classified grids with their truth (``scan_grids``; simulation only; not in the JSON).
+    scans: list = dc.field(default_factory=list, repr=False)
 
     def totals(self) -> dict:
         n_att = len(self.attempts)
@@ -131,6 +133,24 @@ def nearest_truth(positions, p_W, *, exclude=(), radius_m: float = MATCH_RADIUS_
 # Outcomes a later robot-side finding may overwrite (an object given up on may be found on the
 # floor, one that was dropped may turn up carried into a bin, ...).
 _OPEN = ("left", "dropped", "given_up", "misplaced")
+
+
+def scan_grids(memory, truth, objects) -> list[dict]:
+    """The grids the robot classified in a simulated episode, joined with the truth: one dict
+    per lifted item that was classified, {attempt, object (index), true_label, predicted,
+    confidence, unknown, occupancy}; true_label "" when the truth does not know what the
+    attempt held. The robot's pile scans, for evaluating classifiers offline
+    (``benchmarks.pile --save-scans``)."""
+    out = []
+    for item in memory.items:
+        if item.grid is None:
+            continue
+        i = truth.attempt_held.get(item.attempt, -1)
+        out.append(dict(attempt=item.attempt, object=i,
+                        true_label=objects[i].label if i >= 0 else "",
+                        predicted=item.predicted, confidence=float(item.confidence),
+                        unknown=bool(item.unknown), occupancy=np.asarray(item.grid, np.uint8)))
+    return out
 
 
 def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[list, list]:

@@ -1,0 +1,115 @@
+"""Classifiers judged offline on the robot's own pile scans (issue 16's "calibrate on the pile").
+
+    python -m benchmarks.pile --seeds 0 1 2 3 4 --save-scans /tmp/bank   # the bank: minutes each
+    python -m benchmarks.pile_scans /tmp/bank                            # seconds per variant
+    python -m benchmarks.pile_scans /tmp/bank --scans-per-object 8 16 --train-seeds 0 1
+
+A bank is the grids a pile episode's robot classified, each with the true label of what it held
+(``benchmarks.pile --save-scans``: ``seed<S>_attempt<A>.npz``). For each variant (the number of
+training scans per structure and the learning scenario's seed) this trains ``kiip demo``'s
+classifier (``learning.pile_learning.learn``: kinematic scans from top-down grasps, OL-E2E) and
+reports on the bank: the top label right, flagged unknown, and in its own bin (right, not
+unknown and at least ``min_confidence``) for several ``min_confidence`` values, next to what the
+episodes' own classifier did. The bank's episodes were driven by their own classifier, so a
+variant is judged on the grids that one's grasps produced: a ranking of classifiers, not a pile
+outcome (``benchmarks.pile`` is that). Not a test: a table on stdout (and ``--out``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks._report import write_report
+
+ROOT = Path(__file__).resolve().parent.parent
+LEARN = ROOT / "scenarios" / "lego_learn.yaml"
+RESULTS = ROOT / "benchmarks" / "results" / "pile_scans.txt"
+MIN_CONFIDENCES = (0.0, 0.3, 0.5, 0.7)
+
+
+def load_bank(folder: Path) -> list[dict]:
+    """The bank's scans (those with a known true label), sorted by name."""
+    bank = []
+    for f in sorted(Path(folder).glob("seed*_attempt*.npz")):
+        with np.load(f) as z:
+            d = {k: z[k].item() if z[k].ndim == 0 else z[k] for k in z.files}
+        if d["true_label"]:
+            d["name"] = f.stem
+            bank.append(d)
+    if not bank:
+        raise SystemExit(f"no pile scans with a true label in {folder} (benchmarks.pile "
+                         "--save-scans DIR writes them)")
+    return bank
+
+
+def rates(answers, truths, min_confidence: float) -> dict:
+    """{right, unknown, own_bin} fractions of (label, confidence, unknown) answers."""
+    n = len(truths)
+    right = sum(a[0] == t for a, t in zip(answers, truths))
+    unknown = sum(bool(a[2]) for a in answers)
+    own = sum(a[0] == t and not a[2] and a[1] >= min_confidence
+              for a, t in zip(answers, truths))
+    return dict(right=right / n, unknown=unknown / n, own_bin=own / n)
+
+
+def variant(scans_per_object: int, seed: int, bank: list[dict]) -> list[tuple]:
+    """The answers of kiip demo's classifier trained with these settings on the bank."""
+    from kiip_drake.learning.pile_learning import learn
+
+    with tempfile.TemporaryDirectory(prefix="kiip_pile_scans_") as tmp:
+        clf, _ = learn(LEARN, Path(tmp), scans_per_object=scans_per_object, workers=1,
+                       log=None, seed=seed)
+    return [clf(d["occupancy"]) for d in bank]
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("bank", type=Path, help="a folder of benchmarks.pile --save-scans")
+    p.add_argument("--scans-per-object", type=int, nargs="*", default=[8],
+                   help="training scans per structure, one variant each (none: only the "
+                   "episodes' own answers)")
+    p.add_argument("--train-seeds", type=int, nargs="+", default=[0])
+    p.add_argument("--out", type=Path, default=RESULTS, help="report file ('-': none)")
+    args = p.parse_args(argv)
+    bank = load_bank(args.bank)
+    truths = [d["true_label"] for d in bank]
+    seeds = sorted({int(d["seed"]) for d in bank})
+    lines = [f"pile scans: {len(bank)} grids the robot classified in pile episodes of seeds "
+             f"{seeds} ({args.bank})", "",
+             f"{'classifier':<34}{'right':>7}{'unknown':>9}  own bin at min_confidence "
+             + "  ".join(f"{c:g}" for c in MIN_CONFIDENCES)]
+
+    def row(name, answers):
+        r0 = rates(answers, truths, 0.0)
+        own = "  ".join(f"{rates(answers, truths, c)['own_bin']:.0%}" for c in MIN_CONFIDENCES)
+        lines.append(f"{name:<34}{r0['right']:>7.0%}{r0['unknown']:>9.0%}  {own}")
+
+    row("the episodes' own", [(d["predicted"], float(d["confidence"]), bool(d["unknown"]))
+                              for d in bank])
+    for n in args.scans_per_object:
+        for seed in args.train_seeds:
+            w = time.perf_counter()
+            answers = variant(n, seed, bank)
+            print(f"[pile_scans] {n} scans per object, learn seed {seed}: "
+                  f"{time.perf_counter() - w:.0f} s", file=sys.stderr, flush=True)
+            row(f"learn(): {n}/object, seed {seed}", answers)
+    per = {}
+    for d in bank:
+        per.setdefault(d["true_label"], []).append(d)
+    lines += ["", "the episodes' own answers per true label (right / flagged unknown / n):"]
+    for label, ds in sorted(per.items()):
+        right = sum(d["predicted"] == label for d in ds)
+        unk = sum(bool(d["unknown"]) for d in ds)
+        lines.append(f"  {label:<16}{right:>3} / {unk:>3} / {len(ds):>3}")
+    write_report("\n".join(lines) + "\n", args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
