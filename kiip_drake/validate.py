@@ -220,6 +220,13 @@ def positive_int_arg(text) -> int:
     return _argtype(lambda t: parse_int(t, minimum=1))(text)
 
 
+def int_range_arg(minimum: int, maximum: int):
+    """``type=`` for a count with an upper bound too (a typo of 100000 scans is refused)."""
+    f = _argtype(lambda t: parse_int(t, minimum=minimum, maximum=maximum))
+    f.__name__ = f"integer in [{minimum}, {maximum}]"
+    return f
+
+
 def nonnegative_int_arg(text) -> int:
     return _argtype(lambda t: parse_int(t, minimum=0))(text)
 

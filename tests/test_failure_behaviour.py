@@ -273,6 +273,8 @@ DEMO = [
     (["--seed", "x"], "'x'"),
     (["--json", "adir"], "'adir' is an existing folder"),
     (["--realtime-rate", "inf"], "'inf': expected a finite number"),
+    (["--scans-per-object", "100000"], "'100000': expected an integer <= 10000"),
+    (["--data", "data"], "'data' holds another scenario's dataset"),
 ]
 
 

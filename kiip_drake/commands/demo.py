@@ -9,7 +9,8 @@ import sys
 import time
 from pathlib import Path
 
-from kiip_drake.validate import output_dir_arg, output_file_arg, positive_int_arg, seed_arg
+from kiip_drake.validate import (int_range_arg, output_dir_arg, output_file_arg,
+                                 positive_int_arg, seed_arg)
 from kiip_drake.viz import add_meshcat_arguments
 
 # The scenarios (also learning.pile_learning's); the heavy modules are imported in run().
@@ -17,11 +18,14 @@ ROOT = Path(__file__).resolve().parents[2]
 LEARN = ROOT / "scenarios" / "lego_learn.yaml"
 PILE = ROOT / "scenarios" / "lego_clutter.yaml"
 
+MAX_GRASPS = 10000      # kiip_drake.scenario.MAX_GRASPS (not imported here: it loads Drake)
+
+
 def register(subparsers):
     p = subparsers.add_parser("demo", help="learn five LEGO structures from 8 scans each, then "
                               "clear a pile of their rebuilt versions (make demo)")
     p.add_argument("--seed", type=seed_arg, default=0, help="pile seed")
-    p.add_argument("--scans-per-object", type=positive_int_arg, default=8)
+    p.add_argument("--scans-per-object", type=int_range_arg(1, MAX_GRASPS), default=8)
     p.add_argument("--data", type=output_dir_arg(), default=None,
                    help="folder for the training scans (reused when it holds them; default: "
                         "a temporary folder)")
@@ -34,8 +38,9 @@ def register(subparsers):
 
 def run(args) -> int:
     from kiip_drake.atomic import write_text_atomic
+    from kiip_drake.dataset import check_collectable
     from kiip_drake.interrupts import temporary_directory
-    from kiip_drake.learning.pile_learning import learn
+    from kiip_drake.learning.pile_learning import learn, learning_scenario
     from kiip_drake.scenario import load_scenario
     from kiip_drake.task.episode import run_episode
     from kiip_drake.task.report import print_table
@@ -43,6 +48,9 @@ def run(args) -> int:
 
     try:
         viz = episode_meshcat.episode_session_from_args(args)   # a no-op without the options
+        if args.data is not None:    # e.g. a folder that holds another scenario's dataset
+            check_collectable(learning_scenario(LEARN, args.scans_per_object), args.data,
+                              workers=args.workers)
     except ValueError as e:
         print(f"kiip demo: error: {e}", file=sys.stderr)
         return 2

@@ -47,6 +47,19 @@ def fit_classifier(scans):
     return from_trained_model(model), model
 
 
+def learning_scenario(learn_scenario_path, scans_per_object=8,
+                      grasp_selection: str | None = PILE_GRASPS, seed: int | None = None):
+    """The scenario that ``learn`` collects, validated (ValueError, ConfigError): a command
+    checks it and its data folder (``dataset.check_collectable``) before any work."""
+    scenario = load_scenario(learn_scenario_path)
+    scenario = dc.replace(scenario, grasps_per_object=scans_per_object,
+                          seed=scenario.seed if seed is None else int(seed),
+                          grasp_selection=grasp_selection or scenario.grasp_selection,
+                          objects=[dc.replace(o, grasps=0) for o in scenario.objects])
+    scenario.validate()
+    return scenario
+
+
 def learn(learn_scenario_path, data_dir, *, scans_per_object=8, workers=2, log=sys.stderr,
           grasp_selection: str | None = PILE_GRASPS, seed: int | None = None):
     """Collects ``scans_per_object`` scans of each object of the learning scenario into
@@ -55,12 +68,7 @@ def learn(learn_scenario_path, data_dir, *, scans_per_object=8, workers=2, log=s
     picks as the pile episode makes them; None: the scenario's own, spread over each
     object's grasp axes for the shipped one). ``seed``: the scenario's seed instead of its own
     (other grasps and noise)."""
-    scenario = load_scenario(learn_scenario_path)
-    scenario = dc.replace(scenario, grasps_per_object=scans_per_object,
-                          seed=scenario.seed if seed is None else int(seed),
-                          grasp_selection=grasp_selection or scenario.grasp_selection,
-                          objects=[dc.replace(o, grasps=0) for o in scenario.objects])
-    scenario.validate()
+    scenario = learning_scenario(learn_scenario_path, scans_per_object, grasp_selection, seed)
     t0 = time.perf_counter()
     collect(scenario, data_dir, workers=workers, progress=log is not None)
     t_collect = time.perf_counter() - t0
