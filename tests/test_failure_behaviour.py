@@ -141,6 +141,12 @@ COLLECT = [
     (["seed7.yaml", "--out", "data"], "'data' holds another scenario's dataset (1 scans in its "
                                       "manifest.json: seed 0, not 7)"),
     (["scenario.yaml", "--out", "data"], "another protocol"),
+    (["scenario.yaml", "--out", "d", "--ray-address", "127.0.0.1:6379"],
+     "--ray-address '127.0.0.1:6379': needs --backend ray"),
+    (["scenario.yaml", "--out", "d", "--backend", "ray", "--ray-address", "head-node"],
+     "--ray-address 'head-node': expected HOST:PORT"),
+    (["scenario.yaml", "--out", "d", "--backend", "ray", "--ray-address", "127.0.0.1:1"],
+     "--ray-address '127.0.0.1:1': no Ray cluster answers there"),
 ]
 
 

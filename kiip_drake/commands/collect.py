@@ -19,6 +19,27 @@ def register(subparsers):
     p.set_defaults(func=run)
 
 
+def check_ray_address(address: str, backend: str):
+    """ValueError unless ``address`` (``HOST:PORT``, ``ray://HOST:PORT`` or ``auto``) is given
+    with ``--backend ray`` and something answers there: ray.init would otherwise retry for
+    minutes (or, for ``auto``, fail) after the dataset folder was made."""
+    import socket
+
+    if backend != "ray":
+        raise ValueError(f"--ray-address {address!r}: needs --backend ray")
+    if address == "auto":
+        return
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise ValueError(f"--ray-address {address!r}: expected HOST:PORT (e.g. 127.0.0.1:6379), "
+                         "ray://HOST:PORT or auto")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=3.0).close()
+    except OSError as e:
+        raise ValueError(f"--ray-address {address!r}: no Ray cluster answers there "
+                         f"({e.strerror or e})") from None
+
+
 def run(args) -> int:
     from kiip_drake.config import ConfigError
     from kiip_drake.dataset import check_collectable, collect
@@ -27,6 +48,8 @@ def run(args) -> int:
     try:
         scenario = load_scenario(args.scenario)
         check_collectable(scenario, args.out)
+        if args.ray_address is not None:
+            check_ray_address(args.ray_address, args.backend)
     except (ConfigError, ValueError) as e:
         print(f"kiip collect: error: {e}", file=sys.stderr)
         return 2
