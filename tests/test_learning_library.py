@@ -153,6 +153,10 @@ def test_kiip_learn_and_classify_commands(tmp_path, capsys):
     lines = capsys.readouterr().out.strip().splitlines()
     answers = [ln.split(": ", 1)[1].split()[0] for ln in lines]
     assert answers == ["cube", "cube", "unknown", "unknown"], lines
+    # Read-only commands leave nothing beside the library (no -wal / -shm files).
+    assert main(["library", "--library", lib]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["lib.sqlite", "test", "train"]
+    capsys.readouterr()
     assert main(["classify", "--library", str(tmp_path / "absent.sqlite"), str(tests[0])]) == 2
     assert "no object library here yet" in capsys.readouterr().err
     assert not (tmp_path / "absent.sqlite").exists()   # classify never creates a library

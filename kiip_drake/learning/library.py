@@ -5,8 +5,8 @@ counts as zlib-compressed little-endian blobs -- uint8 and int32, grid_size^3 --
 spec, source path, metadata JSON and a content hash), ``models`` (network kind, checkpoint
 bytes, class names JSON, metrics JSON, the library version it was trained on).
 
-- Every change is one transaction (``BEGIN IMMEDIATE`` ... ``COMMIT``) in WAL mode with
-  ``synchronous=FULL``: a crash or an exception mid-write leaves the library exactly as it was
+- Every change is one transaction (``BEGIN IMMEDIATE`` ... ``COMMIT``) in WAL mode (while a
+  writer has it open; rollback-journal mode at rest) with ``synchronous=FULL``: a crash or an exception mid-write leaves the library exactly as it was
   before that change.
 - Every change of the categories or scans increments the ``version`` row. A model records the
   version of the snapshot it was trained on, and ``save_model`` refuses (``StaleModelError``)
@@ -196,6 +196,16 @@ class ObjectLibrary:
     # --- plumbing ---
 
     def close(self):
+        """Closes the file. A writer that is the last one out leaves it in rollback-journal
+        mode, so that read-only commands (classify, library), which cannot remove the WAL
+        files they would open, leave no -wal / -shm files beside it; the next writer turns
+        WAL on again. With other connections open the switch is refused at once, and skipped."""
+        if not self.readonly:
+            try:
+                self._db.execute("PRAGMA busy_timeout = 0")
+                self._db.execute("PRAGMA journal_mode = DELETE")
+            except sqlite3.OperationalError:
+                pass
         self._db.close()
 
     def __enter__(self):
