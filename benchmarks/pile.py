@@ -25,11 +25,12 @@ import platform
 import sys
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 
 from benchmarks._report import write_report
+from kiip_drake.atomic import write_text_atomic
 
 ROOT = Path(__file__).resolve().parent.parent
 PILE = ROOT / "scenarios" / "lego_clutter.yaml"
@@ -153,13 +154,29 @@ def main(argv=None) -> int:
         w = time.perf_counter()
         learn(LEARN, Path(data_dir), workers=max(1, min(2, os.cpu_count() or 1)), log=None)
         learn_s = time.perf_counter() - w
+    rows = []
+
+    def finished(row):
+        """Each seed's results are kept as it finishes (a long run cut short keeps them)."""
+        rows.append(row)
+        print(row["table"], file=sys.stderr, flush=True)
+        if args.json:
+            write_text_atomic(args.json, json.dumps([r["doc"] for r in rows], indent=1))
+        if args.save_scans:
+            n = save_scans([row], args.save_scans)
+            print(f"[pile] seed {row['seed']}: wrote {n} pile scans to {args.save_scans}",
+                  file=sys.stderr, flush=True)
+
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as ex:
-            rows = list(ex.map(run_seed, args.seeds, [spec] * len(args.seeds),
-                               [data_dir] * len(args.seeds), [args.verbose] * len(args.seeds),
-                               [args.scenario] * len(args.seeds)))
+            futures = [ex.submit(run_seed, s, spec, data_dir, args.verbose, args.scenario)
+                       for s in args.seeds]
+            for f in as_completed(futures):
+                finished(f.result())
     else:
-        rows = [run_seed(s, spec, data_dir, args.verbose, args.scenario) for s in args.seeds]
+        for s in args.seeds:
+            finished(run_seed(s, spec, data_dir, args.verbose, args.scenario))
+    rows.sort(key=lambda r: args.seeds.index(r["seed"]))
     if tmp is not None:
         tmp.cleanup()
     total = time.perf_counter() - t0
@@ -208,10 +225,7 @@ def main(argv=None) -> int:
     out(f"benchmark wall time {total:.0f} s")
     write_report("\n".join(lines) + "\n", args.out)
     if args.json:
-        args.json.write_text(json.dumps([r["doc"] for r in rows], indent=1))
-    if args.save_scans:
-        n = save_scans(rows, args.save_scans)
-        print(f"wrote {n} pile scans to {args.save_scans}", file=sys.stderr)
+        write_text_atomic(args.json, json.dumps([r["doc"] for r in rows], indent=1))
     return 0 if rate >= 0.9 and cleared and truth_ok else 1
 
 

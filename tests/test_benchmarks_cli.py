@@ -54,3 +54,36 @@ def test_the_pile_scan_bank_round_trips_and_its_rates_count_by_hand(tmp_path, ca
     assert "the episodes' own" in out and "50%" in out
     with pytest.raises(SystemExit, match="no pile scans with a true label"):
         load_bank(tmp_path)
+
+
+def test_the_pile_benchmark_keeps_each_seed_as_it_finishes(tmp_path, monkeypatch, capsys):
+    # A run cut short keeps the seeds done: the JSON and the scans are written per seed.
+    import json
+
+    import numpy as np
+
+    import benchmarks.pile as bench
+
+    done = []
+    totals = dict(attempts=1, successful_attempts=1, correct=1, placed=1, cleared=1, objects=1,
+                  own_bin=1, grasp_success_rate=1.0, sim_time_s=10.0)
+
+    def fake_seed(seed, spec, data_dir, verbose, scenario):
+        if seed == 9:
+            assert [d["seed"] for d in json.loads((tmp_path / "r.json").read_text())] == done
+            assert sorted(p.name for p in (tmp_path / "bank").iterdir()) == [
+                f"seed{s}_attempt1.npz" for s in sorted(done)]
+            raise KeyboardInterrupt       # the run is cut short here
+        done.append(seed)
+        scan = dict(attempt=1, true_label="a", predicted="a", confidence=1.0, unknown=False,
+                    occupancy=np.ones((2, 2, 2), np.uint8))
+        return dict(seed=seed, doc=dict(seed=seed, totals=totals, profile={}), bad=[],
+                    wall_s=1.0, cpu_s=1.0, table=f"seed {seed}: table\n", classifier="c",
+                    scans=[scan])
+
+    monkeypatch.setattr(bench, "run_seed", fake_seed)
+    with pytest.raises(KeyboardInterrupt):
+        bench.main(["--seeds", "4", "2", "9", "--classifier", "unknown", "--out", "-",
+                    "--json", str(tmp_path / "r.json"), "--save-scans", str(tmp_path / "bank")])
+    assert done == [4, 2]
+    assert "seed 4: table" in capsys.readouterr().err
