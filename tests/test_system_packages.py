@@ -30,7 +30,7 @@ def test_the_makefile_and_ci_install_from_the_one_list():
     for package in listed():          # no second copy of the list
         if package != "make":
             assert package not in ci, package
-    assert {"libusb-1.0-0", "libgl1", "libegl1"} <= set(listed(("demo",)))
+    assert {"libusb-1.0-0", "libglib2.0-0", "libgl1", "libegl1"} <= set(listed(("demo",)))
 
 
 def _owner(lib: str) -> str:
@@ -55,12 +55,19 @@ def _base_and_listed_closure(packages) -> set[str]:
     return {ln.strip().split(":")[0] for ln in out.splitlines() if not ln.startswith(" ")}
 
 
-def test_open3d_libraries_resolve_to_listed_packages():
-    """`ldd` on Open3D's libraries: nothing is missing, and each system library belongs to a
-    package of the list (libusb-1.0-0 was the one a fresh image lacked) or the base system."""
+def test_the_wheels_libraries_resolve_to_listed_packages():
+    """`ldd` on Open3D's, Drake's and lcm's libraries: nothing is missing, and each system
+    library belongs to a package of the list or the base system (a fresh image lacked
+    libusb-1.0-0 for Open3D, and a fresh bookworm libglib2.0-0 for Drake and lcm:
+    docs/fresh_machine_check.md)."""
+    import lcm
+    import pydrake
+
     folder = Path(open3d.__file__).parent
-    libs = [folder / "libOpen3D.so.0.20", *folder.glob("pybind*.so")]
-    assert libs[0].exists() and len(libs) >= 2, libs
+    libs = [folder / "libOpen3D.so.0.20", *folder.glob("pybind*.so"),
+            Path(pydrake.__file__).parent / "lib" / "libdrake.so",
+            *Path(lcm.__file__).parent.glob("_lcm*.so")]
+    assert all(lib.exists() for lib in libs) and len(libs) >= 4, libs
     closure = _base_and_listed_closure(listed(("demo",)))
     for lib in libs:
         out = subprocess.run(["ldd", str(lib)], capture_output=True, text=True,
