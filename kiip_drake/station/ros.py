@@ -47,6 +47,7 @@ from kiip_drake.station.stamp_matching import (
     DepthFrame, HardwareCameraConfig, HardwareStation, JointSample, StampMatcher,
     StampMatchingConfig, StationInputError, check_depth_size, export_station_ports,
     positions_by_name)
+from kiip_drake.station.task_receiver import check_task_fields
 from kiip_drake.systems.joint_state import NUM_BODY, STATE_SIZE, split_state
 
 ARM_JOINTS = BODY_JOINTS[:5]
@@ -113,26 +114,9 @@ class RosStationConfig:
                      "odometry_topic", "base_command_topic", "grasp_action", "hand_joint"):
             if not getattr(self, name):
                 raise ValueError(f"RosStationConfig.{name} must not be empty")
-        if len(self.base_joints) != 3 or not all(self.base_joints):
-            raise ValueError(f"RosStationConfig.base_joints={self.base_joints!r}: expected the "
-                             "base controller's three joints (x, y, yaw)")
-        if self.grasp_effort_sign not in (-1.0, 1.0):
-            raise ValueError(f"grasp_effort_sign={self.grasp_effort_sign} must be -1 or 1")
-        for name in ("base_speed_mps", "base_yaw_rate_radps", "odometry_startup_timeout_s",
-                     "odometry_timeout_s", "grasp_answer_timeout_s", "grasp_result_timeout_s",
-                     "base_goal_tolerance_m", "base_goal_tolerance_rad", "base_goal_time_factor",
-                     "base_goal_slack_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"RosStationConfig.{name}={value!r} must be a positive number")
-        if not 0.001 <= self.task_poll_period_s <= self.command_period_s:
-            raise ValueError(f"task_poll_period_s={self.task_poll_period_s} must be in [0.001, "
-                             f"command_period_s={self.command_period_s}] s")
         if not 0.005 <= self.command_period_s <= 1.0:
             raise ValueError(f"command_period_s={self.command_period_s} must be in [0.005, 1] s")
-        if not 0.0 < self.trajectory_speed_fraction <= 1.0:
-            raise ValueError(f"trajectory_speed_fraction={self.trajectory_speed_fraction} must "
-                             "be in (0, 1]")
+        check_task_fields(self, "RosStationConfig")
         if not 0.0 < self.master_wait_s <= 120 or not 0.05 <= self.master_check_period_s <= 10:
             raise ValueError("master_wait_s must be in (0, 120] s and master_check_period_s in "
                              "[0.05, 10] s")
