@@ -57,6 +57,13 @@ FINGERTIP_FRAMES = ("hand_l_finger_tip_frame", "hand_r_finger_tip_frame")
 TORSO_PER_ARM_LIFT = 0.5   # torso_lift_joint = 0.5 * arm_lift_joint
 DISTAL_OFFSET = -0.087     # hand_{l,r}_distal_joint = -hand_motor_joint - 0.087 [rad]
 LIMIT_TOLERANCE = 1e-6
+# How far past a position limit a *measured* joint may read and still be used, clamped to the
+# limit, for the kinematics (m for arm_lift_joint, rad for the rest): encoders and compliant
+# joints read a little beyond the URDF's limits -- over ROS the simulated HSR's hand, closing
+# on an object that had slipped out, read hand_motor_joint -0.8029 against -0.798, and the
+# strict check stopped the episode. Farther out than this is a fault (ValueError).
+MEASURED_LIMIT_SLACK = 0.02
+MEASURED_LIMIT_SLACK_PRISMATIC_M = 0.005
 # odom_x, odom_y [m/s], odom_t [rad/s] velocity limits (hsrb_moveit_config joint_limits.yaml).
 BASE_VELOCITY_LIMITS = np.array([0.2, 0.2, 1.0])
 
@@ -108,6 +115,8 @@ class HsrCoupling:
         self.num_positions = plant.num_positions()
         self.measured_indices = np.array([start(n) for n in MEASURED_JOINTS])
         self.q_lower, self.q_upper, self.v_upper = measured_joint_limits(plant, model_instance)
+        self.limit_slack = np.array([MEASURED_LIMIT_SLACK_PRISMATIC_M if n == "arm_lift_joint"
+                                     else MEASURED_LIMIT_SLACK for n in MEASURED_JOINTS])
         self._torso = start("torso_lift_joint")
         self._proximal = [start(f"hand_{s}_proximal_joint") for s in FINGER_SIDES]
         self._spring = [start(f"hand_{s}_spring_proximal_joint") for s in FINGER_SIDES]
@@ -117,8 +126,10 @@ class HsrCoupling:
         self._base = np.arange(base.position_start(), base.position_start() + base.num_positions())
 
     def check_measured(self, q_measured) -> np.ndarray:
-        """Returns q_measured as a float (8,) array; raises ValueError naming the shape, or the joint
-        whose value is NaN/inf or outside its position limits by more than 1e-6."""
+        """Returns q_measured as a float (8,) array, clamped to the position limits when it
+        is at most ``slack`` past them (``MEASURED_LIMIT_SLACK``: what an encoder reads past a
+        limit); raises ValueError naming the shape, or the joint whose value is NaN/inf or
+        farther outside its limits."""
         q = np.asarray(q_measured, dtype=float)
         if q.shape != (len(MEASURED_JOINTS),):
             raise ValueError(f"q_measured must have shape ({len(MEASURED_JOINTS)},) for "
@@ -126,13 +137,14 @@ class HsrCoupling:
         if np.all(np.isfinite(q) & (q >= self.q_lower - LIMIT_TOLERANCE)
                   & (q <= self.q_upper + LIMIT_TOLERANCE)):
             return q   # the common case, without the loop below that names the bad joint
-        for name, value, lo, hi in zip(MEASURED_JOINTS, q, self.q_lower, self.q_upper):
+        for name, value, lo, hi, slack in zip(MEASURED_JOINTS, q, self.q_lower, self.q_upper,
+                                              self.limit_slack):
             if not np.isfinite(value):
                 raise ValueError(f"{name} position is {value}")
-            if value < lo - LIMIT_TOLERANCE or value > hi + LIMIT_TOLERANCE:
+            if value < lo - slack or value > hi + slack:
                 raise ValueError(f"{name} position {value:.6g} is outside its limits "
-                                 f"[{lo:.6g}, {hi:.6g}]")
-        return q
+                                 f"[{lo:.6g}, {hi:.6g}] by more than {slack:g}")
+        return np.clip(q, self.q_lower, self.q_upper)
 
     def full_positions(self, q_measured, q_full=None) -> np.ndarray:
         """The plant's full position vector (``plant.num_positions()``) for the measured joints.
@@ -222,9 +234,11 @@ class HsrKinematics:
         return self._frames[name]
 
     def set_measured(self, q_measured) -> None:
-        """Sets the 8 MEASURED_JOINTS positions [m, rad] (limits checked, couplings applied)."""
-        self.plant.SetPositions(self._context, self.coupling.full_positions(q_measured))
-        self.q_measured = np.asarray(q_measured, dtype=float).copy()
+        """Sets the 8 MEASURED_JOINTS positions [m, rad] (limits checked, a reading a little past
+        one clamped to it, couplings applied)."""
+        q = self.coupling.check_measured(q_measured)    # clamped when a little past a limit
+        self.plant.SetPositions(self._context, self.coupling.full_positions(q))
+        self.q_measured = q.copy()
 
     def X_AB(self, frame_A: str, frame_B: str) -> RigidTransform:
         """Pose of frame B in frame A at the last set_measured ("world" = base_link here)."""

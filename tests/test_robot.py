@@ -290,16 +290,31 @@ def test_coupling_full_positions_and_errors(kin):
     with pytest.raises(ValueError, match="wrist_flex_joint"):
         coupling.full_positions(bad)
     bad = q.copy()
-    bad[1] = 0.01                                   # arm_flex upper limit is 0
-    with pytest.raises(ValueError, match="arm_flex_joint"):
+    bad[1] = 0.03                                   # arm_flex upper limit is 0; slack 0.02
+    with pytest.raises(ValueError, match=r"arm_flex_joint position 0\.03 .*by more than 0\.02"):
         coupling.full_positions(bad)
     bad = q.copy()
-    bad[HM] = 1.25
+    bad[HM] = 1.27                                  # upper limit 1.24
     with pytest.raises(ValueError, match="hand_motor_joint"):
         kin.set_measured(bad)
+    bad = q.copy()
+    bad[0] = -0.006                                 # arm_lift: 5 mm slack below 0
+    with pytest.raises(ValueError, match="arm_lift_joint"):
+        coupling.full_positions(bad)
     ok = q.copy()
     ok[1] = 5e-7                                    # within the 1e-6 tolerance
     coupling.full_positions(ok)
+    # An encoder a little past a limit (the hand closed on nothing, 5 mrad past its stop):
+    # clamped to the limit for the kinematics, not a fault.
+    lower, upper, _ = measured_joint_limits(kin.plant, kin.model_instance)
+    near = q.copy()
+    near[HM] = lower[HM] - 0.005
+    near[1] = 0.01
+    clamped = coupling.check_measured(near)
+    assert clamped[HM] == lower[HM] and clamped[1] == 0.0
+    np.testing.assert_array_equal(coupling.full_positions(near), coupling.full_positions(clamped))
+    kin.set_measured(near)
+    assert kin.q_measured[HM] == lower[HM]
 
 
 def test_coupling_leaves_other_models_alone():
