@@ -38,7 +38,12 @@ LEARN = ROOT / "scenarios" / "lego_learn.yaml"
 RESULTS = ROOT / "benchmarks" / "results" / "pile.txt"
 
 
-def _classifier(spec: str, data_dir: str | None):
+def _pile_protocol(scenario_path):
+    from kiip_drake.scenario import load_scenario
+    return load_scenario(scenario_path).protocol
+
+
+def _classifier(spec: str, data_dir: str | None, protocol=None):
     if spec == "unknown":
         from kiip_drake.pile.classify import all_unknown
         return all_unknown, "unknown (every object to the discard bin)"
@@ -50,7 +55,7 @@ def _classifier(spec: str, data_dir: str | None):
                                               [d["manifest"]["label"] for d in scans])
         return clf, f"PoseNormalizedNearestMean on {len(scans)} scans of {data_dir}"
     from kiip_drake.learning.pile_learning import learn
-    clf, info = learn(LEARN, Path(data_dir), workers=1, log=None)
+    clf, info = learn(LEARN, Path(data_dir), workers=1, log=None, protocol=protocol)
     return clf, (f"kiip demo's learn(): {type(clf).__name__} on {info['scans']} scans of "
                  f"{len(info['classes'])} classes")
 
@@ -64,8 +69,8 @@ def run_seed(seed: int, spec: str, data_dir: str | None, verbose: bool,
     from kiip_drake.task.episode import run_episode
     from kiip_drake.task.report import print_table, truth_disagreements
 
-    clf, desc = _classifier(spec, data_dir)
     scenario = load_scenario(scenario_path)
+    clf, desc = _classifier(spec, data_dir, scenario.protocol)
     print(f"[pile] seed {seed}: start", file=sys.stderr, flush=True)
     c0, w0 = time.process_time(), time.perf_counter()
     r = run_episode(scenario, seed=seed, classify=clf, name=Path(scenario_path).name,
@@ -83,10 +88,11 @@ def run_seed(seed: int, spec: str, data_dir: str | None, verbose: bool,
                 table=table.getvalue(), classifier=desc, scans=r.scans)
 
 
-def save_scans(rows, folder: Path) -> int:
+def save_scans(rows, folder: Path, protocol) -> int:
     """Writes every grid the robot classified (``EpisodeResult.scans``) as
     ``seed<S>_attempt<A>.npz``: occupancy (uint8 grid), true_label, predicted, confidence,
-    unknown, seed, attempt. Returns how many."""
+    unknown, seed, attempt, and the crop of ``protocol`` (the scenario's) as grid_origin_G and
+    voxel_size. Returns how many."""
     import numpy as np
 
     folder.mkdir(parents=True, exist_ok=True)
@@ -96,7 +102,9 @@ def save_scans(rows, folder: Path) -> int:
             np.savez_compressed(folder / f"seed{r['seed']}_attempt{sc['attempt']}.npz",
                                 occupancy=sc["occupancy"], true_label=sc["true_label"],
                                 predicted=sc["predicted"], confidence=sc["confidence"],
-                                unknown=sc["unknown"], seed=r["seed"], attempt=sc["attempt"])
+                                unknown=sc["unknown"], seed=r["seed"], attempt=sc["attempt"],
+                                grid_origin_G=protocol.grid_origin_G,
+                                voxel_size=protocol.voxel_size_m)
             n += 1
     return n
 
@@ -152,7 +160,8 @@ def main(argv=None) -> int:
         print("[pile] collecting the training scans (kiip demo's learn())", file=sys.stderr,
               flush=True)
         w = time.perf_counter()
-        learn(LEARN, Path(data_dir), workers=max(1, min(2, os.cpu_count() or 1)), log=None)
+        learn(LEARN, Path(data_dir), workers=max(1, min(2, os.cpu_count() or 1)), log=None,
+              protocol=_pile_protocol(args.scenario))     # the pile's crop
         learn_s = time.perf_counter() - w
     rows = []
 
@@ -163,7 +172,7 @@ def main(argv=None) -> int:
         if args.json:
             write_text_atomic(args.json, json.dumps([r["doc"] for r in rows], indent=1))
         if args.save_scans:
-            n = save_scans([row], args.save_scans)
+            n = save_scans([row], args.save_scans, _pile_protocol(args.scenario))
             print(f"[pile] seed {row['seed']}: wrote {n} pile scans to {args.save_scans}",
                   file=sys.stderr, flush=True)
 

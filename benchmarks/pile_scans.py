@@ -3,6 +3,7 @@
     python -m benchmarks.pile --seeds 0 1 2 3 4 --save-scans /tmp/bank   # the bank: minutes each
     python -m benchmarks.pile_scans /tmp/bank                            # seconds per variant
     python -m benchmarks.pile_scans /tmp/bank --scans-per-object 8 16 --train-seeds 0 1
+    python -m benchmarks.pile_scans /tmp/bank --figure f.png --before /tmp/old_bank
 
 A bank is the grids a pile episode's robot classified, each with the true label of what it held
 (``benchmarks.pile --save-scans``: ``seed<S>_attempt<A>.npz``). For each variant (the number of
@@ -12,7 +13,10 @@ reports on the bank: the top label right, flagged unknown, and in its own bin (r
 unknown and at least ``min_confidence``) for several ``min_confidence`` values, next to what the
 episodes' own classifier did. The bank's episodes were driven by their own classifier, so a
 variant is judged on the grids that one's grasps produced: a ranking of classifiers, not a pile
-outcome (``benchmarks.pile`` is that). Not a test: a table on stdout (and ``--out``).
+outcome (``benchmarks.pile`` is that). The classifiers learn with the bank's pile scenario's
+protocol (``--scenario``: its crop; a bank records the crop of its grids). ``--figure`` draws
+one scan per label beside the same object's scan in another bank (``--before``). Not a test: a
+table on stdout (and ``--out``).
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from benchmarks._report import write_report
 
 ROOT = Path(__file__).resolve().parent.parent
 LEARN = ROOT / "scenarios" / "lego_learn.yaml"
+PILE = ROOT / "scenarios" / "lego_clutter.yaml"
 RESULTS = ROOT / "benchmarks" / "results" / "pile_scans.txt"
 MIN_CONFIDENCES = (0.0, 0.3, 0.5, 0.7)
 
@@ -58,13 +63,64 @@ def rates(answers, truths, min_confidence: float) -> dict:
     return dict(right=right / n, unknown=unknown / n, own_bin=own / n)
 
 
-def variant(scans_per_object: int, seed: int, bank: list[dict]) -> list[tuple]:
-    """The answers of kiip demo's classifier trained with these settings on the bank."""
+def check_bank_crop(bank: list[dict], protocol, scenario) -> None:
+    """SystemExit when the bank's grids (their recorded crop; older banks have none) are not
+    the crop of ``protocol``: a classifier trained on that protocol cannot judge them."""
+    from kiip_drake.learning.crop import check_crop, crop_of_scans
+
+    if all("grid_origin_G" in d for d in bank):
+        try:
+            check_crop(crop_of_scans(bank), protocol, "the bank")
+        except ValueError as e:
+            raise SystemExit(f"{e} (the scenario {scenario}; --scenario: the pile scenario "
+                             "the bank was made with)") from None
+
+
+def bank_crop(d: dict) -> tuple:
+    """(grid_origin_G, voxel_size) of a bank scan; a bank from before they were recorded was
+    made with the paper's crop (the only one then)."""
+    from kiip_drake.protocol import KiipProtocol
+
+    if "grid_origin_G" in d:
+        return np.asarray(d["grid_origin_G"], float), float(d["voxel_size"])
+    paper = KiipProtocol()
+    return paper.grid_origin_G, paper.voxel_size_m
+
+
+def figure(bank: list[dict], before: list[dict], path: Path, max_rows: int = 5) -> Path:
+    """Side views of one scan per true label beside the same object's scan (same seed, same
+    true label) in the ``before`` bank: the object as the robot saw it in both."""
+    from kiip_drake.plots import plot_grid_projections
+
+    rows, labels = [], set()
+    for d in bank:
+        old = [b for b in before if b["seed"] == d["seed"] and b["true_label"] == d["true_label"]]
+        if d["true_label"] in labels or not old:
+            continue
+        labels.add(d["true_label"])
+        panels = []
+        for tag, x in (("before", old[0]), ("after", d)):
+            answer = x["predicted"] + ("?" if x["unknown"] else "")
+            panels.append((f"{tag}: {answer} {float(x['confidence']):.2f}", x["occupancy"],
+                           *bank_crop(x)))
+        rows.append((f"seed {d['seed']} {d['true_label']}", panels))
+        if len(rows) == max_rows:
+            break
+    if not rows:
+        raise SystemExit("no object of the bank is in the --before bank (same seed and true "
+                         "label)")
+    return plot_grid_projections(rows, path, title="the robot's pile scans, before and after "
+                                 "(side views in the gripper frame; dashed: the crop)")
+
+
+def variant(scans_per_object: int, seed: int, bank: list[dict], protocol) -> list[tuple]:
+    """The answers of kiip demo's classifier trained with these settings (scanning with
+    ``protocol``, the bank's pile scenario's) on the bank."""
     from kiip_drake.learning.pile_learning import learn
 
     with tempfile.TemporaryDirectory(prefix="kiip_pile_scans_") as tmp:
         clf, _ = learn(LEARN, Path(tmp), scans_per_object=scans_per_object, workers=1,
-                       log=None, seed=seed)
+                       log=None, seed=seed, protocol=protocol)
     return [clf(d["occupancy"]) for d in bank]
 
 
@@ -75,9 +131,22 @@ def main(argv=None) -> int:
                    help="training scans per structure, one variant each (none: only the "
                    "episodes' own answers)")
     p.add_argument("--train-seeds", type=int, nargs="+", default=[0])
+    p.add_argument("--scenario", type=Path, default=PILE,
+                   help="the pile scenario the bank was made with: its protocol (the crop) is "
+                   "the training scans' (default: scenarios/lego_clutter.yaml)")
     p.add_argument("--out", type=Path, default=RESULTS, help="report file ('-': none)")
+    p.add_argument("--figure", type=Path, help="a PNG of one scan per label beside the same "
+                   "object's scan in the --before bank")
+    p.add_argument("--before", type=Path, help="another bank (e.g. made before a change)")
     args = p.parse_args(argv)
+    if (args.figure is None) != (args.before is None):
+        p.error("--figure and --before go together")
     bank = load_bank(args.bank)
+    if args.figure is not None:
+        print(f"wrote {figure(bank, load_bank(args.before), args.figure)}")
+    from kiip_drake.scenario import load_scenario
+    protocol = load_scenario(args.scenario).protocol
+    check_bank_crop(bank, protocol, args.scenario)
     truths = [d["true_label"] for d in bank]
     seeds = sorted({int(d["seed"]) for d in bank})
     lines = [f"pile scans: {len(bank)} grids the robot classified in pile episodes of seeds "
@@ -95,7 +164,7 @@ def main(argv=None) -> int:
     for n in args.scans_per_object:
         for seed in args.train_seeds:
             w = time.perf_counter()
-            answers = variant(n, seed, bank)
+            answers = variant(n, seed, bank, protocol)
             print(f"[pile_scans] {n} scans per object, learn seed {seed}: "
                   f"{time.perf_counter() - w:.0f} s", file=sys.stderr, flush=True)
             row(f"learn(): {n}/object, seed {seed}", answers)

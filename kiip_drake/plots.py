@@ -176,6 +176,51 @@ def plot_grid(grid, path, *, title: str | None = None, voxel_size_m: float | Non
     return _save(fig, path)
 
 
+def plot_grid_projections(rows, path, *, title: str | None = None) -> Path:
+    """Side views of KIIP grids in gripper-frame cm, to compare crops: ``rows`` is a list of
+    (row title, [(panel title, grid (n, n, n), grid_origin_G (3,) m, voxel_size_m)]); each
+    grid is drawn as its projections along x_G (the y-z plane) and along y_G (the x-z plane),
+    z_G (the approach, away from the palm) to the right, with its crop's outline. Grids of
+    different crops share the axes, so an object cut by one crop's end shows as such."""
+    from matplotlib.patches import Rectangle
+
+    rows = list(rows)
+    if not rows or not all(panels for _, panels in rows):
+        raise ValueError("plot_grid_projections needs rows with at least one grid each")
+    cols = max(len(panels) for _, panels in rows)
+    fig = _figure(3.1 * 2 * cols, 1.9 * len(rows) + 0.6)
+    spec = fig.add_gridspec(len(rows), 2 * cols)
+    boxes = [(100 * np.asarray(o, float), 100 * float(v) * _grid_array(g).shape[0])
+             for _, panels in rows for _, g, o, v in panels]
+    z_lo = min(o[2] for o, _ in boxes) - 0.5
+    z_hi = max(o[2] + e for o, e in boxes) + 0.5
+    for r, (row_title, panels) in enumerate(rows):
+        for c, (panel_title, grid, origin, voxel) in enumerate(panels):
+            g = _grid_array(grid) > 0
+            n = g.shape[0]
+            o, e = 100 * np.asarray(origin, float), 100 * float(voxel) * n
+            for k, (axis, other, name) in enumerate(((0, 1, "y"), (1, 0, "x"))):
+                ax = fig.add_subplot(spec[r, 2 * c + k])
+                proj = g.any(axis=axis)        # (other, z)
+                ax.imshow(np.ma.masked_where(~proj, proj.astype(float)), origin="lower",
+                          extent=[o[2], o[2] + e, o[other], o[other] + e], cmap="Blues",
+                          vmin=0, vmax=1.2, interpolation="nearest", aspect="equal")
+                ax.add_patch(Rectangle(
+                    (o[2], o[other]), e, e, fill=False, lw=1.0, ec="0.3", ls="--"))
+                ax.set_xlim(z_lo, z_hi)
+                ax.set_ylim(o[other] - 0.5, o[other] + e + 0.5)
+                ax.set_xlabel("z_G [cm]", fontsize=7)
+                ax.set_ylabel(f"{name}_G [cm]", fontsize=7)
+                ax.tick_params(labelsize=6)
+                if k == 0:
+                    ax.set_title(f"{row_title}: {panel_title} ({int(g.sum())} voxels)"
+                                 if c == 0 and row_title else f"{panel_title} "
+                                 f"({int(g.sum())} voxels)", fontsize=7, loc="left")
+    if title:
+        fig.suptitle(title, fontsize=9)
+    return _save(fig, path)
+
+
 def plot_confusion(matrix, class_names, path, *, normalize: bool = True,
                    title: str | None = None) -> Path:
     """A confusion matrix: ``matrix[t, p]`` = number of scans of true class t predicted as p

@@ -13,7 +13,12 @@ objects:
   - name: lego/ell@rebuilt
   - name: lego/cross@rebuilt
   - name: lego/bridge@rebuilt
-protocol: {}
+# The crop: the paper's 10 cm cube, moved 3 cm further from the palm (z_G 0.03-0.13 m instead
+# of 0-0.10). A pile pick holds an object from above at the fingertips (z_G 0.059-0.092 m), so
+# the paper's cube cut off whatever hangs more than 8 mm past them -- most of a flat structure
+# (issue "The pile, for real"); the palm side of the cube held nothing but finger. The
+# classifier learns from scans with this protocol (learning.pile_learning.learn(protocol=)).
+protocol: {crop_center_G_m: [0.0, 0.0, 0.08]}
 station:
   fidelity: dynamic               # contact physics: the pile, grasps by friction
 pile:                             # kiip_drake/pile/config.py (PileConfig)

@@ -38,8 +38,14 @@ def test_the_pile_scan_bank_round_trips_and_its_rates_count_by_hand(tmp_path, ca
                   occupancy=g),
              dict(attempt=3, true_label="", predicted="c", confidence=0.2, unknown=True,
                   occupancy=g)]                 # the truth does not know: not in the bank
-    assert save_scans([dict(seed=7, scans=scans)], tmp_path / "bank") == 3
+    from kiip_drake.protocol import KiipProtocol
+    from kiip_drake.scenario import load_scenario
+
+    pile = load_scenario("scenarios/lego_clutter.yaml").protocol
+    assert save_scans([dict(seed=7, scans=scans)], tmp_path / "bank", pile) == 3
     bank = load_bank(tmp_path / "bank")
+    np.testing.assert_allclose(bank[0]["grid_origin_G"], pile.grid_origin_G)
+    assert bank[0]["voxel_size"] == pile.voxel_size_m
     assert [(d["name"], d["true_label"], d["seed"]) for d in bank] == [
         ("seed7_attempt1", "a", 7), ("seed7_attempt2", "b", 7)]
     assert (bank[0]["occupancy"] == g).all()
@@ -54,6 +60,16 @@ def test_the_pile_scan_bank_round_trips_and_its_rates_count_by_hand(tmp_path, ca
     assert "the episodes' own" in out and "50%" in out
     with pytest.raises(SystemExit, match="no pile scans with a true label"):
         load_bank(tmp_path)
+    # A bank of another crop (the paper's cube) is refused: a classifier trained on the
+    # scenario's protocol cannot judge its grids.
+    save_scans([dict(seed=7, scans=scans[:1])], tmp_path / "paper", KiipProtocol())
+    with pytest.raises(SystemExit, match=r"the bank: grids of a crop from "
+                       r"\(-5\.0, -5\.0, 0\.0\) cm.*\(-5\.0, -5\.0, 3\.0\) cm"):
+        main([str(tmp_path / "paper"), "--scans-per-object", "--out", "-"])
+    # The figure: the object of label "a" (seed 7) as both banks have it.
+    assert main([str(tmp_path / "bank"), "--scans-per-object", "--out", "-", "--figure",
+                 str(tmp_path / "f.png"), "--before", str(tmp_path / "paper")]) == 0
+    assert (tmp_path / "f.png").stat().st_size > 5000
 
 
 def test_the_pile_benchmark_keeps_each_seed_as_it_finishes(tmp_path, monkeypatch, capsys):

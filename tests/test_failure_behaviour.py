@@ -289,6 +289,20 @@ def test_run_bad_input(ws, capsys, args, fragment):
     check_table(ws, capsys, ["run", *args], fragment)
 
 
+def test_run_refuses_a_model_of_another_crop_before_the_robot_moves(ws, capsys):
+    # A network trained on the paper's crop (its checkpoint records it) cannot judge the
+    # pile's grids (scenarios/lego_clutter.yaml moves the crop 3 cm out).
+    from kiip_drake.learning.checkpoint import save_checkpoint
+    from kiip_drake.learning.model import TrainedModel
+    from kiip_drake.learning.networks import OLE2E
+
+    model = TrainedModel("ol-e2e", OLE2E(2), ["lego/tower", "lego/ell"],
+                         crop={"grid_origin_G_m": [-0.05, -0.05, 0.0], "voxel_size_m": 0.1 / 30})
+    save_checkpoint(ws / "paper_crop.pt", model)
+    check_table(ws, capsys, ["run", PILE_SCENARIO, "--model", "paper_crop.pt"],
+                "the model's training scans: grids of a crop from (-5.0, -5.0, 0.0) cm")
+
+
 @pytest.mark.parametrize("args, fragment", DEMO, ids=[" ".join(a) for a, _ in DEMO])
 def test_demo_bad_input(ws, capsys, args, fragment):
     check_table(ws, capsys, ["demo", *args], fragment)

@@ -120,3 +120,46 @@ def test_classifier_without_a_detector_never_says_unknown():
     assert clf.unknown_output.Eval(ctx)[0] == 0.0
     with pytest.raises(ValueError, match="features"):
         Classifier(module, ["a", "b"], openset=object())
+
+
+def test_the_checkpoint_keeps_the_crop_of_its_training_grids_and_refuses_a_malformed_one(
+        model, tmp_path):
+    import dataclasses as dc
+
+    from kiip_drake.learning.checkpoint import to_payload
+
+    assert load_checkpoint(save_checkpoint(tmp_path / "none.pt", model)).crop is None
+    crop = {"grid_origin_G_m": [-0.05, -0.05, 0.03], "voxel_size_m": 0.1 / 30}
+    back = load_checkpoint(save_checkpoint(tmp_path / "c.pt", dc.replace(model, crop=crop)))
+    assert back.crop == crop
+    for bad in ({"grid_origin_G_m": [0.0, 0.0], "voxel_size_m": 0.003},
+                {"grid_origin_G_m": [0.0, 0.0, float("nan")], "voxel_size_m": 0.003},
+                {"grid_origin_G_m": [0.0, 0.0, 0.0], "voxel_size_m": -1.0},
+                {"voxel_size_m": 0.003}):
+        p = to_payload(model)
+        p["crop"] = bad
+        torch.save(p, tmp_path / "bad.pt")
+        with pytest.raises(CheckpointError, match=r"bad.pt.*crop"):
+            load_checkpoint(tmp_path / "bad.pt")
+
+
+def test_crops_of_protocols_and_scans_and_the_check_between_them():
+    from kiip_drake.learning.crop import check_crop, crop_of_protocol, crop_of_scans
+    from kiip_drake.protocol import KiipProtocol
+
+    paper = KiipProtocol()
+    pile = KiipProtocol(crop_center_G_m=[0.0, 0.0, 0.08])
+    assert crop_of_protocol(paper) == {"grid_origin_G_m": [-0.05, -0.05, 0.0],
+                                       "voxel_size_m": pytest.approx(0.1 / 30)}
+    np.testing.assert_allclose(crop_of_protocol(pile)["grid_origin_G_m"], [-0.05, -0.05, 0.03])
+    scans = [dict(grid_origin_G=np.array([-0.05, -0.05, 0.03]), voxel_size=0.1 / 30,
+                  path=f"s{i}.npz") for i in range(2)]
+    assert crop_of_scans(scans)["grid_origin_G_m"] == [-0.05, -0.05, 0.03]
+    check_crop(crop_of_scans(scans), pile, "x")
+    check_crop(None, pile, "x")                     # a model that does not know: as is
+    with pytest.raises(ValueError, match=r"the model: grids of a crop from \(-5\.0, -5\.0, "
+                       r"3\.0\) cm .*3\.33 mm voxels, but .* \(-5\.0, -5\.0, 0\.0\) cm"):
+        check_crop(crop_of_scans(scans), paper, "the model")
+    scans[1]["voxel_size"] = 0.004
+    with pytest.raises(ValueError, match=r"scans of different crops: s0.npz .* s1.npz .*4\.00"):
+        crop_of_scans(scans)

@@ -304,3 +304,9 @@ def test_demo_learns_from_top_down_grasps_and_keeps_scans_hidden_behind_the_fing
     assert [int(d["occupancy"].sum()) for d in seen["fit"]] == [200, 80]
     _, info = demo.learn(demo.LEARN, tmp_path, log=None, grasp_selection=None)
     assert info["grasp_selection"] == "spread"          # the scenario's own
+    assert seen["scenario"].protocol.crop_center_G_m == [0.0, 0.0, 0.05]   # lego_learn's own
+    # With the pile's protocol the training scans are made with the pile's crop.
+    from kiip_drake.scenario import load_scenario
+    pile = load_scenario(demo.PILE).protocol
+    demo.learn(demo.LEARN, tmp_path, log=None, protocol=pile)
+    assert seen["scenario"].protocol == pile and pile.crop_center_G_m == [0.0, 0.0, 0.08]

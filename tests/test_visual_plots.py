@@ -50,6 +50,20 @@ def test_plot_grid_rejects_bad_grids(tmp_path, bad):
         plots.plot_grid(bad, tmp_path / "x.png")
 
 
+def test_plot_grid_projections_puts_two_crops_on_common_gripper_axes(tmp_path):
+    # A 3-voxel-long bar at the far end of the paper's crop and the same bar 3 cm further
+    # out in the pile's: both drawn, blue, on one z_G axis; no rows is an error.
+    a = np.zeros((30, 30, 30), np.uint8)
+    a[14:16, 14:16, 27:30] = 1
+    rows = [("obj", [("paper", a, [-0.05, -0.05, 0.0], 0.1 / 30),
+                     ("pile", a, [-0.05, -0.05, 0.03], 0.1 / 30)])]
+    rgb = assert_png(plots.plot_grid_projections(rows, tmp_path / "p.png", title="t"),
+                     1364, 275)
+    assert (saturation(rgb) > 0.5).sum() > 100
+    with pytest.raises(ValueError, match="at least one grid"):
+        plots.plot_grid_projections([], tmp_path / "q.png")
+
+
 def test_plot_confusion(tmp_path):
     m = np.array([[5, 1, 0], [0, 6, 0], [1, 0, 4]])
     assert_png(plots.plot_confusion(m, ["mug", "can", "box"], tmp_path / "c.png"), 577, 445)

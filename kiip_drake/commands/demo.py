@@ -48,8 +48,10 @@ def run(args) -> int:
 
     try:
         viz = episode_meshcat.episode_session_from_args(args)   # a no-op without the options
+        scenario = load_scenario(PILE)
         if args.data is not None:    # e.g. a folder that holds another scenario's dataset
-            check_collectable(learning_scenario(LEARN, args.scans_per_object), args.data,
+            check_collectable(learning_scenario(LEARN, args.scans_per_object,
+                                                protocol=scenario.protocol), args.data,
                               workers=args.workers)
     except ValueError as e:
         print(f"kiip demo: error: {e}", file=sys.stderr)
@@ -62,11 +64,10 @@ def run(args) -> int:
         print(f"1. learning {LEARN.name}: {args.scans_per_object} scans per structure "
               f"(kinematic fidelity) -> {data}", file=sys.stderr)
         clf, info = learn(LEARN, Path(data), scans_per_object=args.scans_per_object,
-                          workers=args.workers)
+                          workers=args.workers, protocol=scenario.protocol)  # the pile's crop
     print(f"   {info['scans']} scans of {len(info['classes'])} classes in "
           f"{info['collect_s']:.0f} s; OL-E2E ({info['input_frame']} frame) trained in "
           f"{info['fit_s']:.2f} s, training accuracy {info['train_accuracy']:.2f}", file=sys.stderr)
-    scenario = load_scenario(PILE)
     print(f"2. clearing the pile of {PILE.name} (seed {args.seed}, dynamic fidelity)",
           file=sys.stderr)
     with viz.running():

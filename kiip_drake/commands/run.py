@@ -47,9 +47,9 @@ def run(args) -> int:
     from kiip_drake.dataset import load_dataset
     from kiip_drake.interrupts import temporary_directory
     from kiip_drake.learning.checkpoint import load_checkpoint
+    from kiip_drake.learning.crop import check_crop, crop_of_scans
     from kiip_drake.learning.pile_learning import fit_classifier, learn
     from kiip_drake.pile.classify import all_unknown, from_trained_model
-    from kiip_drake.scanfile import ScanFileError
     from kiip_drake.scenario import load_scenario
     from kiip_drake.station.factory import check_task_station
     from kiip_drake.station.lcm import LcmStationConfig
@@ -88,7 +88,10 @@ def run(args) -> int:
     classify = all_unknown
     if args.model:
         try:
-            classify = from_trained_model(load_checkpoint(args.model))
+            model = load_checkpoint(args.model)
+            # Before the robot moves: a model of another crop cannot judge these grids.
+            check_crop(model.crop, scenario.protocol, "the model's training scans")
+            classify = from_trained_model(model)
         except ValueError as e:         # CheckpointError: missing, corrupt, pickled, ...
             print(f"kiip run: error: --model {args.model}: {e}", file=sys.stderr)
             return 2
@@ -96,7 +99,9 @@ def run(args) -> int:
         if args.train_data:
             try:
                 scans = [d for d in load_dataset(args.train_data) if d["complete"]]
-            except ScanFileError as e:
+                if scans:
+                    check_crop(crop_of_scans(scans), scenario.protocol, "the training data")
+            except ValueError as e:            # ScanFileError too
                 print(f"kiip run: error: --train-data {args.train_data}: {e}", file=sys.stderr)
                 return 2
             if not scans:
@@ -106,7 +111,8 @@ def run(args) -> int:
             classify, _ = fit_classifier(scans)
         else:
             with temporary_directory(prefix="kiip_learn_") as tmp:
-                classify, _ = learn(args.learn, tmp, scans_per_object=args.scans_per_object)
+                classify, _ = learn(args.learn, tmp, scans_per_object=args.scans_per_object,
+                                    protocol=scenario.protocol)     # the pile's crop
     else:
         print("kiip run: no classifier given (--model / --learn / --train-data): every object "
               "goes to the discard bin", file=sys.stderr)

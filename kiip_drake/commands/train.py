@@ -58,6 +58,7 @@ def load_fg(path, needed: bool):
 
 def run(args) -> int:
     from kiip_drake.learning.checkpoint import CheckpointError, save_checkpoint
+    from kiip_drake.learning.crop import crop_of_scans
     from kiip_drake.learning.datasets import (check_scans_for_learning, grids_and_labels,
                                               load_scans)
     from kiip_drake.learning.train import train_classifier
@@ -73,6 +74,7 @@ def run(args) -> int:
               file=sys.stderr)
         model = train_classifier(args.network, grids, labels, names, fg=fg,
                                  config=training_config(args))
+        model.crop = crop_of_scans(scans)      # kiip run --model checks it
     except (ScanFileError, CheckpointError, ValueError) as e:
         print(f"kiip train: error: {e}", file=sys.stderr)
         return 2

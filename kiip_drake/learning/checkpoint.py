@@ -8,7 +8,8 @@ bool, lists, dicts and tensors:
     state_dict: {name: tensor}, openset: {means, scale, thresholds} tensors or absent,
     openset_type: "features" (openset.py) | "shape-match" (shape_match.py; absent: features),
     metrics: {str: number | str}, input_frame: "gripper" | "canonical" (absent in older
-    files: "gripper"), sha256: hex digest of every tensor's name, dtype, shape and
+    files: "gripper"), crop: {grid_origin_G_m, voxel_size_m} of the training grids
+    (learning/crop.py; absent: not known), sha256: hex digest of every tensor's name, dtype, shape and
     bytes (zip entries carry no checksum torch checks: flipped bytes inside a weight would load)
 
 It is read with ``torch.load(weights_only=True)``: torch's restricted unpickler, which builds
@@ -29,6 +30,7 @@ from pathlib import Path
 import torch
 
 from kiip_drake.atomic import write_bytes_atomic
+from kiip_drake.learning.crop import validate_crop
 from kiip_drake.learning.frames import FRAMES
 from kiip_drake.learning.model import TrainedModel
 from kiip_drake.learning.networks import build_network
@@ -74,6 +76,8 @@ def to_payload(model: TrainedModel) -> dict:
         "metrics": _plain(model.metrics, "metrics"),
         "input_frame": str(model.input_frame),
     }
+    if model.crop is not None:
+        payload["crop"] = validate_crop(model.crop)
     if model.openset is not None:
         payload["openset"] = model.openset.to_payload()
         payload["openset_type"] = ("shape-match" if isinstance(model.openset, ShapeMatchDetector)
@@ -183,6 +187,12 @@ def _from_payload(p, name: str) -> TrainedModel:
                        else OpenSetDetector).from_payload(p["openset"])
         except (KeyError, TypeError, ValueError, AttributeError) as e:
             raise bad(f"malformed open-set detector ({e})") from None
+    crop = None
+    if p.get("crop") is not None:
+        try:
+            crop = validate_crop(p["crop"])
+        except ValueError as e:
+            raise bad(str(e)) from None
     module.eval()
     return TrainedModel(kind, module, names, openset, dict(p.get("metrics") or {}),
-                        input_frame=frame)
+                        input_frame=frame, crop=crop)

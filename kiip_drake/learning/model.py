@@ -46,6 +46,8 @@ class TrainedModel:
     openset: OpenSetDetector | ShapeMatchDetector | None = None
     metrics: dict = dc.field(default_factory=dict)
     input_frame: str = "gripper"
+    # The crop of the training grids (learning/crop.py), None when not known.
+    crop: dict | None = None
 
     def __post_init__(self):
         self._frame = InputFrame(self.input_frame)

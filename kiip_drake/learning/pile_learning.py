@@ -10,8 +10,9 @@ import time
 from pathlib import Path
 
 from kiip_drake.dataset import collect, load_dataset
+from kiip_drake.learning.crop import crop_of_scans
 from kiip_drake.learning.datasets import grids_and_labels
-from kiip_drake.learning.train import train_classifier
+from kiip_drake.learning.train import TrainConfig, train_classifier
 from kiip_drake.pile.classify import from_trained_model
 from kiip_drake.scenario import load_scenario
 
@@ -33,6 +34,16 @@ MIN_TRAINING_VOXELS = 30
 PILE_GRASPS = "top-down"
 
 
+# The open-set margin of the pile's classifier (its detector's: the canonical frame's shape
+# match, whose default 1.3 was set on kiip reproduce's scans, or openset.py's 1.2). Calibrated
+# on the robot's own pile scans, seeds 10-13 of scenarios/lego_clutter.yaml with its crop
+# (benchmarks.pile --save-scans; not the benchmark's seeds 0-9): at 1.3, 4 of 20 scans of
+# known structures were flagged unknown and went to the discard bin, all with a distance /
+# threshold of 1.05-1.13; at 2.0 none. Scans of the five household objects held the same way
+# (3 each, new to this classifier) stay unknown at 2.0: their ratios at 1.3 are 3.2-6.2.
+PILE_OPENSET_MARGIN = 2.0
+
+
 def usable_training_scans(scans):
     """The scans a classifier may learn from (see MIN_TRAINING_VOXELS)."""
     return [d for d in scans if d["complete"]
@@ -41,34 +52,43 @@ def usable_training_scans(scans):
 
 def fit_classifier(scans):
     """OL-E2E (kiip_drake.learning; input frame chosen from the scans) trained on labelled
-    scan dicts. Returns (classify callable for the episode, TrainedModel)."""
+    scan dicts, its open-set margin the pile's (``PILE_OPENSET_MARGIN``), the scans' crop
+    recorded. Returns (classify callable for the episode, TrainedModel)."""
     grids, labels, names = grids_and_labels(scans)
-    model = train_classifier("ol-e2e", grids, labels, names)
+    model = train_classifier("ol-e2e", grids, labels, names,
+                             config=TrainConfig(openset_margin=PILE_OPENSET_MARGIN))
+    model.crop = crop_of_scans(scans)
     return from_trained_model(model), model
 
 
 def learning_scenario(learn_scenario_path, scans_per_object=8,
-                      grasp_selection: str | None = PILE_GRASPS, seed: int | None = None):
+                      grasp_selection: str | None = PILE_GRASPS, seed: int | None = None,
+                      protocol=None):
     """The scenario that ``learn`` collects, validated (ValueError, ConfigError): a command
-    checks it and its data folder (``dataset.check_collectable``) before any work."""
+    checks it and its data folder (``dataset.check_collectable``) before any work.
+    ``protocol``: the scanning protocol of the scans the classifier will judge (the pile
+    scenario's: its crop), instead of the learning scenario's own."""
     scenario = load_scenario(learn_scenario_path)
     scenario = dc.replace(scenario, grasps_per_object=scans_per_object,
                           seed=scenario.seed if seed is None else int(seed),
                           grasp_selection=grasp_selection or scenario.grasp_selection,
+                          protocol=scenario.protocol if protocol is None else protocol,
                           objects=[dc.replace(o, grasps=0) for o in scenario.objects])
     scenario.validate()
     return scenario
 
 
 def learn(learn_scenario_path, data_dir, *, scans_per_object=8, workers=2, log=sys.stderr,
-          grasp_selection: str | None = PILE_GRASPS, seed: int | None = None):
+          grasp_selection: str | None = PILE_GRASPS, seed: int | None = None, protocol=None):
     """Collects ``scans_per_object`` scans of each object of the learning scenario into
     ``data_dir`` (resumable) and trains OL-E2E on them. Returns (classifier, info dict).
     ``grasp_selection``: how the training grasps are drawn (default ``PILE_GRASPS``, top-down
     picks as the pile episode makes them; None: the scenario's own, spread over each
     object's grasp axes for the shipped one). ``seed``: the scenario's seed instead of its own
-    (other grasps and noise)."""
-    scenario = learning_scenario(learn_scenario_path, scans_per_object, grasp_selection, seed)
+    (other grasps and noise). ``protocol``: the pile scenario's (its crop and grid), so that
+    the training scans are the grids the pile's scans will be (see ``learning_scenario``)."""
+    scenario = learning_scenario(learn_scenario_path, scans_per_object, grasp_selection, seed,
+                                 protocol)
     t0 = time.perf_counter()
     collect(scenario, data_dir, workers=workers, progress=log is not None)
     t_collect = time.perf_counter() - t0
