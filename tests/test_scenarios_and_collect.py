@@ -44,8 +44,14 @@ def test_shipped_scenario_smoke(path, tmp_path):
     assert len({it.relpath for it in items}) == len(items)
     rel = scan_item(items[0], _yaml(scenario), str(tmp_path))
     d = load_scan(tmp_path / rel)
-    assert d["complete"] and d["label"] == items[0].label
+    assert d["label"] == items[0].label
     assert d["occupancy"].sum() > 50
+    # A top-down grasp holds a small structure at the fingertips, where it hides behind them
+    # in more views than the protocol's max_empty_views: such a scan is marked incomplete and
+    # still learned from (pile_learning.usable_training_scans, as kiip demo does).
+    from kiip_drake.learning.pile_learning import usable_training_scans
+    assert d["complete"] or (scenario.grasp_selection == "top-down"
+                             and usable_training_scans([d]))
 
 
 def _yaml(scenario):
@@ -310,3 +316,19 @@ def test_demo_learns_from_top_down_grasps_and_keeps_scans_hidden_behind_the_fing
     pile = load_scenario(demo.PILE).protocol
     demo.learn(demo.LEARN, tmp_path, log=None, protocol=pile)
     assert seen["scenario"].protocol == pile and pile.crop_center_G_m == [0.0, 0.0, 0.08]
+
+
+def test_the_pile_training_scenario_scans_as_the_pile_does():
+    # lego_learn_pile.yaml is what kiip demo collects (learn() on lego_learn.yaml with the
+    # pile's protocol and top-down grasps): a checkpoint trained on it passes kiip run's crop
+    # check on lego_clutter.yaml.
+    from kiip_drake.learning.crop import check_crop, crop_of_protocol
+    from kiip_drake.learning.pile_learning import learning_scenario
+
+    root = Path(__file__).resolve().parent.parent / "scenarios"
+    pile, train = (load_scenario(root / n) for n in ("lego_clutter.yaml", "lego_learn_pile.yaml"))
+    demo = learning_scenario(root / "lego_learn.yaml", 8, protocol=pile.protocol)
+    assert train.protocol == pile.protocol == demo.protocol
+    assert train.grasp_selection == demo.grasp_selection == "top-down"
+    assert [o.name for o in train.objects] == [o.name for o in demo.objects]
+    check_crop(crop_of_protocol(train.protocol), pile.protocol, "lego_learn_pile")
