@@ -4,6 +4,7 @@
     python -m benchmarks.pile_scans /tmp/bank                            # seconds per variant
     python -m benchmarks.pile_scans /tmp/bank --scans-per-object 8 16 --train-seeds 0 1
     python -m benchmarks.pile_scans /tmp/bank --figure f.png --before /tmp/old_bank
+    python -m benchmarks.pile_scans /tmp/bank --train-seeds 0 1 --add-pile-scans
 
 A bank is the grids a pile episode's robot classified, each with the true label of what it held
 (``benchmarks.pile --save-scans``: ``seed<S>_attempt<A>.npz``). For each variant (the number of
@@ -15,8 +16,11 @@ episodes' own classifier did. The bank's episodes were driven by their own class
 variant is judged on the grids that one's grasps produced: a ranking of classifiers, not a pile
 outcome (``benchmarks.pile`` is that). The classifiers learn with the bank's pile scenario's
 protocol (``--scenario``: its crop; a bank records the crop of its grids). ``--figure`` draws
-one scan per label beside the same object's scan in another bank (``--before``). Not a test: a
-table on stdout (and ``--out``).
+one scan per label beside the same object's scan in another bank (``--before``).
+``--add-pile-scans`` asks whether the robot's own pile scans would teach the classifier what
+its kinematic scans do not: each variant is also trained on its kinematic scans plus the bank's
+scans of half the pile seeds, and judged on the other half (and the other way round). Not a
+test: a table on stdout (and ``--out``).
 """
 
 from __future__ import annotations
@@ -113,15 +117,50 @@ def figure(bank: list[dict], before: list[dict], path: Path, max_rows: int = 5) 
                                  "(side views in the gripper frame; dashed: the crop)")
 
 
-def variant(scans_per_object: int, seed: int, bank: list[dict], protocol) -> list[tuple]:
-    """The answers of kiip demo's classifier trained with these settings (scanning with
-    ``protocol``, the bank's pile scenario's) on the bank."""
-    from kiip_drake.learning.pile_learning import learn
+def seed_folds(bank: list[dict]) -> list[set]:
+    """The bank's pile seeds in two halves (sorted; the first half the smaller): the folds of
+    ``--add-pile-scans``. ValueError for a bank of one seed."""
+    seeds = sorted({int(d["seed"]) for d in bank})
+    if len(seeds) < 2:
+        raise ValueError(f"--add-pile-scans needs a bank of at least 2 pile seeds, not {seeds}")
+    half = len(seeds) // 2
+    return [set(seeds[:half]), set(seeds[half:])]
+
+
+def as_training_scan(d: dict) -> dict:
+    """A bank scan as a labelled training scan (its true label; its recorded crop)."""
+    return dict(occupancy=d["occupancy"], label=d["true_label"], name=d["name"],
+                grid_origin_G=d["grid_origin_G"], voxel_size=d["voxel_size"])
+
+
+def variant(scans_per_object: int, seed: int, bank: list[dict], protocol,
+            add_pile_scans: bool = False) -> tuple[list[tuple], list[tuple] | None]:
+    """The answers on the bank of ``kiip demo``'s classifier trained with these settings
+    (``learning.pile_learning``: kinematic scans with ``protocol``, the bank's pile
+    scenario's, from top-down grasps; OL-E2E). With ``add_pile_scans`` also those of the same
+    classifier trained on its kinematic scans plus the bank's scans of the other half of the
+    pile seeds (``seed_folds``): each scan is answered by a classifier that never saw its
+    pile episode. Returns (kinematic-only answers, cross-validated answers or None)."""
+    from kiip_drake.dataset import collect, load_dataset
+    from kiip_drake.learning.pile_learning import (fit_classifier, learning_scenario,
+                                                    usable_training_scans)
 
     with tempfile.TemporaryDirectory(prefix="kiip_pile_scans_") as tmp:
-        clf, _ = learn(LEARN, Path(tmp), scans_per_object=scans_per_object, workers=1,
-                       log=None, seed=seed, protocol=protocol)
-    return [clf(d["occupancy"]) for d in bank]
+        scenario = learning_scenario(LEARN, scans_per_object, seed=seed, protocol=protocol)
+        collect(scenario, Path(tmp), workers=1, progress=False)
+        kinematic = usable_training_scans(load_dataset(Path(tmp)))
+    clf, _ = fit_classifier(kinematic)
+    alone = [clf(d["occupancy"]) for d in bank]
+    if not add_pile_scans:
+        return alone, None
+    crossed = [None] * len(bank)
+    for fold in seed_folds(bank):
+        extra = [as_training_scan(d) for d in bank if int(d["seed"]) not in fold]
+        clf, _ = fit_classifier(kinematic + extra)
+        for i, d in enumerate(bank):
+            if int(d["seed"]) in fold:
+                crossed[i] = clf(d["occupancy"])
+    return alone, crossed
 
 
 def main(argv=None) -> int:
@@ -138,10 +177,22 @@ def main(argv=None) -> int:
     p.add_argument("--figure", type=Path, help="a PNG of one scan per label beside the same "
                    "object's scan in the --before bank")
     p.add_argument("--before", type=Path, help="another bank (e.g. made before a change)")
+    p.add_argument("--add-pile-scans", action="store_true",
+                   help="also train each variant on its kinematic scans plus the bank's own "
+                   "pile scans, 2-fold by pile seed (a scan is judged by a classifier that did "
+                   "not see its episode)")
     args = p.parse_args(argv)
     if (args.figure is None) != (args.before is None):
         p.error("--figure and --before go together")
     bank = load_bank(args.bank)
+    if args.add_pile_scans:
+        try:
+            seed_folds(bank)
+        except ValueError as e:
+            p.error(str(e))
+        if not all("grid_origin_G" in d for d in bank):
+            p.error(f"--add-pile-scans: the bank {args.bank} does not record its crop (made "
+                    "before banks did): its scans cannot be training scans")
     if args.figure is not None:
         print(f"wrote {figure(bank, load_bank(args.before), args.figure)}")
     from kiip_drake.scenario import load_scenario
@@ -164,10 +215,12 @@ def main(argv=None) -> int:
     for n in args.scans_per_object:
         for seed in args.train_seeds:
             w = time.perf_counter()
-            answers = variant(n, seed, bank, protocol)
+            answers, crossed = variant(n, seed, bank, protocol, args.add_pile_scans)
             print(f"[pile_scans] {n} scans per object, learn seed {seed}: "
                   f"{time.perf_counter() - w:.0f} s", file=sys.stderr, flush=True)
             row(f"learn(): {n}/object, seed {seed}", answers)
+            if crossed is not None:
+                row("  + the other seeds' pile scans", crossed)
     per = {}
     for d in bank:
         per.setdefault(d["true_label"], []).append(d)

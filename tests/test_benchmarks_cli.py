@@ -103,3 +103,33 @@ def test_the_pile_benchmark_keeps_each_seed_as_it_finishes(tmp_path, monkeypatch
                     "--json", str(tmp_path / "r.json"), "--save-scans", str(tmp_path / "bank")])
     assert done == [4, 2]
     assert "seed 4: table" in capsys.readouterr().err
+
+
+def test_pile_scans_folds_split_the_banks_seeds_in_two_and_refuse_one_seed(tmp_path, capsys):
+    """--add-pile-scans judges each scan by a classifier trained without its pile seed: the
+    folds are the sorted seeds' two halves; a bank of one seed is refused, naming it."""
+    import numpy as np
+    import pytest
+
+    from benchmarks.pile import save_scans
+    from benchmarks.pile_scans import as_training_scan, load_bank, main, seed_folds
+
+    bank = [dict(seed=s) for s in (9, 3, 3, 5, 12)]
+    assert seed_folds(bank) == [{3, 5}, {9, 12}]
+    assert seed_folds([dict(seed=1), dict(seed=2), dict(seed=4)]) == [{1}, {2, 4}]
+    with pytest.raises(ValueError, match=r"at least 2 pile seeds, not \[3\]"):
+        seed_folds([dict(seed=3), dict(seed=3)])
+    g = np.zeros((4, 4, 4), np.uint8)
+    g[1, 1, 1] = 1
+    from kiip_drake.scenario import load_scenario
+
+    pile = load_scenario("scenarios/lego_clutter.yaml").protocol
+    scans = [dict(attempt=1, true_label="lego/ell", predicted="lego/ell", confidence=0.9,
+                  unknown=False, occupancy=g)]
+    save_scans([dict(seed=4, scans=scans)], tmp_path / "bank", pile)
+    d = as_training_scan(load_bank(tmp_path / "bank")[0])
+    assert d["label"] == "lego/ell" and (d["occupancy"] == g).all()
+    np.testing.assert_allclose(d["grid_origin_G"], pile.grid_origin_G)
+    with pytest.raises(SystemExit):
+        main([str(tmp_path / "bank"), "--add-pile-scans", "--out", "-"])
+    assert "at least 2 pile seeds, not [4]" in capsys.readouterr().err
