@@ -38,11 +38,6 @@ LEARN = ROOT / "scenarios" / "lego_learn.yaml"
 RESULTS = ROOT / "benchmarks" / "results" / "pile.txt"
 
 
-def _pile_protocol(scenario_path):
-    from kiip_drake.scenario import load_scenario
-    return load_scenario(scenario_path).protocol
-
-
 def _classifier(spec: str, data_dir: str | None, protocol=None):
     if spec == "unknown":
         from kiip_drake.pile.classify import all_unknown
@@ -149,6 +144,8 @@ def main(argv=None) -> int:
                    "(a bank of pile scans to evaluate classifiers on)")
     args = p.parse_args(argv)
     t0 = time.perf_counter()
+    from kiip_drake.scenario import load_scenario
+    protocol = load_scenario(args.scenario).protocol     # the pile's crop, read once
     spec = "train-data" if args.train_data else args.classifier
     tmp = None
     data_dir = str(args.train_data) if args.train_data else None
@@ -161,7 +158,7 @@ def main(argv=None) -> int:
               flush=True)
         w = time.perf_counter()
         learn(LEARN, Path(data_dir), workers=max(1, min(2, os.cpu_count() or 1)), log=None,
-              protocol=_pile_protocol(args.scenario))     # the pile's crop
+              protocol=protocol)
         learn_s = time.perf_counter() - w
     rows = []
 
@@ -172,7 +169,7 @@ def main(argv=None) -> int:
         if args.json:
             write_text_atomic(args.json, json.dumps([r["doc"] for r in rows], indent=1))
         if args.save_scans:
-            n = save_scans([row], args.save_scans, _pile_protocol(args.scenario))
+            n = save_scans([row], args.save_scans, protocol)
             print(f"[pile] seed {row['seed']}: wrote {n} pile scans to {args.save_scans}",
                   file=sys.stderr, flush=True)
 

@@ -67,12 +67,17 @@ def rates(answers, truths, min_confidence: float) -> dict:
     return dict(right=right / n, unknown=unknown / n, own_bin=own / n)
 
 
+def records_crop(bank: list[dict]) -> bool:
+    """Whether every scan of the bank records its crop (banks made before they did do not)."""
+    return all("grid_origin_G" in d for d in bank)
+
+
 def check_bank_crop(bank: list[dict], protocol, scenario) -> None:
     """SystemExit when the bank's grids (their recorded crop; older banks have none) are not
     the crop of ``protocol``: a classifier trained on that protocol cannot judge them."""
     from kiip_drake.learning.crop import check_crop, crop_of_scans
 
-    if all("grid_origin_G" in d for d in bank):
+    if records_crop(bank):
         try:
             check_crop(crop_of_scans(bank), protocol, "the bank")
         except ValueError as e:
@@ -141,14 +146,12 @@ def variant(scans_per_object: int, seed: int, bank: list[dict], protocol,
     classifier trained on its kinematic scans plus the bank's scans of the other half of the
     pile seeds (``seed_folds``): each scan is answered by a classifier that never saw its
     pile episode. Returns (kinematic-only answers, cross-validated answers or None)."""
-    from kiip_drake.dataset import collect, load_dataset
-    from kiip_drake.learning.pile_learning import (fit_classifier, learning_scenario,
-                                                    usable_training_scans)
+    from kiip_drake.learning.pile_learning import collect_training_scans, fit_classifier
 
     with tempfile.TemporaryDirectory(prefix="kiip_pile_scans_") as tmp:
-        scenario = learning_scenario(LEARN, scans_per_object, seed=seed, protocol=protocol)
-        collect(scenario, Path(tmp), workers=1, progress=False)
-        kinematic = usable_training_scans(load_dataset(Path(tmp)))
+        kinematic, _, _ = collect_training_scans(LEARN, Path(tmp), workers=1, log=None,
+                                                 scans_per_object=scans_per_object,
+                                                 seed=seed, protocol=protocol)
     clf, _ = fit_classifier(kinematic)
     alone = [clf(d["occupancy"]) for d in bank]
     if not add_pile_scans:
@@ -190,7 +193,7 @@ def main(argv=None) -> int:
             seed_folds(bank)
         except ValueError as e:
             p.error(str(e))
-        if not all("grid_origin_G" in d for d in bank):
+        if not records_crop(bank):
             p.error(f"--add-pile-scans: the bank {args.bank} does not record its crop (made "
                     "before banks did): its scans cannot be training scans")
     if args.figure is not None:

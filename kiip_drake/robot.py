@@ -236,9 +236,9 @@ class HsrKinematics:
     def set_measured(self, q_measured) -> None:
         """Sets the 8 MEASURED_JOINTS positions [m, rad] (limits checked, a reading a little past
         one clamped to it, couplings applied)."""
-        q = self.coupling.check_measured(q_measured)    # clamped when a little past a limit
-        self.plant.SetPositions(self._context, self.coupling.full_positions(q))
-        self.q_measured = q.copy()
+        q_full = self.coupling.full_positions(q_measured)  # checked, clamped when a little past
+        self.plant.SetPositions(self._context, q_full)
+        self.q_measured = q_full[self.coupling.measured_indices].copy()   # the clamped reading
 
     def X_AB(self, frame_A: str, frame_B: str) -> RigidTransform:
         """Pose of frame B in frame A at the last set_measured ("world" = base_link here)."""

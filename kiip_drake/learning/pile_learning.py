@@ -78,6 +78,19 @@ def learning_scenario(learn_scenario_path, scans_per_object=8,
     return scenario
 
 
+def collect_training_scans(learn_scenario_path, data_dir, *, scans_per_object=8, workers=2,
+                           log=sys.stderr, grasp_selection: str | None = PILE_GRASPS,
+                           seed: int | None = None, protocol=None):
+    """Collects the scans ``learn`` trains on into ``data_dir`` (resumable; arguments as
+    there). Returns (the usable scan dicts, the collected scenario, collection seconds)."""
+    scenario = learning_scenario(learn_scenario_path, scans_per_object, grasp_selection, seed,
+                                 protocol)
+    t0 = time.perf_counter()
+    collect(scenario, data_dir, workers=workers, progress=log is not None)
+    t_collect = time.perf_counter() - t0
+    return usable_training_scans(load_dataset(data_dir)), scenario, t_collect
+
+
 def learn(learn_scenario_path, data_dir, *, scans_per_object=8, workers=2, log=sys.stderr,
           grasp_selection: str | None = PILE_GRASPS, seed: int | None = None, protocol=None):
     """Collects ``scans_per_object`` scans of each object of the learning scenario into
@@ -87,17 +100,12 @@ def learn(learn_scenario_path, data_dir, *, scans_per_object=8, workers=2, log=s
     object's grasp axes for the shipped one). ``seed``: the scenario's seed instead of its own
     (other grasps and noise). ``protocol``: the pile scenario's (its crop and grid), so that
     the training scans are the grids the pile's scans will be (see ``learning_scenario``)."""
-    scenario = learning_scenario(learn_scenario_path, scans_per_object, grasp_selection, seed,
-                                 protocol)
-    t0 = time.perf_counter()
-    collect(scenario, data_dir, workers=workers, progress=log is not None)
-    t_collect = time.perf_counter() - t0
-    scans = usable_training_scans(load_dataset(data_dir))
+    scans, scenario, t_collect = collect_training_scans(
+        learn_scenario_path, data_dir, scans_per_object=scans_per_object, workers=workers,
+        log=log, grasp_selection=grasp_selection, seed=seed, protocol=protocol)
     clf, model = fit_classifier(scans)
     return clf, dict(scans=len(scans), classes=model.class_names, collect_s=t_collect,
                      grasp_selection=scenario.grasp_selection,
                      fit_s=model.metrics["train_seconds"],
                      train_accuracy=model.metrics["train_accuracy"],
                      input_frame=model.input_frame)
-
-
