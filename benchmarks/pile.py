@@ -7,7 +7,8 @@ Each seed clears ``scenarios/lego_clutter.yaml``'s 5-object pile in dynamic fide
 20-pose scans) and every per-object outcome of the episode's JSON report is checked against the
 simulator's ground truth (where each object really is at the end, what each grasp really
 lifted). The classifier is ``kiip demo``'s (``learning.pile_learning.learn``: 8 kinematic scans of each
-structure, collected once into a temporary folder and shared by the seeds), or ``unknown``
+structure and the shipped bank of labelled pile scans of other seeds, ``--pile-scans``; trained
+once into a temporary folder and shared by the seeds), or ``unknown``
 (everything to the discard bin), or one fitted on a ``kiip collect`` folder (``--train-data``).
 
 Targets (issue 5): every pile cleared (all objects in bins), >= 90% of grasp attempts lift an
@@ -36,9 +37,10 @@ ROOT = Path(__file__).resolve().parent.parent
 PILE = ROOT / "scenarios" / "lego_clutter.yaml"
 LEARN = ROOT / "scenarios" / "lego_learn.yaml"
 RESULTS = ROOT / "benchmarks" / "results" / "pile.txt"
+MODEL = "model.ckpt"        # the classifier learn() trained, in the training scans' folder
 
 
-def _classifier(spec: str, data_dir: str | None, protocol=None):
+def _classifier(spec: str, data_dir: str | None):
     if spec == "unknown":
         from kiip_drake.pile.classify import all_unknown
         return all_unknown, "unknown (every object to the discard bin)"
@@ -49,10 +51,13 @@ def _classifier(spec: str, data_dir: str | None, protocol=None):
         clf = PoseNormalizedNearestMean().fit([d["occupancy"] for d in scans],
                                               [d["manifest"]["label"] for d in scans])
         return clf, f"PoseNormalizedNearestMean on {len(scans)} scans of {data_dir}"
-    from kiip_drake.learning.pile_learning import learn
-    clf, info = learn(LEARN, Path(data_dir), workers=1, log=None, protocol=protocol)
-    return clf, (f"kiip demo's learn(): {type(clf).__name__} on {info['scans']} scans of "
-                 f"{len(info['classes'])} classes")
+    # "learn": the model main() trained once with kiip demo's learn() (data_dir/MODEL), so
+    # that every seed is judged by the same classifier (training picks its thread count from
+    # the load, and a result depends on it) and none pays for the training again.
+    from kiip_drake.learning.checkpoint import load_checkpoint
+    from kiip_drake.pile.classify import from_trained_model
+    model = load_checkpoint(Path(data_dir) / MODEL)
+    return from_trained_model(model), model.metrics["description"]
 
 
 def run_seed(seed: int, spec: str, data_dir: str | None, verbose: bool,
@@ -65,7 +70,7 @@ def run_seed(seed: int, spec: str, data_dir: str | None, verbose: bool,
     from kiip_drake.task.report import print_table, truth_disagreements
 
     scenario = load_scenario(scenario_path)
-    clf, desc = _classifier(spec, data_dir, scenario.protocol)
+    clf, desc = _classifier(spec, data_dir)
     print(f"[pile] seed {seed}: start", file=sys.stderr, flush=True)
     c0, w0 = time.process_time(), time.perf_counter()
     r = run_episode(scenario, seed=seed, classify=clf, name=Path(scenario_path).name,
@@ -84,24 +89,30 @@ def run_seed(seed: int, spec: str, data_dir: str | None, verbose: bool,
 
 
 def save_scans(rows, folder: Path, protocol) -> int:
-    """Writes every grid the robot classified (``EpisodeResult.scans``) as
-    ``seed<S>_attempt<A>.npz``: occupancy (uint8 grid), true_label, predicted, confidence,
-    unknown, seed, attempt, and the crop of ``protocol`` (the scenario's) as grid_origin_G and
-    voxel_size. Returns how many."""
-    import numpy as np
+    """Writes every grid the robot classified (``EpisodeResult.scans``) into the bank
+    ``folder`` (learning/pile_bank.py); returns how many."""
+    from kiip_drake.learning.pile_bank import save_pile_scans
 
-    folder.mkdir(parents=True, exist_ok=True)
-    n = 0
-    for r in rows:
-        for sc in r["scans"]:
-            np.savez_compressed(folder / f"seed{r['seed']}_attempt{sc['attempt']}.npz",
-                                occupancy=sc["occupancy"], true_label=sc["true_label"],
-                                predicted=sc["predicted"], confidence=sc["confidence"],
-                                unknown=sc["unknown"], seed=r["seed"], attempt=sc["attempt"],
-                                grid_origin_G=protocol.grid_origin_G,
-                                voxel_size=protocol.voxel_size_m)
-            n += 1
-    return n
+    return sum(save_pile_scans(r["seed"], r["scans"], folder, protocol) for r in rows)
+
+
+def _pile_scans(parser, arg: Path | None, seeds) -> Path | None:
+    """The bank of labelled pile scans to learn from (None: none); parser.error for one that
+    cannot be read or that holds scans of the ``seeds`` being run (a classifier must not have
+    seen the episodes it is judged on)."""
+    from kiip_drake.learning.pile_bank import PILE_SCANS, PileBankError, load_pile_scans
+
+    if arg is not None and str(arg) == "none":
+        return None
+    folder = PILE_SCANS if arg is None else arg
+    try:
+        seen = {int(d["seed"]) for d in load_pile_scans(folder)}
+    except PileBankError as e:
+        parser.error(f"--pile-scans: {e}")
+    if seen & set(seeds):
+        parser.error(f"--pile-scans {folder} holds scans of pile seeds {sorted(seen & set(seeds))}"
+                     ", which this run judges: pass another bank or 'none'")
+    return folder
 
 
 def profile_table(rows, out) -> None:
@@ -142,10 +153,17 @@ def main(argv=None) -> int:
     p.add_argument("--save-scans", type=Path, default=None,
                    help="write every grid the robot classified, with its true label, here "
                    "(a bank of pile scans to evaluate classifiers on)")
+    p.add_argument("--pile-scans", type=Path, default=None,
+                   help="a bank of labelled pile scans the classifier also learns from (default: "
+                   "kiip demo's, learning/pile_bank.py PILE_SCANS; 'none': kinematic scans "
+                   "only); refused when it holds scans of a seed being run")
     args = p.parse_args(argv)
     t0 = time.perf_counter()
     from kiip_drake.scenario import load_scenario
     protocol = load_scenario(args.scenario).protocol     # the pile's crop, read once
+    pile_scans = None
+    if args.classifier == "learn" and not args.train_data:
+        pile_scans = _pile_scans(p, args.pile_scans, args.seeds)
     spec = "train-data" if args.train_data else args.classifier
     tmp = None
     data_dir = str(args.train_data) if args.train_data else None
@@ -157,8 +175,16 @@ def main(argv=None) -> int:
         print("[pile] collecting the training scans (kiip demo's learn())", file=sys.stderr,
               flush=True)
         w = time.perf_counter()
-        learn(LEARN, Path(data_dir), workers=max(1, min(2, os.cpu_count() or 1)), log=None,
-              protocol=protocol)
+        _, info = learn(LEARN, Path(data_dir), workers=max(1, min(2, os.cpu_count() or 1)),
+                        log=None, protocol=protocol, pile_scans=pile_scans)
+        bank = (f" + {info['pile_scans']} labelled pile scans of {pile_scans}"
+                if pile_scans is not None else "")
+        model = info["model"]
+        model.metrics["description"] = (
+            f"kiip demo's learn(): OL-E2E on {info['scans']} kinematic scans{bank}; "
+            f"{len(info['classes'])} classes; trained in {info['fit_s']:.0f} s")
+        from kiip_drake.learning.checkpoint import save_checkpoint
+        save_checkpoint(Path(data_dir) / MODEL, model)
         learn_s = time.perf_counter() - w
     rows = []
 

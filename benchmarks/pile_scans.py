@@ -43,18 +43,13 @@ MIN_CONFIDENCES = (0.0, 0.3, 0.5, 0.7)
 
 
 def load_bank(folder: Path) -> list[dict]:
-    """The bank's scans (those with a known true label), sorted by name."""
-    bank = []
-    for f in sorted(Path(folder).glob("seed*_attempt*.npz")):
-        with np.load(f) as z:
-            d = {k: z[k].item() if z[k].ndim == 0 else z[k] for k in z.files}
-        if d["true_label"]:
-            d["name"] = f.stem
-            bank.append(d)
-    if not bank:
-        raise SystemExit(f"no pile scans with a true label in {folder} (benchmarks.pile "
-                         "--save-scans DIR writes them)")
-    return bank
+    """The bank's labelled scans, sorted by name (SystemExit naming a bad file)."""
+    from kiip_drake.learning.pile_bank import PileBankError, load_pile_scans
+
+    try:
+        return load_pile_scans(folder, require_crop=False)
+    except PileBankError as e:
+        raise SystemExit(str(e)) from None
 
 
 def rates(answers, truths, min_confidence: float) -> dict:
@@ -132,12 +127,6 @@ def seed_folds(bank: list[dict]) -> list[set]:
     return [set(seeds[:half]), set(seeds[half:])]
 
 
-def as_training_scan(d: dict) -> dict:
-    """A bank scan as a labelled training scan (its true label; its recorded crop)."""
-    return dict(occupancy=d["occupancy"], label=d["true_label"], name=d["name"],
-                grid_origin_G=d["grid_origin_G"], voxel_size=d["voxel_size"])
-
-
 def variant(scans_per_object: int, seed: int, bank: list[dict], protocol,
             add_pile_scans: bool = False) -> tuple[list[tuple], list[tuple] | None]:
     """The answers on the bank of ``kiip demo``'s classifier trained with these settings
@@ -146,6 +135,7 @@ def variant(scans_per_object: int, seed: int, bank: list[dict], protocol,
     classifier trained on its kinematic scans plus the bank's scans of the other half of the
     pile seeds (``seed_folds``): each scan is answered by a classifier that never saw its
     pile episode. Returns (kinematic-only answers, cross-validated answers or None)."""
+    from kiip_drake.learning.pile_bank import as_training_scan
     from kiip_drake.learning.pile_learning import collect_training_scans, fit_classifier
 
     with tempfile.TemporaryDirectory(prefix="kiip_pile_scans_") as tmp:

@@ -58,7 +58,7 @@ def test_the_pile_scan_bank_round_trips_and_its_rates_count_by_hand(tmp_path, ca
     out = capsys.readouterr().out
     assert "2 grids the robot classified in pile episodes of seeds [7]" in out
     assert "the episodes' own" in out and "50%" in out
-    with pytest.raises(SystemExit, match="no pile scans with a true label"):
+    with pytest.raises(SystemExit, match="no pile scan with a label"):
         load_bank(tmp_path)
     # A bank of another crop (the paper's cube) is refused: a classifier trained on the
     # scenario's protocol cannot judge its grids.
@@ -112,7 +112,8 @@ def test_pile_scans_folds_split_the_banks_seeds_in_two_and_refuse_one_seed(tmp_p
     import pytest
 
     from benchmarks.pile import save_scans
-    from benchmarks.pile_scans import as_training_scan, load_bank, main, seed_folds
+    from benchmarks.pile_scans import load_bank, main, seed_folds
+    from kiip_drake.learning.pile_bank import as_training_scan
 
     bank = [dict(seed=s) for s in (9, 3, 3, 5, 12)]
     assert seed_folds(bank) == [{3, 5}, {9, 12}]

@@ -1,6 +1,7 @@
 """``kiip demo``: the paper's LEGO experiment end to end. The robot learns the five LEGO
-structures from 8 scans of each (kinematic-fidelity scans, as ``kiip collect`` makes them),
-then clears a pile of their rebuilt versions (dynamic fidelity: pick, scan, classify, bin) and
+structures from 8 scans of each (kinematic-fidelity scans, as ``kiip collect`` makes them) and
+from its own labelled scans of other piles (the shipped bank, learning/pile_bank.py), then
+clears a pile of their rebuilt versions (dynamic fidelity: pick, scan, classify, bin) and
 prints the per-object table."""
 
 import contextlib
@@ -32,6 +33,9 @@ def register(subparsers):
     p.add_argument("--workers", type=positive_int_arg, default=2, help="parallel training scans")
     p.add_argument("--json", type=output_file_arg(".json"), default=None,
                    help="write the episode report here")
+    p.add_argument("--no-pile-scans", action="store_true",
+                   help="learn from the kinematic scans only, not also from the shipped bank of "
+                   "the robot's labelled scans of other piles (data/pile_scans)")
     add_meshcat_arguments(p)        # --meshcat, --html: the pile episode in Meshcat
     p.set_defaults(func=run)
 
@@ -40,6 +44,7 @@ def run(args) -> int:
     from kiip_drake.atomic import write_text_atomic
     from kiip_drake.dataset import check_collectable
     from kiip_drake.interrupts import temporary_directory
+    from kiip_drake.learning.pile_bank import PILE_SCANS
     from kiip_drake.learning.pile_learning import learn, learning_scenario
     from kiip_drake.scenario import load_scenario
     from kiip_drake.task.episode import run_episode
@@ -64,9 +69,11 @@ def run(args) -> int:
         print(f"1. learning {LEARN.name}: {args.scans_per_object} scans per structure "
               f"(kinematic fidelity) -> {data}", file=sys.stderr)
         clf, info = learn(LEARN, Path(data), scans_per_object=args.scans_per_object,
-                          workers=args.workers, protocol=scenario.protocol)  # the pile's crop
+                          workers=args.workers, protocol=scenario.protocol,  # the pile's crop
+                          pile_scans=None if args.no_pile_scans else PILE_SCANS)
     print(f"   {info['scans']} scans of {len(info['classes'])} classes in "
-          f"{info['collect_s']:.0f} s; OL-E2E ({info['input_frame']} frame) trained in "
+          f"{info['collect_s']:.0f} s, and {info['pile_scans']} labelled scans of other piles"
+          f"; OL-E2E ({info['input_frame']} frame) trained in "
           f"{info['fit_s']:.2f} s, training accuracy {info['train_accuracy']:.2f}", file=sys.stderr)
     print(f"2. clearing the pile of {PILE.name} (seed {args.seed}, dynamic fidelity)",
           file=sys.stderr)

@@ -8,8 +8,8 @@ import json
 import sys
 
 from kiip_drake.scenario import scenario_arg
-from kiip_drake.validate import (dataset_dir_arg, input_file_arg, output_file_arg,
-                                 positive_int_arg, seed_arg)
+from kiip_drake.validate import (dataset_dir_arg, input_dir_arg, input_file_arg,
+                                 output_file_arg, positive_int_arg, seed_arg)
 from kiip_drake.viz import add_meshcat_arguments
 
 # The heavy modules (the task Diagram, torch) are imported when the command runs, not when the
@@ -37,6 +37,10 @@ def register(subparsers):
     g.add_argument("--learn", type=scenario_arg, default=None,
                    help="a learning scenario: collect its scans first, then fit on them")
     p.add_argument("--scans-per-object", type=positive_int_arg, default=8, help="with --learn")
+    p.add_argument("--pile-scans", type=input_dir_arg, default=None,
+                   help="with --learn: also learn from this bank of labelled pile scans "
+                   "(learning/pile_bank.py; kiip demo's is data/pile_scans/lego_clutter, made "
+                   "in simulation: on the robot, a bank of its own scans)")
     p.add_argument("--quiet", action="store_true", help="no event log on stderr")
     p.set_defaults(func=run)
 
@@ -85,6 +89,10 @@ def run(args) -> int:
     except ValueError as e:
         print(f"kiip run: error: {e}", file=sys.stderr)
         return 2
+    if args.pile_scans is not None and args.learn is None:
+        print("kiip run: error: --pile-scans goes with --learn (the bank is learned from "
+              "beside the learning scenario's scans)", file=sys.stderr)
+        return 2
     classify = all_unknown
     if args.model:
         try:
@@ -110,9 +118,14 @@ def run(args) -> int:
                 return 2
             classify, _ = fit_classifier(scans)
         else:
-            with temporary_directory(prefix="kiip_learn_") as tmp:
-                classify, _ = learn(args.learn, tmp, scans_per_object=args.scans_per_object,
-                                    protocol=scenario.protocol)     # the pile's crop
+            try:
+                with temporary_directory(prefix="kiip_learn_") as tmp:
+                    classify, _ = learn(args.learn, tmp, scans_per_object=args.scans_per_object,
+                                        protocol=scenario.protocol,     # the pile's crop
+                                        pile_scans=args.pile_scans)
+            except ValueError as e:        # the bank: unreadable, another crop or classes
+                print(f"kiip run: error: --pile-scans {args.pile_scans}: {e}", file=sys.stderr)
+                return 2
     else:
         print("kiip run: no classifier given (--model / --learn / --train-data): every object "
               "goes to the discard bin", file=sys.stderr)

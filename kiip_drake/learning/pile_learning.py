@@ -10,7 +10,8 @@ import time
 from pathlib import Path
 
 from kiip_drake.dataset import collect, load_dataset
-from kiip_drake.learning.crop import crop_of_scans
+from kiip_drake.learning.crop import check_crop, crop_of_scans
+from kiip_drake.learning.pile_bank import as_training_scan, load_pile_scans
 from kiip_drake.learning.datasets import grids_and_labels
 from kiip_drake.learning.train import TrainConfig, train_classifier
 from kiip_drake.pile.classify import from_trained_model
@@ -43,6 +44,15 @@ PILE_GRASPS = "top-down"
 # (3 each, new to this classifier) stay unknown at 2.0: their ratios at 1.3 are 3.2-6.2.
 PILE_OPENSET_MARGIN = 2.0
 
+# Optimizer steps of the pile's OL-E2E (TrainConfig.min_steps; the default 200 is kiip
+# reproduce's). Every step sees freshly varied grids, and 40-70 training scans at batch 16 with
+# the default got ~200 steps: too few to fit the variation. Judged on the 50 pile scans of
+# benchmarks.pile seeds 0-9 (top label right, mean of training seeds 0-2, two draws of 8
+# kinematic scans per structure; with the shipped bank of 32 pile scans, seeds 20-27):
+# kinematic only 69% / 57% at 200 steps, 73% / 67% at 800, 81% / 68% at 1600; kinematic +
+# bank 75% / 76%, 81% / 82%, 83% / 86%. Training takes about 10 s on a core.
+PILE_TRAINING_STEPS = 1600
+
 
 def usable_training_scans(scans):
     """The scans a classifier may learn from (see MIN_TRAINING_VOXELS)."""
@@ -56,9 +66,24 @@ def fit_classifier(scans):
     recorded. Returns (classify callable for the episode, TrainedModel)."""
     grids, labels, names = grids_and_labels(scans)
     model = train_classifier("ol-e2e", grids, labels, names,
-                             config=TrainConfig(openset_margin=PILE_OPENSET_MARGIN))
+                             config=TrainConfig(openset_margin=PILE_OPENSET_MARGIN,
+                                                min_steps=PILE_TRAINING_STEPS))
     model.crop = crop_of_scans(scans)
     return from_trained_model(model), model
+
+
+def pile_training_scans(folder, protocol, labels) -> list[dict]:
+    """The labelled pile scans of the bank ``folder`` (learning/pile_bank.py) as training scans,
+    checked (ValueError): their crop must be ``protocol``'s and their labels among ``labels``
+    (the learning scenario's classes: a pile scan teaches how a known class looks when a pile
+    pick holds it, not a new class)."""
+    bank = load_pile_scans(folder)
+    check_crop(crop_of_scans(bank), protocol, f"the pile scans of {folder}")
+    other = sorted({d["true_label"] for d in bank} - set(labels))
+    if other:
+        raise ValueError(f"the pile scans of {folder} are labelled {other}, which the learning "
+                         f"scenario does not teach (its classes: {sorted(labels)})")
+    return [as_training_scan(d) for d in bank]
 
 
 def learning_scenario(learn_scenario_path, scans_per_object=8,
@@ -92,19 +117,29 @@ def collect_training_scans(learn_scenario_path, data_dir, *, scans_per_object=8,
 
 
 def learn(learn_scenario_path, data_dir, *, scans_per_object=8, workers=2, log=sys.stderr,
-          grasp_selection: str | None = PILE_GRASPS, seed: int | None = None, protocol=None):
+          grasp_selection: str | None = PILE_GRASPS, seed: int | None = None, protocol=None,
+          pile_scans=None):
     """Collects ``scans_per_object`` scans of each object of the learning scenario into
     ``data_dir`` (resumable) and trains OL-E2E on them. Returns (classifier, info dict).
     ``grasp_selection``: how the training grasps are drawn (default ``PILE_GRASPS``, top-down
     picks as the pile episode makes them; None: the scenario's own, spread over each
     object's grasp axes for the shipped one). ``seed``: the scenario's seed instead of its own
     (other grasps and noise). ``protocol``: the pile scenario's (its crop and grid), so that
-    the training scans are the grids the pile's scans will be (see ``learning_scenario``)."""
+    the training scans are the grids the pile's scans will be (see ``learning_scenario``).
+    ``pile_scans``: a bank folder of the robot's labelled pile scans (learning/pile_bank.py,
+    e.g. its ``PILE_SCANS``) learned from as well, checked before the collection starts."""
+    scenario = learning_scenario(learn_scenario_path, scans_per_object, grasp_selection, seed,
+                                 protocol)
+    extra = (pile_training_scans(pile_scans, scenario.protocol,
+                                 {scenario.label_of(o) for o in scenario.objects})
+             if pile_scans is not None else [])
     scans, scenario, t_collect = collect_training_scans(
         learn_scenario_path, data_dir, scans_per_object=scans_per_object, workers=workers,
         log=log, grasp_selection=grasp_selection, seed=seed, protocol=protocol)
-    clf, model = fit_classifier(scans)
-    return clf, dict(scans=len(scans), classes=model.class_names, collect_s=t_collect,
+    clf, model = fit_classifier(scans + extra)
+    return clf, dict(model=model, scans=len(scans), pile_scans=len(extra),
+                     classes=model.class_names,
+                     collect_s=t_collect,
                      grasp_selection=scenario.grasp_selection,
                      fit_s=model.metrics["train_seconds"],
                      train_accuracy=model.metrics["train_accuracy"],
