@@ -125,3 +125,22 @@ def test_learn_adds_the_bank_and_refuses_a_bad_one_before_collecting(tmp_path, m
         pile_learning.learn(pile_learning.LEARN, tmp_path / "data", log=None,
                             protocol=pile_protocol, pile_scans=tmp_path / "paper")
     assert calls == []
+
+
+def test_kiip_run_checks_its_pile_scans_before_the_robot_moves(tmp_path, capsys, monkeypatch,
+                                                               pile_protocol):
+    """--pile-scans goes with --learn; a bank of another crop stops kiip run (exit 2, the
+    bank named) before any training scan is collected or the episode starts."""
+    from kiip_drake.cli import main
+    from kiip_drake.learning import pile_learning
+
+    monkeypatch.setattr(pile_learning, "collect",
+                        lambda *a, **kw: pytest.fail("collected before the bank was checked"))
+    assert main(["run", str(PILE), "--pile-scans", str(PILE_SCANS)]) == 2
+    assert "--pile-scans goes with --learn" in capsys.readouterr().err
+    save_pile_scans(5, _scans(["lego/ell"]), tmp_path / "paper", KiipProtocol())
+    assert main(["run", str(PILE), "--learn", str(pile_learning.LEARN),
+                 "--pile-scans", str(tmp_path / "paper")]) == 2
+    err = capsys.readouterr().err
+    assert f"kiip run: error: --pile-scans {tmp_path / 'paper'}: the pile scans of" in err
+    assert "(-5.0, -5.0, 0.0) cm" in err

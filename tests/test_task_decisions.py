@@ -71,6 +71,14 @@ def test_the_bin_follows_the_label_only_when_the_classifier_is_sure():
     assert dec.choose_bin("lego/tower", 0.9, True, **kw) == DISCARD         # unknown
     assert dec.choose_bin("lego/cross", 0.9, False, **kw) == DISCARD        # no such bin
     assert dec.choose_bin("", 1.0, False, **kw) == DISCARD                  # empty grid
+    # The reason the report gives for each discard ("" for a class bin).
+    assert dec.discard_reason("lego/tower", 0.9, False, **kw) == ""
+    assert dec.discard_reason("lego/tower", 0.4, False, **kw) == \
+        "unsure: confidence 0.40 < min_confidence 0.50"
+    assert dec.discard_reason("lego/tower", 0.9, True, **kw) == \
+        "unknown: unlike every known class (nearest lego/tower)"
+    assert dec.discard_reason("lego/cross", 0.9, False, **kw) == "no bin for lego/cross"
+    assert dec.discard_reason("", 1.0, False, **kw) == "no label"
 
 
 def test_a_placement_is_seen_in_the_aimed_bin_unless_another_clearly_wins():

@@ -10,7 +10,8 @@ import pytest
 
 from kiip_drake.station.ros import ReceiptQueue, release_until
 from kiip_drake.task.hardware import Pacing, RobotFault, RobotRun, RosClock, robot_records
-from kiip_drake.task.memory import AttemptRecord, CarriedReport, FloorSighting, Item, TaskMemory
+from kiip_drake.task.memory import (AttemptRecord, CarriedReport, FloorSighting, GiveUp, Item,
+                                    TaskMemory)
 from kiip_drake.task.report import EpisodeResult
 from kiip_drake.task.sim_robot import (GRASP_MIN_S, GRASP_STILL_S, BaseTrack, GraspWatch,
                                        PileFaults, grasp_outcome, parse_pile_fault)
@@ -25,8 +26,9 @@ def memory():
                   AttemptRecord(3, (0.42, 0.05, 0.42), "g3", success=True)]
     m.items = [Item(1, scans=1, scan_sim_s=9.4, predicted="lego/tower", confidence=0.8,
                     bin="lego/tower", outcome="placed"),
-               Item(3, scans=1, scan_sim_s=9.5, predicted="unknown", confidence=0.1,
-                    unknown=True, bin="discard", outcome="dropped")]
+               Item(3, scans=1, scan_sim_s=9.5, predicted="lego/ell", confidence=0.1,
+                    unknown=True, bin="discard", outcome="dropped", why="unknown: unlike")]
+    m.given_up = [GiveUp(np.array([0.5, 0.1, 0.43]), 2, -1, "no grasp")]
     m.carried = [CarriedReport(np.zeros(3), 40, 1, 1, "lego/tower"),
                  CarriedReport(np.ones(3), 12, 3, 2, "")]
     m.floor_sightings = [FloorSighting(np.array([0.3, 0.4, 0.01]), "look at the floor")]
@@ -39,6 +41,7 @@ def test_the_robot_report_has_only_what_the_robot_knows():
         ("item1", "lego/tower", "placed", "", ""), ("item2", "discard", "dropped", "", ""),
         ("carried1", "lego/tower", "carried", "", ""), ("carried2", "", "misplaced", "", "")]
     assert records[0].predicted == "lego/tower" and records[1].unknown
+    assert (records[0].why, records[1].why) == ("", "unknown: unlike")   # why it was discarded
     assert [(a.index, a.success, a.target_truth, a.held_truth) for a in attempts] == [
         (1, True, -1, -1), (2, False, -1, -1), (3, True, -1, -1)]
     run = RobotRun(EpisodeResult("s", 0, records, attempts, ["e"], None, 0.0, 50.0, 80.0, {}),
@@ -50,6 +53,11 @@ def test_the_robot_report_has_only_what_the_robot_knows():
     doc = run.to_json()
     assert doc["ground_truth"] is False and doc["fault"] == "station (ros): x"
     assert doc["safe_stop_held"] == ["arm", "head", "base"] and doc["totals"] == t
+    assert doc["objects"][1]["why"] == "unknown: unlike"
+    import io
+    table = io.StringIO()
+    run.print_table(table)
+    assert "discard / dropped: unknown: unlike" in table.getvalue()
 
 
 def test_the_diagram_clock_follows_ros_time_and_is_held_back_instead_of_bursting():
@@ -330,3 +338,31 @@ def test_scan_grids_join_the_robots_classified_grids_with_what_each_attempt_held
              s["unknown"]) for s in out] == [(1, 1, "lego/ell", "a", 0.75, False),
                                              (4, -1, "", "b", 0.25, True)]
     assert out[0]["occupancy"].dtype == np.uint8 and int(out[1]["occupancy"].sum()) == 2
+
+
+def test_the_simulation_report_gives_the_reason_of_each_discard_and_give_up():
+    """join_report: a discarded item keeps the planner's reason, an object given up on
+    the give-up's reason; the table prints them after the outcome."""
+    import io
+    from types import SimpleNamespace
+
+    from kiip_drake.task.observer import TruthRecords
+    from kiip_drake.task.report import join_report, print_table
+
+    import dataclasses as dc
+
+    m = memory()
+    m.items[1] = dc.replace(m.items[1], outcome="placed")       # into the discard bin
+    truth = TruthRecords(attempt_target={1: 0, 2: 1, 3: 1}, attempt_held={1: 0, 3: 1},
+                         look_positions={2: np.array([[0.4, 0.0, 0.42], [0.41, 0.05, 0.42],
+                                                      [0.5, 0.1, 0.43]])})
+    objects = [SimpleNamespace(name=f"obj{i}", label=lab)
+               for i, lab in enumerate(("lego/tower", "lego/ell", "lego/cross"))]
+    records, _ = join_report(m, truth, objects, final_locations=["bin:lego/tower",
+                                                                 "bin:discard", "table"],
+                             final_xyz=np.zeros((3, 3)))
+    assert [(r.outcome, r.why) for r in records] == [
+        ("placed", ""), ("placed", "unknown: unlike"), ("given_up", "no grasp")]
+    table = io.StringIO()
+    print_table(EpisodeResult("s", 0, records, [], [], True, 0.0, 1.0, 1.0, {}), table)
+    assert "given_up (table): no grasp" in table.getvalue()

@@ -102,10 +102,26 @@ def scan_outcome(*, finished: bool, complete: bool, still_held: bool, empty_view
 def choose_bin(label: str, confidence: float, unknown: bool, *, min_confidence: float,
                bin_labels) -> str:
     """The bin an object goes to: its class's when the classifier is sure and the class has a
-    bin, else the discard bin."""
-    if unknown or label in ("", UNKNOWN) or confidence < min_confidence:
-        return DISCARD
-    return label if label in bin_labels else DISCARD
+    bin, else the discard bin (``discard_reason`` says why)."""
+    why = discard_reason(label, confidence, unknown, min_confidence=min_confidence,
+                         bin_labels=bin_labels)
+    return DISCARD if why else label
+
+
+def discard_reason(label: str, confidence: float, unknown: bool, *, min_confidence: float,
+                   bin_labels) -> str:
+    """Why an answer sends the object to the discard bin ("" when it goes to its class's
+    bin): no label, the open-set test, a confidence below ``min_confidence``, or a class
+    without a bin."""
+    if label in ("", UNKNOWN):
+        return "no label"
+    if unknown:
+        return f"unknown: unlike every known class (nearest {label})"
+    if confidence < min_confidence:
+        return f"unsure: confidence {confidence:.2f} < min_confidence {min_confidence:.2f}"
+    if label not in bin_labels:
+        return f"no bin for {label}"
+    return ""
 
 
 def placement_seen(new_voxels_by_bin: dict, aimed: str) -> str | None:

@@ -224,7 +224,7 @@ class LoopHandlers:
         hi = seg.p_W.max(axis=0) + [0.03, 0.03, 0.06]
         s.mem.ignore_boxes.append((lo, hi))
         p = seg.p_W.mean(axis=0)
-        s.mem.given_up.append(GiveUp(p, s.home_looks, attempt))
+        s.mem.given_up.append(GiveUp(p, s.home_looks, attempt, why))
         self._event(s, m, f"giving up on the object at {np.round(p, 3).tolist()} ({why})")
 
     # --- the scan ---------------------------------------------------------------------------
@@ -287,14 +287,15 @@ class LoopHandlers:
     def _h_classify(self, s, m):
         s.mode = "classify"
         label, conf, unknown = s.cur["answer"] = self._classifier_answer()
-        use = dec.choose_bin(label, conf, unknown, min_confidence=self.pile.min_confidence,
-                             bin_labels=[b.label for b in self.pile.bins])
+        why = dec.discard_reason(label, conf, unknown, min_confidence=self.pile.min_confidence,
+                                 bin_labels=[b.label for b in self.pile.bins])
+        use = dec.DISCARD if why else label
         s.cur["picked_W"].append(occupied_points_W(self.protocol, s.cur["scan"]["occupancy"],
                                                    s.cur["X_WG"]))
         self._event(s, m, f"classified as {label!r} (confidence {conf:.2f}"
                     f"{', unknown' if unknown else ''}) -> bin {use!r}")
         s.mem.update_item(s.cur["attempt"], predicted=label, confidence=conf, unknown=unknown,
-                          grid=s.cur["scan"]["occupancy"])
+                          grid=s.cur["scan"]["occupancy"], why=why)
         s.status = dc.replace(s.status, classified=(s.scan_id, label, conf, unknown, use))
         self._push(s, Then("carry", (use,)))
 

@@ -242,7 +242,7 @@ def robot_records(memory) -> tuple[list, list]:
             len(records), f"item{k + 1}", "", predicted=item.predicted,
             confidence=item.confidence, unknown=item.unknown, attempts=1, scans=item.scans,
             scan_sim_s=item.scan_sim_s, scan_wall_s=item.scan_wall_s, bin=item.bin,
-            outcome=item.outcome))
+            outcome=item.outcome, why=item.why))
     for k, c in enumerate(memory.carried):
         records.append(ObjectRecord(len(records), f"carried{k + 1}", "", bin=c.bin or "",
                                     outcome="carried" if c.bin else "misplaced"))
@@ -295,7 +295,7 @@ class RobotRun:
             conf = "" if math.isnan(o.confidence) else f"{o.confidence:.2f}"
             pred = (o.predicted + ("?" if o.unknown else "")) or "-"
             print(f"{o.name:<10}{pred:<16}{conf:>6}{o.scans:>6}{o.scan_sim_s:>13.1f}  "
-                  f"{o.bin or '-'} / {o.outcome}", file=out)
+                  f"{o.bin or '-'} / {o.outcome}{': ' + o.why if o.why else ''}", file=out)
         t = self.totals()
         bins = ", ".join(f"{k} {v}" for k, v in sorted(t["in_bins"].items())) or "none"
         print(f"\ntotals: {t['placed']} objects in bins ({bins}); grasp attempts "
@@ -313,7 +313,7 @@ def _robot_run(systems, context, *, name, seed, wall0, t_run, fault, stopped, he
     result = EpisodeResult(name, seed, records, attempts, list(mem.events), None, 0.0,
                            float(t_run), time.perf_counter() - wall0, {}, profile)
     floor = [dict(p_W=[float(v) for v in f.p_W], why=f.why) for f in mem.floor_sightings]
-    given_up = [dict(p_W=[float(v) for v in g.p_W], look=g.look, attempt=g.attempt)
+    given_up = [dict(p_W=[float(v) for v in g.p_W], look=g.look, attempt=g.attempt, why=g.why)
                 for g in mem.given_up]
     return RobotRun(result, fault, stopped, backend, held, floor, given_up)
 

@@ -38,6 +38,8 @@ class Item:
     confidence: float = float("nan")
     unknown: bool = False
     bin: str = ""
+    # Why it went to the discard bin (decisions.discard_reason), "" otherwise.
+    why: str = ""
     # placed | unscanned | misplaced | dropped | carrying (still in hand)
     outcome: str = "carrying"
     # The grid the classifier judged ((n, n, n) uint8), None before: the robot's own scan of
@@ -50,6 +52,7 @@ class GiveUp:
     p_W: np.ndarray
     look: int                   # the look it was seen in
     attempt: int = -1           # the last attempt at it, if any
+    why: str = ""               # why the robot gave up on it
 
 
 @dc.dataclass(frozen=True)

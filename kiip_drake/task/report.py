@@ -53,6 +53,8 @@ class ObjectRecord:
     outcome: str = "left"
     final_location: str = ""   # ground truth at the end: bin:<label> | table | floor | hand
     final_xyz_m: list = dc.field(default_factory=list)   # ground truth: its origin in W at the end
+    # The robot's reason for a discard (decisions.discard_reason) or a give-up, "" otherwise.
+    why: str = ""
 
 
 @dc.dataclass
@@ -171,7 +173,7 @@ def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[
         if i < 0:
             i = nearest_truth(truth.look_positions.get(g.look), g.p_W)
         if i >= 0 and records[i].outcome == "left":
-            records[i].outcome = "given_up"
+            records[i].outcome, records[i].why = "given_up", g.why
     for item in memory.items:
         i = truth.attempt_held.get(item.attempt, -1)
         if i < 0:
@@ -184,7 +186,7 @@ def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[
             r.outcome = "dropped"
             continue
         r.predicted, r.confidence, r.unknown = item.predicted, item.confidence, item.unknown
-        r.bin, r.outcome = item.bin, item.outcome
+        r.bin, r.outcome, r.why = item.bin, item.outcome, item.why
     for c in memory.carried:
         held = truth.attempt_held.get(c.attempt, -1)
         i = nearest_truth(truth.look_positions.get(c.look), c.p_W, exclude=(held,))
@@ -212,7 +214,7 @@ def print_table(result, stream=None):
         pred = (o.predicted + ("?" if o.unknown else "")) or "-"
         print(f"{o.name:<8}{o.true_label:<16}{pred:<16}{conf:>6}{o.attempts:>9}"
               f"{o.scan_sim_s:>13.1f}{o.scan_wall_s:>12.1f}  {o.outcome} "
-              f"({o.final_location})", file=out)
+              f"({o.final_location}){': ' + o.why if o.why else ''}", file=out)
     t = result.totals()
     rate = "n/a" if math.isnan(t["grasp_success_rate"]) else f"{t['grasp_success_rate']:.0%}"
     acc = "n/a" if math.isnan(t["accuracy"]) else f"{t['accuracy']:.0%}"
