@@ -109,3 +109,12 @@ def test_base_motion_is_smooth_rest_to_rest_through_its_waypoints():
     ts = np.linspace(10.0, m.end_s, 400)
     v = np.diff([m.value(t)[0] for t in ts]) / np.diff(ts)
     assert np.max(np.abs(v)) <= 0.15 + 1e-3
+
+
+def test_given_up_places_are_retried_only_after_the_pile_changed_and_rounds_are_left():
+    kw = dict(rounds_done=0, max_rounds=1)
+    assert dec.retry_given_up(picked_at_give_ups=[0, 2], picked_now=3, **kw)
+    assert not dec.retry_given_up(picked_at_give_ups=[0, 3], picked_now=3, **kw)  # no change
+    assert not dec.retry_given_up(picked_at_give_ups=[], picked_now=3, **kw)      # none
+    assert not dec.retry_given_up(picked_at_give_ups=[0], picked_now=3, rounds_done=1,
+                                  max_rounds=1)                                  # done

@@ -144,3 +144,33 @@ def test_a_base_goal_not_reached_is_a_named_fault_and_a_safe_stop(planner):
     assert planner._get(ctx).queue == ()                 # the plan is dropped
     # The base is held where its command was when the fault struck.
     assert planner._get(ctx).base_motion is None
+
+
+def test_places_given_up_on_are_looked_at_again_once_the_pile_has_changed(planner):
+    """The table looks clear but for a place given up on (its ignore box hides it): after a
+    pick since the give-up the robot forgets the box and looks again, once
+    (PileConfig.max_retry_rounds); with nothing picked since, the episode ends."""
+    from pydrake.math import RigidTransform
+
+    from kiip_drake.task.memory import GiveUp
+
+    def segment(items_picked):
+        ctx = fixed_context(planner)
+        s = set_state(planner, ctx, queue=(Then("segment"),), home_looks=3)
+        s.last_look = dict(cloud=np.zeros((0, 3)), X_WC=RigidTransform(),
+                           depth=ImageDepth32F(640, 480))
+        s.mem.given_up.append(GiveUp(np.array([0.5, 0.0, 0.43]), 2, -1, "no grasp", 0))
+        s.mem.ignore_boxes.append((np.array([0.45, -0.05, 0.4]), np.array([0.55, 0.05, 0.5])))
+        s.mem.regions.append(Region(np.array([0.5, 0.0]), failures=3))
+        s.mem.items.extend(Item(attempt=k + 1) for k in range(items_picked))
+        ctx.get_mutable_abstract_state(0).set_value(s)
+        Simulator(planner, ctx).AdvanceTo(0.02)
+        return planner._get(ctx)
+
+    s = segment(items_picked=1)
+    assert s.mem.retry_rounds == 1 and s.mem.ignore_boxes == [] and s.mem.regions == []
+    assert any("looking at them again (round 1 of 1)" in e for e in s.mem.events)
+    assert type(s.queue[0]).__name__ == "Look"           # the next look has begun
+    s = segment(items_picked=0)         # the pile is as it was when the robot gave up
+    assert s.mem.retry_rounds == 0 and len(s.mem.ignore_boxes) == 1
+    assert any("nothing left on the table" in e for e in s.mem.events)

@@ -68,6 +68,10 @@ class PileConfig:
     # A class's bin is used when the classifier is at least this confident and not "unknown".
     min_confidence: float = 0.5
     max_attempts_per_object: int = 3
+    # When the table looks clear but for objects given up on, and the robot has picked
+    # something since the last give-up (the pile changed: a neighbour that blocked the fingers
+    # may be gone), it looks at them again with fresh attempts, up to this many times.
+    max_retry_rounds: int = 1
     # Rescans of an object still in hand whose scan had more than half its views empty (it
     # may have shifted in the fingers); a scan with fewer empty views is used as it is.
     max_rescans: int = 1
@@ -103,6 +107,7 @@ class PileConfig:
         need(0.0 < self.drop_height_m <= 0.5, "drop_height_m", "metres in (0, 0.5]")
         need(self.max_attempts_per_object >= 1, "max_attempts_per_object", "an integer >= 1")
         need(self.max_rescans >= 0, "max_rescans", "an integer >= 0")
+        need(self.max_retry_rounds >= 0, "max_retry_rounds", "an integer >= 0")
         need(0.0 <= self.min_confidence <= 1.0, "min_confidence", "a number in [0, 1]")
         need(1e-4 <= self.time_step_s <= 0.01, "time_step_s", "seconds in [1e-4, 0.01]")
         labels = [b.label for b in self.bins]

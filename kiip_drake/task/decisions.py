@@ -81,6 +81,17 @@ def when_no_grasp(*, base_home: bool, base_goal, failures_here: int,
     return "give_up" if failures_here + 1 >= max_attempts_per_object else "look_again"
 
 
+def retry_given_up(*, picked_at_give_ups, picked_now: int, rounds_done: int,
+                   max_rounds: int) -> bool:
+    """Whether to look again at the objects given up on once the table looks clear but for
+    them: there are some (``picked_at_give_ups``: the number of objects picked when each was
+    given up), rounds are left, and the robot has picked something since the last give-up
+    (otherwise the scene is as it was and the same grasps would fail again)."""
+    picked_at_give_ups = list(picked_at_give_ups)
+    return (bool(picked_at_give_ups) and rounds_done < max_rounds
+            and picked_now > max(picked_at_give_ups))
+
+
 def held_during_scan(hand_rad: float, t: HandThresholds) -> bool:
     return hand_rad >= t.empty_rad
 

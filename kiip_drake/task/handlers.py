@@ -85,6 +85,19 @@ class LoopHandlers:
         if seg is None and not home:
             self._push(s, Then("look"))
             return
+        if seg is None and s.mem.ignore_boxes and dec.retry_given_up(
+                picked_at_give_ups=[g.picked_before for g in s.mem.given_up
+                                    if g.look > s.mem.retry_look],
+                picked_now=len(s.mem.items), rounds_done=s.mem.retry_rounds,
+                max_rounds=self.pile.max_retry_rounds):
+            s.mem.retry_rounds += 1
+            s.mem.retry_look = s.home_looks
+            self._event(s, m, f"the table is clear but for {len(s.mem.ignore_boxes)} place(s) "
+                        f"given up on, and the pile has changed since: looking at them again "
+                        f"(round {s.mem.retry_rounds} of {self.pile.max_retry_rounds})")
+            s.mem.ignore_boxes, s.mem.regions = [], []
+            self._push(s, Then("look"))
+            return
         if seg is None:
             self._event(s, m, "nothing left on the table")
             self._push(s, *self._floor_check_from(s, self._open_q(s.q_perceive), "at the end"),
@@ -224,7 +237,7 @@ class LoopHandlers:
         hi = seg.p_W.max(axis=0) + [0.03, 0.03, 0.06]
         s.mem.ignore_boxes.append((lo, hi))
         p = seg.p_W.mean(axis=0)
-        s.mem.given_up.append(GiveUp(p, s.home_looks, attempt, why))
+        s.mem.given_up.append(GiveUp(p, s.home_looks, attempt, why, len(s.mem.items)))
         self._event(s, m, f"giving up on the object at {np.round(p, 3).tolist()} ({why})")
 
     # --- the scan ---------------------------------------------------------------------------

@@ -53,6 +53,7 @@ class GiveUp:
     look: int                   # the look it was seen in
     attempt: int = -1           # the last attempt at it, if any
     why: str = ""               # why the robot gave up on it
+    picked_before: int = 0      # objects the robot had lifted by then
 
 
 @dc.dataclass(frozen=True)
@@ -96,6 +97,8 @@ class TaskMemory:
     bin_seen: dict = dc.field(default_factory=dict)          # bin label -> frozenset of voxels
     home_look: dict = dc.field(default_factory=dict)         # objects_W, look index
     base_moves: list = dc.field(default_factory=list)        # (xy, side) tried
+    retry_rounds: int = 0                                    # given-up objects looked at again
+    retry_look: int = 0                                      # the home look of the last retry
     scan_sim_total_s: float = 0.0
 
     def __deepcopy__(self, memo):
