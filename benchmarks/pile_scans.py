@@ -5,6 +5,7 @@
     python -m benchmarks.pile_scans /tmp/bank --scans-per-object 8 16 --train-seeds 0 1
     python -m benchmarks.pile_scans /tmp/bank --figure f.png --before /tmp/old_bank
     python -m benchmarks.pile_scans /tmp/bank --train-seeds 0 1 --add-pile-scans
+    python -m benchmarks.pile_scans /tmp/bank --steps 200 1600 --train-bank data/pile_scans/lego_clutter
 
 A bank is the grids a pile episode's robot classified, each with the true label of what it held
 (``benchmarks.pile --save-scans``: ``seed<S>_attempt<A>.npz``). For each variant (the number of
@@ -19,8 +20,9 @@ protocol (``--scenario``: its crop; a bank records the crop of its grids). ``--f
 one scan per label beside the same object's scan in another bank (``--before``).
 ``--add-pile-scans`` asks whether the robot's own pile scans would teach the classifier what
 its kinematic scans do not: each variant is also trained on its kinematic scans plus the bank's
-scans of half the pile seeds, and judged on the other half (and the other way round). Not a
-test: a table on stdout (and ``--out``).
+scans of half the pile seeds, and judged on the other half (and the other way round).
+``--train-bank`` does the same with another bank (of other pile seeds), ``--steps`` varies the
+training length. Not a test: a table on stdout (and ``--out``).
 """
 
 from __future__ import annotations
@@ -127,14 +129,17 @@ def seed_folds(bank: list[dict]) -> list[set]:
     return [set(seeds[:half]), set(seeds[half:])]
 
 
-def variant(scans_per_object: int, seed: int, bank: list[dict], protocol,
-            add_pile_scans: bool = False) -> tuple[list[tuple], list[tuple] | None]:
+def variant(scans_per_object: int, seed: int, bank: list[dict], protocol, *,
+            steps: int, add_pile_scans: bool = False,
+            train_bank: list[dict] | None = None) -> list[tuple[str, list[tuple]]]:
     """The answers on the bank of ``kiip demo``'s classifier trained with these settings
     (``learning.pile_learning``: kinematic scans with ``protocol``, the bank's pile
-    scenario's, from top-down grasps; OL-E2E). With ``add_pile_scans`` also those of the same
-    classifier trained on its kinematic scans plus the bank's scans of the other half of the
-    pile seeds (``seed_folds``): each scan is answered by a classifier that never saw its
-    pile episode. Returns (kinematic-only answers, cross-validated answers or None)."""
+    scenario's, from top-down grasps; OL-E2E for at least ``steps`` optimizer steps), as
+    [(row name, answers)]. With ``add_pile_scans`` also those of the same classifier trained
+    on its kinematic scans plus the bank's scans of the other half of the pile seeds
+    (``seed_folds``): each scan is answered by a classifier that never saw its pile episode.
+    With ``train_bank`` (training scan dicts of other pile seeds) also those of the classifier
+    trained on the kinematic scans plus these."""
     from kiip_drake.learning.pile_bank import as_training_scan
     from kiip_drake.learning.pile_learning import collect_training_scans, fit_classifier
 
@@ -142,18 +147,23 @@ def variant(scans_per_object: int, seed: int, bank: list[dict], protocol,
         kinematic, _, _ = collect_training_scans(LEARN, Path(tmp), workers=1, log=None,
                                                  scans_per_object=scans_per_object,
                                                  seed=seed, protocol=protocol)
-    clf, _ = fit_classifier(kinematic)
-    alone = [clf(d["occupancy"]) for d in bank]
-    if not add_pile_scans:
-        return alone, None
-    crossed = [None] * len(bank)
-    for fold in seed_folds(bank):
-        extra = [as_training_scan(d) for d in bank if int(d["seed"]) not in fold]
-        clf, _ = fit_classifier(kinematic + extra)
-        for i, d in enumerate(bank):
-            if int(d["seed"]) in fold:
-                crossed[i] = clf(d["occupancy"])
-    return alone, crossed
+    name = f"learn(): {scans_per_object}/object, seed {seed}, {steps} steps"
+    clf, _ = fit_classifier(kinematic, steps=steps)
+    rows = [(name, [clf(d["occupancy"]) for d in bank])]
+    if add_pile_scans:
+        crossed = [None] * len(bank)
+        for fold in seed_folds(bank):
+            extra = [as_training_scan(d) for d in bank if int(d["seed"]) not in fold]
+            clf, _ = fit_classifier(kinematic + extra, steps=steps)
+            for i, d in enumerate(bank):
+                if int(d["seed"]) in fold:
+                    crossed[i] = clf(d["occupancy"])
+        rows.append(("  + the other seeds' pile scans", crossed))
+    if train_bank:
+        clf, _ = fit_classifier(kinematic + train_bank, steps=steps)
+        rows.append((f"  + {len(train_bank)} pile scans of --train-bank",
+                     [clf(d["occupancy"]) for d in bank]))
+    return rows
 
 
 def main(argv=None) -> int:
@@ -174,6 +184,13 @@ def main(argv=None) -> int:
                    help="also train each variant on its kinematic scans plus the bank's own "
                    "pile scans, 2-fold by pile seed (a scan is judged by a classifier that did "
                    "not see its episode)")
+    p.add_argument("--steps", type=int, nargs="+", default=None,
+                   help="OL-E2E's optimizer steps, one variant each (default: the pile's, "
+                   "learning/pile_learning.py PILE_TRAINING_STEPS)")
+    p.add_argument("--train-bank", type=Path, default=None,
+                   help="also train each variant on its kinematic scans plus this bank's pile "
+                   "scans (e.g. data/pile_scans/lego_clutter); it must share no pile seed "
+                   "with the judged bank")
     args = p.parse_args(argv)
     if (args.figure is None) != (args.before is None):
         p.error("--figure and --before go together")
@@ -188,32 +205,44 @@ def main(argv=None) -> int:
                     "before banks did): its scans cannot be training scans")
     if args.figure is not None:
         print(f"wrote {figure(bank, load_bank(args.before), args.figure)}")
+    from kiip_drake.learning.pile_learning import PILE_TRAINING_STEPS
     from kiip_drake.scenario import load_scenario
     protocol = load_scenario(args.scenario).protocol
     check_bank_crop(bank, protocol, args.scenario)
+    train_bank = None
+    if args.train_bank is not None:
+        from kiip_drake.learning.pile_bank import as_training_scan
+        other = load_bank(args.train_bank)
+        check_bank_crop(other, protocol, args.scenario)
+        shared = sorted({int(d["seed"]) for d in other} & {int(d["seed"]) for d in bank})
+        if shared:
+            p.error(f"--train-bank {args.train_bank} holds scans of pile seeds {shared}, which "
+                    "the judged bank holds too")
+        train_bank = [as_training_scan(d) for d in other]
     truths = [d["true_label"] for d in bank]
     seeds = sorted({int(d["seed"]) for d in bank})
     lines = [f"pile scans: {len(bank)} grids the robot classified in pile episodes of seeds "
              f"{seeds} ({args.bank})", "",
-             f"{'classifier':<34}{'right':>7}{'unknown':>9}  own bin at min_confidence "
+             f"{'classifier':<44}{'right':>7}{'unknown':>9}  own bin at min_confidence "
              + "  ".join(f"{c:g}" for c in MIN_CONFIDENCES)]
 
     def row(name, answers):
         r0 = rates(answers, truths, 0.0)
         own = "  ".join(f"{rates(answers, truths, c)['own_bin']:.0%}" for c in MIN_CONFIDENCES)
-        lines.append(f"{name:<34}{r0['right']:>7.0%}{r0['unknown']:>9.0%}  {own}")
+        lines.append(f"{name:<44}{r0['right']:>7.0%}{r0['unknown']:>9.0%}  {own}")
 
     row("the episodes' own", [(d["predicted"], float(d["confidence"]), bool(d["unknown"]))
                               for d in bank])
     for n in args.scans_per_object:
         for seed in args.train_seeds:
-            w = time.perf_counter()
-            answers, crossed = variant(n, seed, bank, protocol, args.add_pile_scans)
-            print(f"[pile_scans] {n} scans per object, learn seed {seed}: "
-                  f"{time.perf_counter() - w:.0f} s", file=sys.stderr, flush=True)
-            row(f"learn(): {n}/object, seed {seed}", answers)
-            if crossed is not None:
-                row("  + the other seeds' pile scans", crossed)
+            for steps in args.steps or [PILE_TRAINING_STEPS]:
+                w = time.perf_counter()
+                for name, answers in variant(n, seed, bank, protocol, steps=steps,
+                                             add_pile_scans=args.add_pile_scans,
+                                             train_bank=train_bank):
+                    row(name, answers)
+                print(f"[pile_scans] {n} scans per object, learn seed {seed}, {steps} steps: "
+                      f"{time.perf_counter() - w:.0f} s", file=sys.stderr, flush=True)
     per = {}
     for d in bank:
         per.setdefault(d["true_label"], []).append(d)

@@ -134,3 +134,22 @@ def test_pile_scans_folds_split_the_banks_seeds_in_two_and_refuse_one_seed(tmp_p
     with pytest.raises(SystemExit):
         main([str(tmp_path / "bank"), "--add-pile-scans", "--out", "-"])
     assert "at least 2 pile seeds, not [4]" in capsys.readouterr().err
+
+
+def test_pile_scans_refuses_a_training_bank_of_the_judged_seeds(tmp_path, capsys):
+    import numpy as np
+
+    from benchmarks.pile import save_scans
+    from benchmarks.pile_scans import main
+    from kiip_drake.scenario import load_scenario
+
+    pile = load_scenario("scenarios/lego_clutter.yaml").protocol
+    g = np.zeros((4, 4, 4), np.uint8)
+    scans = [dict(attempt=1, true_label="lego/ell", predicted="lego/ell", confidence=0.9,
+                  unknown=False, occupancy=g)]
+    save_scans([dict(seed=4, scans=scans), dict(seed=6, scans=scans)], tmp_path / "a", pile)
+    save_scans([dict(seed=6, scans=scans)], tmp_path / "b", pile)
+    with pytest.raises(SystemExit):
+        main([str(tmp_path / "a"), "--train-bank", str(tmp_path / "b"), "--out", "-"])
+    assert "holds scans of pile seeds [6], which the judged bank holds too" in \
+        capsys.readouterr().err

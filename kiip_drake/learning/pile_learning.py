@@ -60,14 +60,15 @@ def usable_training_scans(scans):
             or int((d["occupancy"] > 0).sum()) >= MIN_TRAINING_VOXELS]
 
 
-def fit_classifier(scans):
+def fit_classifier(scans, *, steps: int = PILE_TRAINING_STEPS):
     """OL-E2E (kiip_drake.learning; input frame chosen from the scans) trained on labelled
-    scan dicts, its open-set margin the pile's (``PILE_OPENSET_MARGIN``), the scans' crop
-    recorded. Returns (classify callable for the episode, TrainedModel)."""
+    scan dicts for at least ``steps`` optimizer steps, its open-set margin the pile's
+    (``PILE_OPENSET_MARGIN``), the scans' crop recorded. Returns (classify callable for the
+    episode, TrainedModel)."""
     grids, labels, names = grids_and_labels(scans)
     model = train_classifier("ol-e2e", grids, labels, names,
                              config=TrainConfig(openset_margin=PILE_OPENSET_MARGIN,
-                                                min_steps=PILE_TRAINING_STEPS))
+                                                min_steps=steps))
     model.crop = crop_of_scans(scans)
     return from_trained_model(model), model
 
