@@ -118,3 +118,13 @@ def test_given_up_places_are_retried_only_after_the_pile_changed_and_rounds_are_
     assert not dec.retry_given_up(picked_at_give_ups=[], picked_now=3, **kw)      # none
     assert not dec.retry_given_up(picked_at_give_ups=[0], picked_now=3, rounds_done=1,
                                   max_rounds=1)                                  # done
+
+
+def test_a_placement_on_little_evidence_is_uncertain():
+    # Seed 8 (the shipped classifier): 2 new voxels in the aimed bin, and the ell had
+    # bounced out onto the floor.
+    assert dec.placement_uncertain({"a": 2, "b": 7}, "a", dec.placement_seen({"a": 2, "b": 7},
+                                                                               "a"))
+    assert not dec.placement_uncertain({"a": 20, "b": 0}, "a", "a")
+    assert not dec.placement_uncertain({"a": 0, "b": 30}, "a", "b")    # seen elsewhere
+    assert not dec.placement_uncertain({"a": 0, "b": 0}, "a", None)    # failed: floor anyway

@@ -174,3 +174,24 @@ def test_places_given_up_on_are_looked_at_again_once_the_pile_has_changed(planne
     s = segment(items_picked=0)         # the pile is as it was when the robot gave up
     assert s.mem.retry_rounds == 0 and len(s.mem.ignore_boxes) == 1
     assert any("nothing left on the table" in e for e in s.mem.events)
+
+
+def test_an_object_on_the_floor_after_an_uncertain_placement_is_not_counted_in_its_bin(
+        planner, monkeypatch):
+    """The floor look after a placement seen on too little evidence: an object newly seen on
+    the floor is taken to be the one just dropped, which is then not in its bin."""
+    import kiip_drake.task.handlers as handlers
+
+    monkeypatch.setattr(handlers, "floor_clusters",
+                        lambda cloud, pile, base: [np.array([0.5, -0.34, 0.01])])
+    ctx = fixed_context(planner)
+    s = set_state(planner, ctx, queue=(Then("floor_seen", ("after the uncertain placement", 3)),))
+    s.last_look = dict(cloud=None)
+    s.mem.items.extend([Item(attempt=1, bin="lego/tower", outcome="placed"),
+                        Item(attempt=3, bin="lego/ell", outcome="placed")])
+    ctx.get_mutable_abstract_state(0).set_value(s)
+    Simulator(planner, ctx).AdvanceTo(0.02)
+    mem = planner.memory(ctx)
+    assert [it.outcome for it in mem.items] == ["placed", "misplaced"]
+    assert len(mem.floor_sightings) == 1
+    assert any("attempt 3 is not in bin 'lego/ell'" in e for e in mem.events)

@@ -155,6 +155,14 @@ def placement_seen(new_voxels_by_bin: dict, aimed: str) -> str | None:
     return aimed if aimed_n > 0 else best
 
 
+def placement_uncertain(new_voxels_by_bin: dict, aimed: str, seen: str | None) -> bool:
+    """Whether a placement that ``placement_seen`` put in the aimed bin rests on too little
+    evidence to be sure: fewer than MIN_NEW_BIN_VOXELS new voxels there (accepted only
+    because nothing clearly landed elsewhere). The object may have bounced out: the robot
+    looks at the floor before it counts the object as placed."""
+    return seen == aimed and new_voxels_by_bin.get(aimed, 0) < MIN_NEW_BIN_VOXELS
+
+
 def base_arrived(odometry_xyt, goal_xyt, *, position_tol_m: float = 0.02,
                  yaw_tol_rad: float = 0.03) -> bool:
     """Whether the measured base pose is at the goal."""

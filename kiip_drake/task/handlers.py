@@ -369,6 +369,11 @@ class LoopHandlers:
         steps = [PlayArm((q,))]
         if where is None:
             steps += self._floor_check_from(s, q, "after a failed placement")
+        elif dec.placement_uncertain(new, aimed, where):
+            self._event(s, m, f"placement uncertain: only {new[aimed]} new voxels in bin "
+                        f"{aimed!r}; looking at the floor")
+            steps += self._floor_check_from(s, q, f"after the uncertain placement of attempt "
+                                            f"{k}", attempt=k)
         self._push(s, *steps, Then("look"))
 
     def _account_for_pile(self, s, m, after):
@@ -395,7 +400,10 @@ class LoopHandlers:
         return new
 
     # --- the floor, the base ----------------------------------------------------------------
-    def _floor_check_from(self, s, q, why):
+    def _floor_check_from(self, s, q, why, attempt=-1):
+        """Steps: look at the floor round the table from each view the head reaches, then
+        back to ``q``. ``attempt``: the item whose uncertain placement the look checks (an
+        object newly seen on the floor is taken to be it: not in its bin)."""
         q = np.asarray(q, float)
         steps = []
         for target in floor_views(self.pile):
@@ -404,10 +412,10 @@ class LoopHandlers:
             except MotionError:
                 continue
             steps += [PlayArm((q_look,), settle_s=0.1), Look(3, "floor"),
-                      Then("floor_seen", (why,))]
+                      Then("floor_seen", (why, attempt))]
         return steps + [PlayArm((q,), settle_s=0.1)]
 
-    def _h_floor_seen(self, s, m, why):
+    def _h_floor_seen(self, s, m, why, attempt=-1):
         s.mode = "look_floor"
         for p in floor_clusters(s.last_look["cloud"], self.pile, s.base_pose):
             if any(np.linalg.norm(p - f.p_W) < 0.03 for f in s.mem.floor_sightings):
@@ -415,6 +423,11 @@ class LoopHandlers:
             s.mem.floor_sightings.append(FloorSighting(p, why))
             self._event(s, m, f"object knocked off the table (seen on the floor at "
                         f"{np.round(p, 3).tolist()} m, checked {why}); it is left there")
+            k = s.mem.item_index(attempt) if attempt >= 0 else None
+            if k is not None and s.mem.items[k].outcome == "placed":
+                s.mem.update_item(attempt, outcome="misplaced")
+                self._event(s, m, f"the object of attempt {attempt} is not in bin "
+                            f"{s.mem.items[k].bin!r}: it bounced out onto the floor")
 
     def _base_steps(self, s, goal, *, look_at=None, holding=False):
         """Steps: drive the base to ``goal`` round the table (``reach.base_path``), then (not
