@@ -366,3 +366,13 @@ def test_the_simulation_report_gives_the_reason_of_each_discard_and_give_up():
     table = io.StringIO()
     print_table(EpisodeResult("s", 0, records, [], [], True, 0.0, 1.0, 1.0, {}), table)
     assert "given_up (table): no grasp" in table.getvalue()
+    # An item the robot saw land on the floor (misplaced, then a floor sighting) stays
+    # knocked off even when a carried report points at where it lay in the pile.
+    m.items[1] = dc.replace(m.items[1], outcome="misplaced")
+    m.carried = [CarriedReport(np.array([0.41, 0.05, 0.42]), 30, 1, 2, "lego/cross")]
+    m.floor_sightings = [FloorSighting(np.array([0.5, -0.34, 0.01]), "after")]
+    xyz = np.zeros((3, 3))
+    xyz[1] = [0.5, -0.345, 0.008]
+    records, _ = join_report(m, truth, objects, final_locations=["bin:lego/tower", "floor",
+                                                                 "table"], final_xyz=xyz)
+    assert records[1].outcome == "knocked_off"

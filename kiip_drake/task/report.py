@@ -187,16 +187,19 @@ def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[
             continue
         r.predicted, r.confidence, r.unknown = item.predicted, item.confidence, item.unknown
         r.bin, r.outcome, r.why = item.bin, item.outcome, item.why
+    # What the robot saw on the floor first: a sighting is an observation of where an object
+    # is, a carried report an inference from what vanished from the pile (seed 8: the ell
+    # that bounced out of its bin was also taken for an object carried along earlier).
+    for f in memory.floor_sightings:
+        i = nearest_truth(final_xyz, f.p_W)
+        if i >= 0 and records[i].outcome in _OPEN:
+            records[i].outcome = "knocked_off"
     for c in memory.carried:
         held = truth.attempt_held.get(c.attempt, -1)
         i = nearest_truth(truth.look_positions.get(c.look), c.p_W, exclude=(held,))
         if i >= 0 and records[i].outcome in _OPEN:
             records[i].outcome = "carried" if c.bin else "misplaced"
             records[i].bin = c.bin or ""
-    for f in memory.floor_sightings:
-        i = nearest_truth(final_xyz, f.p_W)
-        if i >= 0 and records[i].outcome in _OPEN:
-            records[i].outcome = "knocked_off"
     for r in records:
         r.final_location = final_locations[r.index]
         r.final_xyz_m = [float(v) for v in final_xyz[r.index]]
