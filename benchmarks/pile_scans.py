@@ -141,12 +141,12 @@ def variant(scans_per_object: int, seed: int, bank: list[dict], protocol, *,
     With ``train_bank`` (training scan dicts of other pile seeds) also those of the classifier
     trained on the kinematic scans plus these."""
     from kiip_drake.learning.pile_bank import as_training_scan
-    from kiip_drake.learning.pile_learning import collect_training_scans, fit_classifier
+    from kiip_drake.learning.pile_learning import (collect_training_scans, fit_classifier,
+                                                   learning_scenario)
 
+    scenario = learning_scenario(LEARN, scans_per_object, seed=seed, protocol=protocol)
     with tempfile.TemporaryDirectory(prefix="kiip_pile_scans_") as tmp:
-        kinematic, _, _ = collect_training_scans(LEARN, Path(tmp), workers=1, log=None,
-                                                 scans_per_object=scans_per_object,
-                                                 seed=seed, protocol=protocol)
+        kinematic, _ = collect_training_scans(scenario, Path(tmp), workers=1, log=None)
     name = f"learn(): {scans_per_object}/object, seed {seed}, {steps} steps"
     clf, _ = fit_classifier(kinematic, steps=steps)
     rows = [(name, [clf(d["occupancy"]) for d in bank])]

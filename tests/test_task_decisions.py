@@ -66,11 +66,13 @@ def test_a_scan_fault_leads_to_a_rescan_and_a_drop_is_told_apart(kw, expected):
 def test_the_bin_follows_the_label_only_when_the_classifier_is_sure():
     bins = ["lego/tower", "lego/ell", DISCARD]
     kw = dict(min_confidence=0.5, bin_labels=bins)
-    assert dec.choose_bin("lego/tower", 0.9, False, **kw) == "lego/tower"
-    assert dec.choose_bin("lego/tower", 0.4, False, **kw) == DISCARD        # unsure
-    assert dec.choose_bin("lego/tower", 0.9, True, **kw) == DISCARD         # unknown
-    assert dec.choose_bin("lego/cross", 0.9, False, **kw) == DISCARD        # no such bin
-    assert dec.choose_bin("", 1.0, False, **kw) == DISCARD                  # empty grid
+    assert dec.choose_bin("lego/tower", 0.9, False, **kw)[0] == "lego/tower"
+    assert dec.choose_bin("lego/tower", 0.4, False, **kw)[0] == DISCARD        # unsure
+    assert dec.choose_bin("lego/tower", 0.9, True, **kw)[0] == DISCARD         # unknown
+    assert dec.choose_bin("lego/cross", 0.9, False, **kw)[0] == DISCARD        # no such bin
+    assert dec.choose_bin("", 1.0, False, **kw)[0] == DISCARD                  # empty grid
+    assert dec.choose_bin("lego/tower", 0.4, False, **kw) == (
+        DISCARD, "unsure: confidence 0.40 < min_confidence 0.50")
     # The reason the report gives for each discard ("" for a class bin).
     assert dec.discard_reason("lego/tower", 0.9, False, **kw) == ""
     assert dec.discard_reason("lego/tower", 0.4, False, **kw) == \

@@ -104,17 +104,13 @@ def learning_scenario(learn_scenario_path, scans_per_object=8,
     return scenario
 
 
-def collect_training_scans(learn_scenario_path, data_dir, *, scans_per_object=8, workers=2,
-                           log=sys.stderr, grasp_selection: str | None = PILE_GRASPS,
-                           seed: int | None = None, protocol=None):
-    """Collects the scans ``learn`` trains on into ``data_dir`` (resumable; arguments as
-    there). Returns (the usable scan dicts, the collected scenario, collection seconds)."""
-    scenario = learning_scenario(learn_scenario_path, scans_per_object, grasp_selection, seed,
-                                 protocol)
+def collect_training_scans(scenario, data_dir, *, workers=2, log=sys.stderr):
+    """Collects the scans of ``scenario`` (``learning_scenario``'s) that ``learn`` trains on
+    into ``data_dir`` (resumable). Returns (the usable scan dicts, collection seconds)."""
     t0 = time.perf_counter()
     collect(scenario, data_dir, workers=workers, progress=log is not None)
     t_collect = time.perf_counter() - t0
-    return usable_training_scans(load_dataset(data_dir)), scenario, t_collect
+    return usable_training_scans(load_dataset(data_dir)), t_collect
 
 
 def learn(learn_scenario_path, data_dir, *, scans_per_object=8, workers=2, log=sys.stderr,
@@ -134,9 +130,7 @@ def learn(learn_scenario_path, data_dir, *, scans_per_object=8, workers=2, log=s
     extra = (pile_training_scans(pile_scans, scenario.protocol,
                                  {scenario.label_of(o) for o in scenario.objects})
              if pile_scans is not None else [])
-    scans, scenario, t_collect = collect_training_scans(
-        learn_scenario_path, data_dir, scans_per_object=scans_per_object, workers=workers,
-        log=log, grasp_selection=grasp_selection, seed=seed, protocol=protocol)
+    scans, t_collect = collect_training_scans(scenario, data_dir, workers=workers, log=log)
     clf, model = fit_classifier(scans + extra)
     return clf, dict(model=model, scans=len(scans), pile_scans=len(extra),
                      classes=model.class_names,

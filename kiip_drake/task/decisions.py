@@ -111,12 +111,13 @@ def scan_outcome(*, finished: bool, complete: bool, still_held: bool, empty_view
 
 
 def choose_bin(label: str, confidence: float, unknown: bool, *, min_confidence: float,
-               bin_labels) -> str:
-    """The bin an object goes to: its class's when the classifier is sure and the class has a
-    bin, else the discard bin (``discard_reason`` says why)."""
+               bin_labels) -> tuple[str, str]:
+    """(the bin an object goes to, why it is the discard bin): its class's bin, and "", when
+    the classifier is sure and the class has a bin; else the discard bin and
+    ``discard_reason``'s reason."""
     why = discard_reason(label, confidence, unknown, min_confidence=min_confidence,
                          bin_labels=bin_labels)
-    return DISCARD if why else label
+    return (DISCARD if why else label), why
 
 
 def discard_reason(label: str, confidence: float, unknown: bool, *, min_confidence: float,

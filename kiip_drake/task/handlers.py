@@ -300,9 +300,8 @@ class LoopHandlers:
     def _h_classify(self, s, m):
         s.mode = "classify"
         label, conf, unknown = s.cur["answer"] = self._classifier_answer()
-        why = dec.discard_reason(label, conf, unknown, min_confidence=self.pile.min_confidence,
-                                 bin_labels=[b.label for b in self.pile.bins])
-        use = dec.DISCARD if why else label
+        use, why = dec.choose_bin(label, conf, unknown, min_confidence=self.pile.min_confidence,
+                                  bin_labels=[b.label for b in self.pile.bins])
         s.cur["picked_W"].append(occupied_points_W(self.protocol, s.cur["scan"]["occupancy"],
                                                    s.cur["X_WG"]))
         self._event(s, m, f"classified as {label!r} (confidence {conf:.2f}"
