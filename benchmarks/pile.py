@@ -230,11 +230,14 @@ def main(argv=None) -> int:
         lines.extend(r["table"].rstrip("\n").split("\n"))
         out("")
     out(f"{'seed':>4}  {'cleared':>7}  {'own bin':>7}  {'attempts':>8}  {'lifted':>6}  "
-        f"{'success':>7}  {'correct labels':>14}  {'robot s':>7}  {'wall s':>6}  {'cpu s':>6}  "
-        "truth check")
-    n_att = n_ok = n_corr = n_placed = 0
+        f"{'success':>7}  {'re-grasps':>9}  {'correct labels':>14}  {'robot s':>7}  "
+        f"{'wall s':>6}  {'cpu s':>6}  truth check")
+    n_att = n_ok = n_corr = n_placed = n_obj = n_own = n_clear = 0
     for r in rows:
         t = r["doc"]["totals"]
+        n_obj += t["objects"]
+        n_own += t["own_bin"]
+        n_clear += t["cleared"]
         n_att += t["attempts"]
         n_ok += t["successful_attempts"]
         n_corr += t["correct"]
@@ -242,7 +245,8 @@ def main(argv=None) -> int:
         rate = f"{t['grasp_success_rate']:.0%}" if t["attempts"] else "n/a"
         out(f"{r['seed']:>4}  {t['cleared']:>5}/{t['objects']}  {t['own_bin']:>5}/{t['objects']}  "
             f"{t['attempts']:>8}  "
-            f"{t['successful_attempts']:>6}  {rate:>7}  {t['correct']:>11}/{t['placed']:<2}  "
+            f"{t['successful_attempts']:>6}  {rate:>7}  {t.get('regrasps', 0):>9}  "
+            f"{t['correct']:>11}/{t['placed']:<2}  "
             f"{t['sim_time_s']:>7.0f}  {r['wall_s']:>6.0f}  {r['cpu_s']:>6.0f}  "
             f"{'ok' if not r['bad'] else '; '.join(r['bad'])}")
     out("")
@@ -254,6 +258,9 @@ def main(argv=None) -> int:
         f"{'MET' if rate >= 0.9 else 'NOT MET'}); every pile cleared: "
         f"{'MET' if cleared else 'NOT MET'}; truth checks: {'ok' if truth_ok else 'FAILED'}; "
         f"labels correct {n_corr}/{n_placed} (not a target here)")
+    if n_obj:
+        out(f"objects in a bin {n_clear}/{n_obj} = {n_clear / n_obj:.0%} (issue 16's target >= "
+            f"95%), in their own class bin {n_own}/{n_obj} = {n_own / n_obj:.0%} (>= 90%)")
     out(f"benchmark wall time {total:.0f} s")
     write_report("\n".join(lines) + "\n", args.out)
     if args.json:

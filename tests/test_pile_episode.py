@@ -51,6 +51,41 @@ def test_forced_miss_is_retried_and_a_drop_during_the_scan_is_detected():
         assert a[sc["attempt"] - 1].success and a[sc["attempt"] - 1].held_truth == 0
 
 
+def test_an_unsure_object_is_set_down_and_picked_up_again_another_way():
+    """The first scan's answer is unsure (0.55 < PileConfig.regrasp_below_confidence): the
+    robot sets the object down on a free spot of the table, picks it up again closing along
+    another axis, scans it again and sorts it on the two scans' fused answer. The truth: both
+    attempts held the one object, it lay on the table in between, and it ends in its bin."""
+    answers = []
+
+    def unsure_first(occupancy):
+        answers.append(("lego/tower", 0.55 if not answers else 0.95, False))
+        return answers[-1]
+
+    result = run_episode(lego_scenario(1), seed=3, classify=unsure_first, protocol=SHORT,
+                         log=None)
+    doc = check_against_truth(result)
+    a = result.attempts
+    assert len(a) == 2 and all(x.success and x.held_truth == 0 for x in a), a
+    assert a[0].purpose == ""
+    assert a[1].purpose == "re-grasp of attempt 1 (unsure: lego/tower at confidence 0.55 < 0.80)"
+    down = [e for e in result.events if "setting the object down at" in e]
+    assert len(down) == 1, result.events
+    grips = [e for e in result.events if ": grasp pad centre" in e]
+    axes = [float(e.split("closing axis ")[1].split(" deg")[0]) for e in grips]
+    d = abs(axes[0] - axes[1]) % 180
+    assert min(d, 180 - d) >= 30, grips                          # held another way
+    assert any("re-grasp of attempt 1: this scan 'lego/tower' 0.95, before 'lego/tower' "
+               "0.55 -> 'lego/tower' 0.95" in e for e in result.events)
+    o = doc["objects"][0]
+    assert o["regrasps"] == 1 and o["attempts"] == 2 and o["scans"] == 2
+    assert o["outcome"] == "placed" and o["final_location"] == "bin:lego/tower"
+    assert doc["totals"]["regrasps"] == 1
+    # Both scans were classified; the robot's grids of the same object.
+    assert [sc["attempt"] for sc in result.scans] == [1, 2]
+    assert all(sc["object"] == 0 for sc in result.scans)
+
+
 def sc_label(scan, result):
     return result.objects[scan["object"]].true_label
 

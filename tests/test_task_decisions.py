@@ -130,3 +130,76 @@ def test_a_placement_on_little_evidence_is_uncertain():
     assert not dec.placement_uncertain({"a": 20, "b": 0}, "a", "a")
     assert not dec.placement_uncertain({"a": 0, "b": 30}, "a", "b")    # seen elsewhere
     assert not dec.placement_uncertain({"a": 0, "b": 0}, "a", None)    # failed: floor anyway
+
+
+def test_an_unsure_or_unknown_answer_asks_for_a_regrasp_once():
+    kw = dict(below_confidence=0.8, regrasps_done=0, max_regrasps=1)
+    assert dec.regrasp_reason("lego/ell", 0.6, False, **kw) == \
+        "unsure: lego/ell at confidence 0.60 < 0.80"
+    assert dec.regrasp_reason("lego/ell", 0.95, True, **kw) == \
+        "unknown: unlike every known class (nearest lego/ell)"
+    assert dec.regrasp_reason("lego/ell", 0.8, False, **kw) == ""          # sure enough
+    assert dec.regrasp_reason("", 0.0, True, **kw) == ""                   # nothing seen
+    assert dec.regrasp_reason("lego/ell", 0.6, False,
+                              **dict(kw, regrasps_done=1)) == ""           # done once
+    assert dec.regrasp_reason("lego/ell", 0.6, False, **dict(kw, max_regrasps=0)) == ""
+
+
+def test_two_scans_answers_fuse_to_the_surer_one():
+    assert dec.fused_answer(("a", 0.6, False), ("a", 0.7, False)) == ("a", 0.7, False)
+    assert dec.fused_answer(("a", 0.9, True), ("a", 0.7, False)) == ("a", 0.9, False)
+    assert dec.fused_answer(("a", 0.9, True), ("a", 0.7, True)) == ("a", 0.9, True)
+    assert dec.fused_answer(("a", 0.6, False), ("b", 0.9, False)) == ("b", 0.9, False)
+    assert dec.fused_answer(("a", 0.95, False), ("b", 0.9, False)) == ("a", 0.95, False)
+    # A class answer beats an unknown one whatever the confidences; a tie: the second scan.
+    assert dec.fused_answer(("a", 0.5, False), ("b", 0.99, True)) == ("a", 0.5, False)
+    assert dec.fused_answer(("a", 0.7, False), ("b", 0.7, False)) == ("b", 0.7, False)
+
+
+def test_a_set_down_spot_must_be_seen_bare_and_clear_of_every_object():
+    grid = np.array([[x, y] for x in np.arange(0.0, 0.3, 0.005)
+                     for y in np.arange(0.0, 0.1, 0.005)])          # table seen at y < 0.1
+    objects = np.array([[0.05, 0.05]])
+    cands = [[0.05, 0.05],          # on the object
+             [0.10, 0.05],          # 5 cm from it: too close (clearance 7 cm)
+             [0.20, 0.25],          # off the part of the table in view
+             [0.20, 0.05],          # free
+             [0.15, 0.05]]          # free too, later in the order
+    free = dec.free_spots(cands, grid, objects, clearance_m=0.07)
+    assert [list(np.round(c, 3)) for c in free] == [[0.2, 0.05], [0.15, 0.05]]
+    assert dec.free_spots(cands, np.zeros((0, 2)), objects) == []      # nothing in view
+    assert len(dec.free_spots(cands, grid, np.zeros((0, 2)))) == 4     # nothing on it
+
+
+def test_set_down_spots_avoid_the_bins_and_edges_and_the_height_follows_the_grid():
+    from kiip_drake.pile.config import PileConfig
+    from kiip_drake.protocol import KiipProtocol
+    from kiip_drake.task.motion_plan import (SET_DOWN_CLEAR_M, SET_DOWN_CUT_M,
+                                             set_down_candidates, set_down_height_m)
+
+    pile = PileConfig()
+    spots = set_down_candidates(pile, 0.078)
+    c, size = np.array(pile.table_center_m), np.array(pile.table_size_m)
+    assert len(spots) > 20
+    assert np.all(np.abs(spots - c) <= size / 2 - 0.06 + 1e-9)
+    for b in pile.bins:
+        half = np.array(b.inner_size_m) / 2 + b.wall_thickness_m + 0.05
+        assert not np.any(np.all(np.abs(spots - b.center_m) <= half - 1e-9, axis=1))
+    # Nearest the wrist plane first (2 cm rows), then nearest the pile's drop centre.
+    rows = np.round(np.abs(spots[:, 1] - 0.078) / 0.02)
+    assert np.all(np.diff(rows) >= 0)
+    assert abs(spots[0][1] - 0.078) <= 0.01
+    # The paper's crop: z_G from 0 to 0.10 m, 30 voxels. Occupied up to voxel k = 20 (its far
+    # face at 21 * 0.1 / 30 = 0.07 m), pads at z_G 0.05: the pads 0.02 m + clearance above.
+    proto = KiipProtocol()
+    g = np.zeros((30, 30, 30), np.uint8)
+    g[10:15, 10:15, 5:21] = 1
+    z0 = proto.grid_origin_G[2]
+    far = z0 + 21 * proto.voxel_size_m
+    assert set_down_height_m(proto, g, [0, 0, 0.05]) == pytest.approx(
+        far - 0.05 + SET_DOWN_CLEAR_M)
+    g[12, 12, 29] = 1                                     # runs to the crop's far end
+    assert set_down_height_m(proto, g, [0, 0, 0.05]) == pytest.approx(
+        z0 + 0.1 - 0.05 + SET_DOWN_CLEAR_M + SET_DOWN_CUT_M)
+    with pytest.raises(ValueError, match="empty grid"):
+        set_down_height_m(proto, np.zeros_like(g), [0, 0, 0.05])

@@ -376,3 +376,21 @@ def test_the_simulation_report_gives_the_reason_of_each_discard_and_give_up():
     records, _ = join_report(m, truth, objects, final_locations=["bin:lego/tower", "floor",
                                                                  "table"], final_xyz=xyz)
     assert records[1].outcome == "knocked_off"
+
+
+def test_an_object_set_down_and_picked_again_is_one_line_of_the_robot_report():
+    m = TaskMemory()
+    m.attempts = [AttemptRecord(1, (0.4, 0.0, 0.42), "g1", success=True, checked=True),
+                  AttemptRecord(2, (0.5, 0.08, 0.42), "g2", success=True, checked=True,
+                                purpose="re-grasp of attempt 1 (unsure: x)")]
+    m.items = [Item(1, scans=1, scan_sim_s=9.0, predicted="lego/ell", confidence=0.6,
+                    outcome="set_down", why="re-grasp: unsure: x"),
+               Item(2, scans=1, scan_sim_s=9.5, predicted="lego/ell", confidence=0.9,
+                    bin="lego/ell", outcome="placed", regrasp_of=1)]
+    records, attempts = robot_records(m)
+    assert len(records) == 1
+    r = records[0]
+    assert (r.name, r.attempts, r.regrasps, r.scans, r.bin, r.outcome, r.confidence) == (
+        "item1", 2, 1, 2, "lego/ell", "placed", 0.9)
+    assert r.scan_sim_s == 18.5
+    assert attempts[1].purpose == "re-grasp of attempt 1 (unsure: x)"

@@ -195,3 +195,67 @@ def test_an_object_on_the_floor_after_an_uncertain_placement_is_not_counted_in_i
     assert [it.outcome for it in mem.items] == ["placed", "misplaced"]
     assert len(mem.floor_sightings) == 1
     assert any("attempt 3 is not in bin 'lego/ell'" in e for e in mem.events)
+
+
+def test_an_unsure_answer_sets_the_object_down_on_a_free_spot_to_regrasp_it(planner):
+    """The classifier unsure (0.6 < PileConfig.regrasp_below_confidence 0.8): the object is
+    set down on a spot the last look saw bare, away from the pile, and the next pick is to be
+    near it; with no bare table in view it goes to a bin as before (min_confidence 0.5)."""
+    from pydrake.math import RigidTransform
+
+    from kiip_drake.pile.config import PileConfig as P
+
+    import dataclasses as dc
+
+    g = dc.replace(grasp(planner.q_perceive_home), hand_close_rad=0.2,
+                   point_G=np.array([0.0, 0.0, 0.08]))
+    occ = np.zeros((30, 30, 30), np.uint8)
+    occ[12:18, 12:18, 14:22] = 1
+
+    def classify(table_xy):
+        ctx = fixed_context(planner)
+        planner.label_input.FixValue(ctx, "lego/ell")
+        planner.confidence_input.FixValue(ctx, [0.6])
+        s = set_state(planner, ctx, queue=(Then("classify"),), q_perceive=planner.q_perceive_home)
+        s.cur = dict(grasp=g, attempt=1, scan=dict(occupancy=occ), X_WG=RigidTransform(),
+                     picked_W=[np.zeros((0, 3))])
+        s.mem.items.append(Item(attempt=1))
+        s.mem.home_look = dict(objects_W=np.array([[0.43, 0.06, 0.43]]), look=1,
+                               table_xy=table_xy)
+        ctx.get_mutable_abstract_state(0).set_value(s)
+        Simulator(planner, ctx).AdvanceTo(0.04)
+        return planner._get(ctx)
+
+    c, size = np.array(P().table_center_m), np.array(P().table_size_m)
+    table = np.array([[x, y] for x in np.arange(c[0] - size[0] / 2, c[0] + size[0] / 2, 0.004)
+                      for y in np.arange(c[1] - size[1] / 2, c[1] + size[1] / 2, 0.004)])
+    s = classify(table)
+    assert s.mem.items[0].why == "re-grasp: unsure: lego/ell at confidence 0.60 < 0.80"
+    down = [e for e in s.mem.events if "setting the object down at" in e]
+    assert len(down) == 1, s.mem.events
+    xy = np.array(eval(down[0].split("down at ")[1].split(" to pick")[0]))
+    assert np.linalg.norm(xy - [0.43, 0.06]) >= 0.07               # clear of the pile
+    assert s.mode != "fault", s.mem.events[-1]
+    assert s.motion is not None                          # on its way over the spot
+    steps = [type(a).__name__ for a in s.queue]
+    assert steps[-4:] == ["OpenHand", "Wait", "PlayArm", "Then"], steps
+    assert s.queue[-1].name == "set_down_done"
+    s = classify(np.zeros((0, 2)))                                   # no bare table seen
+    assert any("no free spot on the table" in e and "-> bin 'lego/ell'" in e
+               for e in s.mem.events), s.mem.events
+    assert s.mem.items[0].why == ""
+
+
+def test_a_set_down_object_is_remembered_for_the_next_pick(planner):
+    ctx = fixed_context(planner)
+    s = set_state(planner, ctx, queue=(Then("set_down_done", (
+        np.array([0.5, 0.08, 0.4]), "unsure: x", np.array([0.0, 1.0, 0.0]))),))
+    s.cur = dict(attempt=2, answer=("lego/ell", 0.6, False))
+    s.mem.items.append(Item(attempt=2))
+    ctx.get_mutable_abstract_state(0).set_value(s)
+    Simulator(planner, ctx).AdvanceTo(0.02)
+    mem = planner.memory(ctx)
+    assert mem.items[0].outcome == "set_down" and mem.items[0].bin == ""
+    p = mem.regrasp_pending
+    assert p is mem.set_downs[0] and p.attempt == 2 and p.regrasps == 1
+    assert p.answer == ("lego/ell", 0.6, False) and np.allclose(p.closing_W, [0, 1, 0])

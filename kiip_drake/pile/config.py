@@ -68,6 +68,12 @@ class PileConfig:
     # A class's bin is used when the classifier is at least this confident and not "unknown".
     min_confidence: float = 0.5
     max_attempts_per_object: int = 3
+    # Re-grasp: an object the classifier is unsure of (confidence below this) or finds
+    # unlike every known class is set down on a free spot of the table and picked up again
+    # another way, up to ``max_regrasps_per_object`` times; the scans' answers are then fused
+    # (task.decisions.fused_answer). 0 (or max 0) turns it off.
+    regrasp_below_confidence: float = 0.8
+    max_regrasps_per_object: int = 1
     # When the table looks clear but for objects given up on, and the robot has picked
     # something since the last give-up (the pile changed: a neighbour that blocked the fingers
     # may be gone), it looks at them again with fresh attempts, up to this many times.
@@ -109,6 +115,9 @@ class PileConfig:
         need(self.max_rescans >= 0, "max_rescans", "an integer >= 0")
         need(self.max_retry_rounds >= 0, "max_retry_rounds", "an integer >= 0")
         need(0.0 <= self.min_confidence <= 1.0, "min_confidence", "a number in [0, 1]")
+        need(0.0 <= self.regrasp_below_confidence <= 1.0, "regrasp_below_confidence",
+             "a number in [0, 1]")
+        need(self.max_regrasps_per_object >= 0, "max_regrasps_per_object", "an integer >= 0")
         need(1e-4 <= self.time_step_s <= 0.01, "time_step_s", "seconds in [1e-4, 0.01]")
         labels = [b.label for b in self.bins]
         need(len(set(labels)) == len(labels), "bins", "one bin per label (labels repeat)")

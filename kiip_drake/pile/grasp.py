@@ -89,6 +89,10 @@ def _collisions(ik, q, points_W, margin) -> int:
 # The HSR's wrist centre moves in the plane y_B = WRIST_PLANE_Y_M only, this far above the
 # pads' centre along the approach: a grasp off that plane comes in tilted (see HsrIk).
 WRIST_PLANE_Y_M = 0.078
+# A re-grasp's candidates closing within this of the way the object was held before lose
+# this much score (the best antipodal, centred candidate scores about 1).
+UNLIKE_ANGLE_RAD = np.radians(30.0)
+UNLIKE_PENALTY = 1.0
 WRIST_TO_PADS_M = 0.215
 
 
@@ -155,7 +159,7 @@ def _box_hits(boxes_G, X_WG, points_W, margin) -> int:
 
 
 def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
-                     config: GraspConfig | None = None, skip=(),
+                     config: GraspConfig | None = None, skip=(), unlike=(),
                      rejected: list | None = None) -> list[GraspCandidate]:
     """Reachable, collision-free grasps of the segment, best first (an empty list when none).
 
@@ -169,7 +173,9 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
 
     ``q_seed``: the current measured joints (the head and base stay as they are); ``skip``:
     (pad centre, closing axis) of grasps already tried on this object (not again: within 6 mm
-    and 16 deg of one of them);
+    and 16 deg of one of them); ``unlike``: closing axes (W) of how the object was held before
+    (a re-grasp): candidates within UNLIKE_ANGLE_RAD of one lose UNLIKE_PENALTY of their score,
+    so that another way of holding it comes first when there is one;
     ``rejected``, when given, collects (description, reason) of the candidates turned down."""
     rejected = [] if rejected is None else rejected
     cfg = config or GraspConfig()
@@ -263,6 +269,8 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
             offset = float(np.linalg.norm(centre - c0))
             misalign = float(np.arccos(np.clip(np.max(np.abs(axes.T @ c[:2])), -1, 1)))
             score = antipodal - 6.0 * offset - 5.0 * width - 0.15 * k - 1.2 * misalign
+            if any(abs(c @ np.asarray(u, float)) > np.cos(UNLIKE_ANGLE_RAD) for u in unlike):
+                score -= UNLIKE_PENALTY
             raw.append((score, p, sign * c, width, h_open, h_exp, point_G, desc))
     raw.sort(key=lambda r: -r[0])
     out = _reachable(raw, ik, kin, q_seed, near, cfg, rejected)

@@ -9,6 +9,8 @@ from __future__ import annotations
 import dataclasses as dc
 import math
 
+import numpy as np
+
 from kiip_drake.pile.classify import UNKNOWN
 from kiip_drake.pile.config import DISCARD
 
@@ -134,6 +136,51 @@ def discard_reason(label: str, confidence: float, unknown: bool, *, min_confiden
     if label not in bin_labels:
         return f"no bin for {label}"
     return ""
+
+
+def regrasp_reason(label: str, confidence: float, unknown: bool, *, below_confidence: float,
+                   regrasps_done: int, max_regrasps: int) -> str:
+    """Why the robot should set the object it holds down on a free spot of the table and
+    pick it up again another way before it decides on a bin ("" when it should not): the
+    classifier is unsure (confidence below ``below_confidence``) or finds it unlike every
+    known class, and the object has been re-grasped fewer than ``max_regrasps`` times. An
+    empty grid (no label) is not a reason: the object was not seen, not seen badly."""
+    if regrasps_done >= max_regrasps or label in ("", UNKNOWN):
+        return ""
+    if unknown:
+        return f"unknown: unlike every known class (nearest {label})"
+    if confidence < below_confidence:
+        return f"unsure: {label} at confidence {confidence:.2f} < {below_confidence:.2f}"
+    return ""
+
+
+def fused_answer(first, second):
+    """The answer (label, confidence, unknown) from two scans of one object held two ways:
+    when both name the same class, that class, at the higher confidence, unknown only if both
+    are; otherwise the scan that is surer (an answer not flagged unknown beats one that is,
+    then the higher confidence; the second scan on a tie)."""
+    (l1, c1, u1), (l2, c2, u2) = first, second
+    if l1 == l2:
+        return l1, max(c1, c2), bool(u1 and u2)
+    return first if (not u1, c1) > (not u2, c2) else second
+
+
+def free_spots(candidates_xy, table_xy, objects_xy, *, clearance_m: float = 0.07,
+               seen_radius_m: float = 0.03, min_table_points: int = 30) -> list:
+    """Those of ``candidates_xy`` (in the caller's order of preference) where the last look saw
+    bare table: at least ``min_table_points`` table points (``table_xy``) within
+    ``seen_radius_m`` (the spot was in view, not hidden), and no point above the table
+    (``objects_xy``) within ``clearance_m``."""
+    table_xy = np.asarray(table_xy, float).reshape(-1, 2)
+    objects_xy = np.asarray(objects_xy, float).reshape(-1, 2)
+    out = []
+    for c in np.asarray(candidates_xy, float).reshape(-1, 2):
+        if len(objects_xy) and np.min(np.linalg.norm(objects_xy - c, axis=1)) < clearance_m:
+            continue
+        if np.sum(np.linalg.norm(table_xy - c, axis=1) < seen_radius_m) < min_table_points:
+            continue
+        out.append(c)
+    return out
 
 
 def placement_seen(new_voxels_by_bin: dict, aimed: str) -> str | None:

@@ -14,16 +14,18 @@ import numpy as np
 
 from kiip_drake.motion import HAND, MotionError
 from kiip_drake.pile import reach
-from kiip_drake.pile.grasp import expected_approach, grasp_candidates
+from kiip_drake.pile.grasp import WRIST_PLANE_Y_M, expected_approach, grasp_candidates
 from kiip_drake.pile.perception import (bin_voxels, new_voxels, perceive, topmost_segment,
                                         vanished_objects)
 from kiip_drake.task import decisions as dec
 from kiip_drake.task.actions import (AwaitScan, CloseHand, Look, MoveBase, OpenHand, PlayArm,
                                      Then, Wait)
-from kiip_drake.task.memory import AttemptRecord, CarriedReport, FloorSighting, GiveUp, Item
+from kiip_drake.task.memory import (AttemptRecord, CarriedReport, FloorSighting, GiveUp, Item,
+                                    SetDown)
 from kiip_drake.task.motion_plan import (floor_clusters, floor_views, look_pose,
-                                         occupied_points_W,
-                                         place_poses, scan_raised_q, with_hand)
+                                         occupied_points_W, place_poses, scan_raised_q,
+                                         set_down_candidates, set_down_height_m,
+                                         set_down_poses, with_hand)
 
 OPEN_HAND_RAD = 1.0
 GRASP_EFFORT_NM = 1.2
@@ -31,6 +33,12 @@ GRASP_EFFORT_NM = 1.2
 # at most this far on the home side.
 MIN_BASE_SHIFT_M = 0.04
 MAX_BASE_SHIFT_M = 0.3
+# The object set down for a re-grasp is looked for within this of where it was let go, m.
+REGRASP_NEAR_M = 0.05
+# Free set-down spots tried with the IK, nearest the wrist plane first.
+MAX_SET_DOWN_SPOTS_TRIED = 12
+# Table points (m above the fitted table top, at most) that show a spot is bare and in view.
+TABLE_POINT_TOL_M = 0.004
 
 
 class LoopHandlers:
@@ -79,9 +87,20 @@ class LoopHandlers:
             if s.pending_account:
                 self._account_for_pile(s, m, view)
             s.home_looks += 1
-            s.mem.home_look = dict(objects_W=view.objects_W, look=s.home_looks)
-        seg = topmost_segment(view, self.perception,
-                              near_xy=None if home else s.target_xy)
+            s.mem.home_look = dict(objects_W=view.objects_W, look=s.home_looks,
+                                   table_xy=_table_xy(view))
+        regrasp = s.mem.regrasp_pending if home else None
+        seg = None
+        if regrasp is not None:
+            seg = topmost_segment(view, self.perception, near_xy=regrasp.p_W[:2],
+                                  near_radius_m=REGRASP_NEAR_M)
+            if seg is None:
+                self._event(s, m, f"the object set down at {np.round(regrasp.p_W, 3).tolist()} "
+                            f"(attempt {regrasp.attempt}) is not seen there any more")
+                s.mem.regrasp_pending = regrasp = None
+        if seg is None:
+            seg = topmost_segment(view, self.perception,
+                                  near_xy=None if home else s.target_xy)
         if seg is None and not home:
             self._push(s, Then("look"))
             return
@@ -103,7 +122,7 @@ class LoopHandlers:
             self._push(s, *self._floor_check_from(s, self._open_q(s.q_perceive), "at the end"),
                        Then("finish"))
             return
-        s.cur = dict(seg=seg, view=view, from_home=home,
+        s.cur = dict(seg=seg, view=view, from_home=home, regrasp_of=regrasp,
                      target_from_home=s.cur.get("target_from_home") if not home else None)
         self._push(s, Then("choose_grasp"))
 
@@ -119,8 +138,10 @@ class LoopHandlers:
         k = s.mem.region_of(top_xy)
         region = s.mem.regions[k]
         rejected = []
+        again = s.cur.get("regrasp_of")
         cands = grasp_candidates(seg, view, self.ik, m.q, config=self.grasp_config,
-                                 skip=list(region.tried), rejected=rejected)
+                                 skip=list(region.tried), rejected=rejected,
+                                 unlike=[again.closing_W] if again is not None else [])
         if cands:
             self._begin_attempt(s, m, cands[0], k)
             return
@@ -152,10 +173,13 @@ class LoopHandlers:
         index = len(s.mem.attempts) + 1
         region = s.mem.regions[region_k]
         s.mem.regions[region_k] = dc.replace(region, tried=region.tried + ((g.p_W, g.closing_W),))
-        s.mem.attempts.append(AttemptRecord(index, tuple(np.round(g.p_W, 5)), g.describe()))
+        again = s.cur.get("regrasp_of")
+        purpose = f"re-grasp of attempt {again.attempt} ({again.why})" if again else ""
+        s.mem.attempts.append(AttemptRecord(index, tuple(np.round(g.p_W, 5)), g.describe(),
+                                            purpose=purpose))
         forced = index in self.forced_miss
         self._event(s, m, f"attempt {index}: grasp {g.describe()}"
-                    + (" (forced miss)" if forced else ""))
+                    + (f", {purpose}" if purpose else "") + (" (forced miss)" if forced else ""))
         th = dec.hand_thresholds(closed_rad=max(self.kin.coupling.q_lower[HAND],
                                                 g.hand_close_rad),
                                  angle_for_width=self.kin.hand_motor_for_width,
@@ -201,7 +225,10 @@ class LoopHandlers:
         self._event(s, m, f"attempt {k}: lifted; hand {s.mem.attempt(k).hand_after_close_rad:.3f}"
                     f" rad after closing, {h:.3f} after lifting")
         s.mem.regions.pop(s.cur["region"])
-        s.mem.items.append(Item(attempt=k))
+        again = s.cur.get("regrasp_of")
+        if again is not None:
+            s.mem.regrasp_pending = None
+        s.mem.items.append(Item(attempt=k, regrasp_of=again.attempt if again else -1))
         # The pile as seen from home before this pick, and what of it is the picked object:
         # its segment (seen from home and, when the base moved for it, from there).
         s.cur["before_pick"] = dict(s.mem.home_look)
@@ -237,6 +264,9 @@ class LoopHandlers:
         hi = seg.p_W.max(axis=0) + [0.03, 0.03, 0.06]
         s.mem.ignore_boxes.append((lo, hi))
         p = seg.p_W.mean(axis=0)
+        pending = s.mem.regrasp_pending
+        if pending is not None and np.all((pending.p_W >= lo) & (pending.p_W <= hi)):
+            s.mem.regrasp_pending = None
         s.mem.given_up.append(GiveUp(p, s.home_looks, attempt, why, len(s.mem.items)))
         self._event(s, m, f"giving up on the object at {np.round(p, 3).tolist()} ({why})")
 
@@ -299,17 +329,84 @@ class LoopHandlers:
     # --- classify, carry, drop, verify ------------------------------------------------------
     def _h_classify(self, s, m):
         s.mode = "classify"
-        label, conf, unknown = s.cur["answer"] = self._classifier_answer()
+        label, conf, unknown = answer = self._classifier_answer()
+        again = s.cur.get("regrasp_of")
+        if again is not None:
+            label, conf, unknown = dec.fused_answer(again.answer, answer)
+            self._event(s, m, f"re-grasp of attempt {again.attempt}: this scan "
+                        f"{_answer_text(answer)}, before {_answer_text(again.answer)} -> "
+                        f"{_answer_text((label, conf, unknown))}")
+        s.cur["answer"] = (label, conf, unknown)
+        grid = s.cur["scan"]["occupancy"]
+        s.cur["picked_W"].append(occupied_points_W(self.protocol, grid, s.cur["X_WG"]))
+        regrasp_why = dec.regrasp_reason(
+            label, conf, unknown, below_confidence=self.pile.regrasp_below_confidence,
+            regrasps_done=again.regrasps if again else 0,
+            max_regrasps=self.pile.max_regrasps_per_object)
+        if regrasp_why:
+            s.mem.update_item(s.cur["attempt"], predicted=label, confidence=conf,
+                              unknown=unknown, grid=grid, why=f"re-grasp: {regrasp_why}")
+            self._push(s, Then("set_down", (regrasp_why,)))
+            return
         use, why = dec.choose_bin(label, conf, unknown, min_confidence=self.pile.min_confidence,
                                   bin_labels=[b.label for b in self.pile.bins])
-        s.cur["picked_W"].append(occupied_points_W(self.protocol, s.cur["scan"]["occupancy"],
-                                                   s.cur["X_WG"]))
         self._event(s, m, f"classified as {label!r} (confidence {conf:.2f}"
                     f"{', unknown' if unknown else ''}) -> bin {use!r}")
         s.mem.update_item(s.cur["attempt"], predicted=label, confidence=conf, unknown=unknown,
-                          grid=s.cur["scan"]["occupancy"], why=why)
+                          grid=grid, why=why)
         s.status = dc.replace(s.status, classified=(s.scan_id, label, conf, unknown, use))
         self._push(s, Then("carry", (use,)))
+
+    # --- re-grasp: set the object down on a free spot, pick it up again another way --------
+    def _h_set_down(self, s, m, why):
+        s.mode = "set_down"
+        g, answer = s.cur["grasp"], s.cur["answer"]
+        look = s.mem.home_look
+        spots = dec.free_spots(set_down_candidates(self.pile, WRIST_PLANE_Y_M),
+                               look.get("table_xy", np.zeros((0, 2))),
+                               look["objects_W"][:, :2])
+        try:
+            h = set_down_height_m(self.protocol, s.cur["scan"]["occupancy"], g.point_G)
+        except ValueError:
+            spots = []
+        for xy in spots[:MAX_SET_DOWN_SPOTS_TRIED]:
+            spot = np.array([xy[0], xy[1], self.pile.table_height_m])
+            a = expected_approach(spot + [0.0, 0.0, h], self.ik.X_WB())
+            try:
+                over, release = set_down_poses(self.ik, spot, h, g.point_G, a,
+                                               g.hand_close_rad, g.q_grasp)
+            except MotionError:
+                continue
+            self._event(s, m, f"{why}: setting the object down at "
+                        f"{np.round(spot[:2], 3).tolist()} to pick it up again another way")
+            raised = with_hand(scan_raised_q(self.ik, self.scan_q0), g.hand_close_rad)
+            self._push(s, PlayArm((raised, over, release)), OpenHand(OPEN_HAND_RAD),
+                       Wait(0.3), PlayArm((self._open_q(over), self._open_q(s.q_perceive))),
+                       Then("set_down_done", (spot, why, self.ik.X_WG(release).rotation()
+                                              .matrix()[:, 1].copy())))
+            return
+        label, conf, unknown = answer
+        use, discard_why = dec.choose_bin(label, conf, unknown,
+                                          min_confidence=self.pile.min_confidence,
+                                          bin_labels=[b.label for b in self.pile.bins])
+        self._event(s, m, f"{why}, but no free spot on the table within reach "
+                    f"({len(spots)} free seen): classified as {label!r} -> bin {use!r}")
+        s.mem.update_item(s.cur["attempt"], why=discard_why)
+        s.status = dc.replace(s.status, classified=(s.scan_id, label, conf, unknown, use))
+        self._push(s, Then("carry", (use,)))
+
+    def _h_set_down_done(self, s, m, spot, why, closing_W):
+        k, again = s.cur["attempt"], s.cur.get("regrasp_of")
+        rec = SetDown(np.asarray(spot, float), k, why, tuple(s.cur["answer"]),
+                      (again.regrasps if again else 0) + 1, np.asarray(closing_W, float))
+        s.mem.set_downs.append(rec)
+        s.mem.regrasp_pending = rec
+        s.mem.update_item(k, outcome="set_down", bin="")
+        if s.cur.get("before_pick"):
+            s.pending_account = dict(before=s.cur["before_pick"], attempt=k, where=None,
+                                     picked_W=np.concatenate(s.cur["picked_W"]))
+        s.cur = {}
+        self._push(s, Then("look"))
 
     def _h_carry(self, s, m, label):
         s.mode = "carry"
@@ -483,3 +580,16 @@ class LoopHandlers:
             return True
         finally:
             self.ik.base_pose = saved
+
+
+def _table_xy(view, step: int = 4) -> np.ndarray:
+    """x, y of every ``step``-th point the view saw on the bare table top (where a spot was
+    in view and empty)."""
+    p = view.p_W
+    on = np.abs(p[:, 2] - view.table_z_m) <= TABLE_POINT_TOL_M
+    return np.ascontiguousarray(p[on][::step, :2])
+
+
+def _answer_text(answer) -> str:
+    label, conf, unknown = answer
+    return f"{label!r} {conf:.2f}{' unknown' if unknown else ''}"

@@ -236,10 +236,23 @@ def robot_records(memory) -> tuple[list, list]:
     lifted (``task.memory.Item``) and a ``carried<k>`` per part of the pile it saw go along
     with a pick (``CarriedReport``: outcome carried into its bin, or misplaced when the bin
     is unknown); no ground truth (true labels, final locations and held objects unknown)."""
-    records = []
-    for k, item in enumerate(memory.items):
+    records, of_attempt = [], {}
+    for item in memory.items:
+        first = of_attempt.get(item.regrasp_of)
+        if first is not None:
+            # The same object, picked again after it was set down to re-grasp it.
+            r = records[first]
+            records[first] = dc.replace(
+                r, predicted=item.predicted, confidence=item.confidence, unknown=item.unknown,
+                attempts=r.attempts + 1, regrasps=r.regrasps + 1, scans=r.scans + item.scans,
+                scan_sim_s=r.scan_sim_s + item.scan_sim_s,
+                scan_wall_s=r.scan_wall_s + item.scan_wall_s, bin=item.bin,
+                outcome=item.outcome, why=item.why)
+            of_attempt[item.attempt] = first
+            continue
+        of_attempt[item.attempt] = len(records)
         records.append(ObjectRecord(
-            len(records), f"item{k + 1}", "", predicted=item.predicted,
+            len(records), f"item{len(records) + 1}", "", predicted=item.predicted,
             confidence=item.confidence, unknown=item.unknown, attempts=1, scans=item.scans,
             scan_sim_s=item.scan_sim_s, scan_wall_s=item.scan_wall_s, bin=item.bin,
             outcome=item.outcome, why=item.why))
@@ -247,7 +260,7 @@ def robot_records(memory) -> tuple[list, list]:
         records.append(ObjectRecord(len(records), f"carried{k + 1}", "", bin=c.bin or "",
                                     outcome="carried" if c.bin else "misplaced"))
     attempts = [Attempt(a.index, -1, -1, a.success, a.reason, a.grasp,
-                        a.hand_after_close_rad, a.hand_after_lift_rad)
+                        a.hand_after_close_rad, a.hand_after_lift_rad, a.purpose)
                 for a in memory.attempts]
     return records, attempts
 
@@ -289,12 +302,14 @@ class RobotRun:
     def print_table(self, stream=None) -> None:
         """The robot's table: one line per object it handled, then its totals."""
         out = stream or sys.stdout
-        print(f"\n{'object':<10}{'predicted':<16}{'conf':>6}{'scans':>6}{'scan robot s':>13}"
+        print(f"\n{'object':<10}{'predicted':<16}{'conf':>6}{'scans':>6}{'re-grasps':>10}"
+              f"{'scan robot s':>13}"
               f"  bin / outcome (robot side; no ground truth on the robot)", file=out)
         for o in self.result.objects:
             conf = "" if math.isnan(o.confidence) else f"{o.confidence:.2f}"
             pred = (o.predicted + ("?" if o.unknown else "")) or "-"
-            print(f"{o.name:<10}{pred:<16}{conf:>6}{o.scans:>6}{o.scan_sim_s:>13.1f}  "
+            print(f"{o.name:<10}{pred:<16}{conf:>6}{o.scans:>6}{o.regrasps:>10}"
+                  f"{o.scan_sim_s:>13.1f}  "
                   f"{o.bin or '-'} / {o.outcome}{': ' + o.why if o.why else ''}", file=out)
         t = self.totals()
         bins = ", ".join(f"{k} {v}" for k, v in sorted(t["in_bins"].items())) or "none"

@@ -24,6 +24,7 @@ class AttemptRecord:
     hand_after_close_rad: float = 0.0
     hand_after_lift_rad: float = 0.0
     checked: bool = False       # the outcome after the lift (or the failure) is known
+    purpose: str = ""           # e.g. "re-grasp of attempt 3 (unsure: ...)"; "" for a pick
 
 
 @dc.dataclass(frozen=True)
@@ -40,11 +41,29 @@ class Item:
     bin: str = ""
     # Why it went to the discard bin (decisions.discard_reason), "" otherwise.
     why: str = ""
-    # placed | unscanned | misplaced | dropped | carrying (still in hand)
+    # placed | unscanned | misplaced | dropped | set_down (on the table, to be re-grasped) |
+    # carrying (still in hand)
     outcome: str = "carrying"
     # The grid the classifier judged ((n, n, n) uint8), None before: the robot's own scan of
     # the item, kept for learning and evaluation (``task.report.scan_grids``).
     grid: np.ndarray | None = None
+    # The attempt that lifted the same object before it was set down to be re-grasped, -1.
+    regrasp_of: int = -1
+
+
+@dc.dataclass(frozen=True)
+class SetDown:
+    """An object set down on the table at ``p_W`` (attempt ``attempt`` held it) to be picked
+    up again another way: why, the answer so far (label, confidence, unknown), how many
+    times this object has been set down (1 for the first), and the hand's closing axis as it
+    let go (the way it was held; the re-grasp prefers another)."""
+
+    p_W: np.ndarray
+    attempt: int
+    why: str
+    answer: tuple
+    regrasps: int = 1
+    closing_W: np.ndarray = dc.field(default_factory=lambda: np.zeros(3))  # the hand's y_G
 
 
 @dc.dataclass(frozen=True)
@@ -99,6 +118,8 @@ class TaskMemory:
     base_moves: list = dc.field(default_factory=list)        # (xy, side) tried
     retry_rounds: int = 0                                    # given-up objects looked at again
     retry_look: int = 0                                      # the home look of the last retry
+    set_downs: list = dc.field(default_factory=list)         # SetDown
+    regrasp_pending: SetDown | None = None                   # set down, not yet picked again
     scan_sim_total_s: float = 0.0
 
     def __deepcopy__(self, memo):

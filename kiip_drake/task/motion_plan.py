@@ -178,6 +178,70 @@ def place_poses(ik: HsrIk, pile: PileConfig, b, point_G, scan_q0, hand_rad) -> t
     return tuple(poses)
 
 
+# Set-down spots for a re-grasp: a grid over the table top this far apart, m, at least
+# SET_DOWN_EDGE_M from the table's edges and SET_DOWN_BIN_M from a bin's walls.
+SET_DOWN_STEP_M = 0.02
+SET_DOWN_EDGE_M = 0.06
+SET_DOWN_BIN_M = 0.05
+# The held object is let go this far above the table (its lowest point, as its grid shows
+# it), m, plus SET_DOWN_CUT_M when the grid runs to the crop's far end (it may reach lower).
+SET_DOWN_CLEAR_M = 0.012
+SET_DOWN_CUT_M = 0.03
+
+
+def set_down_candidates(pile: PileConfig, wrist_plane_y_m: float) -> np.ndarray:
+    """Spots (x, y) on the table top where a held object may be set down to re-grasp it,
+    clear of the table's edges and the bins, nearest first to the line the wrist reaches
+    with a vertical hand (y = ``wrist_plane_y_m`` with the base at home), then to the pile's
+    drop centre (short moves; whether a spot is free is for the look to tell)."""
+    c, size = np.asarray(pile.table_center_m, float), np.asarray(pile.table_size_m, float)
+    lo, hi = c - size / 2 + SET_DOWN_EDGE_M, c + size / 2 - SET_DOWN_EDGE_M
+    xs = np.arange(lo[0], hi[0] + 1e-9, SET_DOWN_STEP_M)
+    ys = np.arange(lo[1], hi[1] + 1e-9, SET_DOWN_STEP_M)
+    pts = np.array([(x, y) for x in xs for y in ys])
+    ok = np.ones(len(pts), bool)
+    for b in pile.bins:
+        half = np.asarray(b.inner_size_m) / 2 + b.wall_thickness_m + SET_DOWN_BIN_M
+        ok &= ~np.all(np.abs(pts - np.asarray(b.center_m)) <= half, axis=1)
+    pts = pts[ok]
+    d_plane = np.round(np.abs(pts[:, 1] - wrist_plane_y_m) / SET_DOWN_STEP_M)
+    d_pile = np.linalg.norm(pts - np.asarray(pile.drop_center_m), axis=1)
+    return pts[np.lexsort((d_pile, d_plane))]
+
+
+def set_down_height_m(protocol, occupancy, point_G) -> float:
+    """How far above the table the pad centre (``point_G``) is held to let the object go:
+    the grid's farthest occupied voxel along the approach axis (z_G, the grid's k axis) below
+    the pads, plus SET_DOWN_CLEAR_M, plus SET_DOWN_CUT_M when it touches the crop's far end.
+    Raises ValueError on an empty grid (nothing seen: the object's extent is not known)."""
+    occ = np.asarray(occupancy) > 0
+    ks = np.flatnonzero(occ.any(axis=(0, 1)))
+    if not len(ks):
+        raise ValueError("an empty grid: the held object's extent is not known")
+    far_z = protocol.grid_origin_G[2] + (ks.max() + 1) * protocol.voxel_size_m
+    h = max(far_z - float(point_G[2]), 0.0) + SET_DOWN_CLEAR_M
+    return h + (SET_DOWN_CUT_M if ks.max() == occ.shape[2] - 1 else 0.0)
+
+
+def set_down_poses(ik: HsrIk, spot_W, height_m: float, point_G, approach_W, hand_rad,
+                   q_seed) -> tuple:
+    """(over, release) joint poses that hold the pad centre ``height_m`` + 8 cm and
+    ``height_m`` above the table point ``spot_W`` along ``approach_W`` (any closing
+    direction). Raises MotionError when out of reach."""
+    seed = with_hand(q_seed, hand_rad)
+    poses = []
+    for dz in (0.08, 0.0):
+        p = np.asarray(spot_W, float) + [0.0, 0.0, height_m + dz]
+        r = ik.solve_grasp(p, approach_W, np.array([1.0, 0.0, 0.0]), q_seed=seed,
+                           point_G=point_G, angle_tol_rad=0.3, closing_tol_rad=1.6)
+        if r is None:
+            raise MotionError(f"the set-down spot {np.round(spot_W[:2], 3).tolist()} is out "
+                              f"of reach ({height_m + dz:.3f} m over the table)")
+        seed = with_hand(r.q, hand_rad)
+        poses.append(seed)
+    return tuple(poses)
+
+
 def occupied_points_W(protocol, occupancy, X_WG: RigidTransform) -> np.ndarray:
     """The centres of a scan's occupied voxels (gripper frame G) put in W by X_WG."""
     idx = np.argwhere(np.asarray(occupancy) > 0)

@@ -32,6 +32,7 @@ class Attempt:
     grasp: str
     hand_after_close_rad: float
     hand_after_lift_rad: float
+    purpose: str = ""          # the robot's reason for the attempt beyond a pick (a re-grasp)
 
 
 @dc.dataclass
@@ -43,6 +44,8 @@ class ObjectRecord:
     confidence: float = float("nan")
     unknown: bool = False
     attempts: int = 0
+    # Times the robot set it down on the table to pick it up again another way.
+    regrasps: int = 0
     scans: int = 0
     scan_sim_s: float = 0.0
     scan_wall_s: float = 0.0
@@ -78,11 +81,13 @@ class EpisodeResult:
         n_att = len(self.attempts)
         ok = sum(a.success for a in self.attempts)
         placed = [o for o in self.objects if o.outcome == "placed"]
+        regrasps = sum(o.regrasps for o in self.objects)
         correct = sum(o.predicted == o.true_label for o in placed)
         own_bin = sum(o.final_location == f"bin:{o.true_label}" for o in self.objects)
         return dict(objects=len(self.objects), cleared=sum(o.final_location.startswith("bin:")
                                                            for o in self.objects),
                     placed=len(placed), correct=correct, own_bin=own_bin, attempts=n_att,
+                    regrasps=regrasps,
                     successful_attempts=ok,
                     grasp_success_rate=(ok / n_att) if n_att else float("nan"),
                     accuracy=(correct / len(placed)) if placed else float("nan"),
@@ -165,7 +170,7 @@ def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[
         target = truth.attempt_target.get(a.index, -1)
         held = truth.attempt_held.get(a.index, -1)
         attempts.append(Attempt(a.index, target, held, a.success, a.reason, a.grasp,
-                                a.hand_after_close_rad, a.hand_after_lift_rad))
+                                a.hand_after_close_rad, a.hand_after_lift_rad, a.purpose))
         if target >= 0:
             records[target].attempts += 1
     for g in memory.given_up:
@@ -184,6 +189,12 @@ def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[
         r.scan_wall_s += item.scan_wall_s
         if item.outcome == "dropped":
             r.outcome = "dropped"
+            continue
+        if item.outcome == "set_down":
+            # On the table to be picked again: what the later pick finds decides the rest.
+            r.regrasps += 1
+            r.predicted, r.confidence, r.unknown = item.predicted, item.confidence, item.unknown
+            r.why = item.why
             continue
         r.predicted, r.confidence, r.unknown = item.predicted, item.confidence, item.unknown
         r.bin, r.outcome, r.why = item.bin, item.outcome, item.why
@@ -211,12 +222,13 @@ def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[
 def print_table(result, stream=None):
     out = stream or sys.stdout
     print(f"\n{'object':<8}{'true label':<16}{'predicted':<16}{'conf':>6}{'attempts':>9}"
-          f"{'scan robot s':>13}{'scan wall s':>12}  outcome (ground truth)", file=out)
+          f"{'re-grasps':>10}{'scan robot s':>13}{'scan wall s':>12}  outcome (ground truth)",
+          file=out)
     for o in result.objects:
         conf = "" if math.isnan(o.confidence) else f"{o.confidence:.2f}"
         pred = (o.predicted + ("?" if o.unknown else "")) or "-"
         print(f"{o.name:<8}{o.true_label:<16}{pred:<16}{conf:>6}{o.attempts:>9}"
-              f"{o.scan_sim_s:>13.1f}{o.scan_wall_s:>12.1f}  {o.outcome} "
+              f"{o.regrasps:>10}{o.scan_sim_s:>13.1f}{o.scan_wall_s:>12.1f}  {o.outcome} "
               f"({o.final_location}){': ' + o.why if o.why else ''}", file=out)
     t = result.totals()
     rate = "n/a" if math.isnan(t["grasp_success_rate"]) else f"{t['grasp_success_rate']:.0%}"
