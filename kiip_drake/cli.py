@@ -23,6 +23,7 @@ COMMAND_MODULES = (
     "kiip_drake.commands.classify",
     "kiip_drake.commands.library",
     "kiip_drake.commands.reproduce",
+    "kiip_drake.commands.label_scans",
 )
 
 

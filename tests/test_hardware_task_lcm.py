@@ -67,6 +67,10 @@ def test_the_robot_clears_a_two_object_pile_over_lcm_and_reports_the_bins_the_tr
     assert sum(actual.values()) == 2, truth           # the pile is cleared
     assert server.robot.bridge.grasps_finished >= 2   # by the grasp goals on the channels
     assert doc["totals"]["placed"] == 2
+    # The grids it classified, kept unlabelled for a person to label (kiip run --save-scans).
+    classified = [o for o in run.result.objects if o.predicted]
+    assert len(run.result.scans) == sum(o.scans > 0 for o in classified) >= 2
+    assert all(sc["true_label"] == "" and sc["occupancy"].any() for sc in run.result.scans)
 
 
 def test_no_robot_on_the_lcm_url_is_a_named_fault_and_a_written_report(tmp_path):

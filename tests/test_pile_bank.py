@@ -144,3 +144,50 @@ def test_kiip_run_checks_its_pile_scans_before_the_robot_moves(tmp_path, capsys,
     err = capsys.readouterr().err
     assert f"kiip run: error: --pile-scans {tmp_path / 'paper'}: the pile scans of" in err
     assert "(-5.0, -5.0, 0.0) cm" in err
+
+
+def test_scans_saved_unlabelled_are_labelled_all_or_nothing(tmp_path, pile_protocol):
+    from kiip_drake.learning.pile_bank import label_pile_scans, scans_of_seed
+
+    save_pile_scans(4, _scans(["", "", ""]), tmp_path, pile_protocol)     # as on the robot
+    assert [p.name for p in scans_of_seed(tmp_path, 4)] == [
+        "seed4_attempt1.npz", "seed4_attempt2.npz", "seed4_attempt3.npz"]
+    assert scans_of_seed(tmp_path, 5) == [] and scans_of_seed(tmp_path / "none", 4) == []
+    with pytest.raises(PileBankError, match="no pile scan with a label"):
+        load_pile_scans(tmp_path)
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    with pytest.raises(PileBankError, match="no scan 'seed4_attempt9'"):
+        label_pile_scans(tmp_path, {"seed4_attempt1": "lego/ell", "seed4_attempt9": "lego/ell"})
+    with pytest.raises(PileBankError, match="label ' lego/ell'"):
+        label_pile_scans(tmp_path, {"seed4_attempt1": "lego/ell", "seed4_attempt2": " lego/ell"})
+    with pytest.raises(PileBankError, match="label ''"):
+        label_pile_scans(tmp_path, {"seed4_attempt1": ""})
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before   # nothing changed
+    assert label_pile_scans(tmp_path, {"seed4_attempt1": "lego/ell",
+                                       "seed4_attempt3": "lego/tower"}) == 2
+    bank = load_pile_scans(tmp_path)
+    assert [(d["name"], d["true_label"], d["predicted"], d["attempt"]) for d in bank] == [
+        ("seed4_attempt1", "lego/ell", "lego/ell", 1),
+        ("seed4_attempt3", "lego/tower", "lego/ell", 3)]
+    assert (bank[1]["occupancy"] == _grid(3)).all()
+    assert np.allclose(bank[0]["grid_origin_G"], pile_protocol.grid_origin_G)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(before)   # no temporaries
+
+
+def test_kiip_label_scans_names_a_bad_labels_file(tmp_path, pile_protocol, capsys):
+    from kiip_drake.cli import main
+
+    bank = tmp_path / "bank"
+    save_pile_scans(2, _scans(["", ""]), bank, pile_protocol)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("labels: [seed2_attempt1, lego/ell]\n")
+    assert main(["label-scans", str(bank), str(bad)]) == 2
+    assert "bad.yaml" in capsys.readouterr().err
+    bad.write_text("label:\n  seed2_attempt1: lego/ell\n")
+    assert main(["label-scans", str(bank), str(bad)]) == 2
+    assert "unknown key(s) ['label']" in capsys.readouterr().err
+    good = tmp_path / "labels.yaml"
+    good.write_text("labels:\n  seed2_attempt2: lego/cross\n")
+    assert main(["label-scans", str(bank), str(good)]) == 0
+    assert "labelled 1 scan(s)" in capsys.readouterr().out
+    assert [d["true_label"] for d in load_pile_scans(bank)] == ["lego/cross"]

@@ -121,9 +121,19 @@ def test_kiip_run_json_outcomes_match_the_ground_truth(tmp_path):
     scenario_path = tmp_path / "small_pile.yaml"
     scenario_path.write_text(yaml.safe_dump(doc))
     report = tmp_path / "run.json"
+    bank = tmp_path / "bank"
     assert main(["run", str(scenario_path), "--seed", "0", "--json", str(report),
-                 "--quiet"]) == 0
+                 "--quiet", "--save-scans", str(bank)]) == 0
     out = json.loads(report.read_text())
+    # --save-scans: each classified grid, labelled with what the hand held (the simulation
+    # knows); a second run of the same seed into the bank is refused before it starts.
+    from kiip_drake.learning.pile_bank import load_pile_scans
+
+    saved = load_pile_scans(bank)
+    assert 1 <= len(saved) <= sum(o["scans"] for o in out["objects"])
+    assert {d["true_label"] for d in saved} <= {o["true_label"] for o in out["objects"]}
+    assert main(["run", str(scenario_path), "--seed", "0", "--quiet",
+                 "--save-scans", str(bank)]) == 2
     pile = doc["pile"]
     assert len(out["objects"]) == 2
     for o in out["objects"]:

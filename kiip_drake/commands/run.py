@@ -9,7 +9,7 @@ import sys
 
 from kiip_drake.scenario import scenario_arg
 from kiip_drake.validate import (dataset_dir_arg, input_dir_arg, input_file_arg,
-                                 output_file_arg, positive_int_arg, seed_arg)
+                                 output_dir_arg, output_file_arg, positive_int_arg, seed_arg)
 from kiip_drake.viz import add_meshcat_arguments
 
 # The heavy modules (the task Diagram, torch) are imported when the command runs, not when the
@@ -41,6 +41,11 @@ def register(subparsers):
                    help="with --learn: also learn from this bank of labelled pile scans "
                    "(learning/pile_bank.py; kiip demo's is data/pile_scans/lego_clutter, made "
                    "in simulation: on the robot, a bank of its own scans)")
+    p.add_argument("--save-scans", type=output_dir_arg(), default=None,
+                   help="save the grids the robot classified into this bank folder "
+                   "(learning/pile_bank.py), one seed<S>_attempt<A>.npz each; in simulation "
+                   "labelled with what the hand held, on the robot unlabelled (label them "
+                   "with kiip label-scans, then learn from them with --pile-scans)")
     p.add_argument("--quiet", action="store_true", help="no event log on stderr")
     p.set_defaults(func=run)
 
@@ -52,6 +57,7 @@ def run(args) -> int:
     from kiip_drake.interrupts import temporary_directory
     from kiip_drake.learning.checkpoint import load_checkpoint
     from kiip_drake.learning.crop import check_crop, crop_of_scans
+    from kiip_drake.learning.pile_bank import scans_of_seed
     from kiip_drake.learning.pile_learning import fit_classifier, learn
     from kiip_drake.pile.classify import all_unknown, from_trained_model
     from kiip_drake.scenario import load_scenario
@@ -130,17 +136,36 @@ def run(args) -> int:
         print("kiip run: no classifier given (--model / --learn / --train-data): every object "
               "goes to the discard bin", file=sys.stderr)
     seed = scenario.seed if args.seed is None else args.seed
+    if args.save_scans is not None and scans_of_seed(args.save_scans, seed):
+        print(f"kiip run: error: --save-scans {args.save_scans} already holds scans of seed "
+              f"{seed} ({scans_of_seed(args.save_scans, seed)[0].name}, ...): give this run "
+              "another --seed (on the robot: the run's number)", file=sys.stderr)
+        return 2
     if not isinstance(scenario.station, SimStationConfig):
         return _run_on_robot(args, scenario, seed, classify)
     with viz.running():
         result = run_episode(scenario, seed=seed, classify=classify, name=str(args.scenario),
                              log=None if args.quiet else sys.stderr, viz=viz.viz)
     print_table(result)
+    _save_scans(args, result, seed, scenario.protocol)
     if args.json:
         write_text_atomic(args.json, json.dumps(result.to_json(), indent=1))
         print(f"wrote {args.json}")
     viz.hold()
     return 0
+
+
+def _save_scans(args, result, seed, protocol) -> None:
+    """--save-scans: the episode's classified grids into the bank folder."""
+    if args.save_scans is None:
+        return
+    from kiip_drake.learning.pile_bank import save_pile_scans
+
+    n = save_pile_scans(seed, result.scans, args.save_scans, protocol)
+    unlabelled = sum(not sc["true_label"] for sc in result.scans)
+    print(f"wrote {n} pile scan(s) to {args.save_scans}"
+          + (f" ({unlabelled} unlabelled: kiip label-scans {args.save_scans} LABELS.yaml)"
+             if unlabelled else ""))
 
 
 def with_backend(scenario, backend):
@@ -172,10 +197,11 @@ def _run_on_robot(args, scenario, seed, classify) -> int:
     from kiip_drake.atomic import write_text_atomic
     from kiip_drake.task.hardware import RobotFault, run_on_robot
 
-    def write_report(run):
+    def write_report(run):       # called in every case: done, fault, interrupt
         if args.json:
             write_text_atomic(args.json, json.dumps(run.to_json(), indent=1))
             print(f"wrote {args.json}", file=sys.stderr, flush=True)
+        _save_scans(args, run.result, seed, scenario.protocol)
 
     try:
         run = run_on_robot(scenario, seed=seed, classify=classify, name=str(args.scenario),

@@ -37,6 +37,19 @@ class PileBankError(ValueError):
     """A bank folder or file that cannot be used (names the file and what is wrong)."""
 
 
+def scan_name(seed: int, attempt: int) -> str:
+    """The file stem of the scan of ``attempt`` in the episode of pile ``seed`` (on the robot:
+    the run's number)."""
+    return f"seed{int(seed)}_attempt{int(attempt)}"
+
+
+def scans_of_seed(folder, seed: int) -> list[Path]:
+    """The bank's files of pile ``seed`` (a second run with the same number would overwrite
+    them)."""
+    folder = Path(folder)
+    return sorted(folder.glob(f"seed{int(seed)}_attempt*.npz")) if folder.is_dir() else []
+
+
 def save_pile_scans(seed: int, scans, folder, protocol) -> int:
     """Writes the scans of one episode (``EpisodeResult.scans``: dicts with occupancy,
     true_label, predicted, confidence, unknown, attempt) of pile ``seed`` into ``folder``, the
@@ -46,18 +59,50 @@ def save_pile_scans(seed: int, scans, folder, protocol) -> int:
     folder.mkdir(parents=True, exist_ok=True)
     n = 0
     for sc in scans:
-        path = folder / f"seed{int(seed)}_attempt{int(sc['attempt'])}.npz"
-        tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
-        np.savez_compressed(tmp, occupancy=np.asarray(sc["occupancy"], np.uint8),
-                            true_label=str(sc["true_label"] or ""),
-                            predicted=str(sc["predicted"]), confidence=float(sc["confidence"]),
-                            unknown=bool(sc["unknown"]), seed=int(seed),
-                            attempt=int(sc["attempt"]),
-                            grid_origin_G=np.asarray(protocol.grid_origin_G, float),
-                            voxel_size=float(protocol.voxel_size_m))
-        os.replace(tmp, path)
+        path = folder / f"{scan_name(seed, sc['attempt'])}.npz"
+        _write(path, occupancy=np.asarray(sc["occupancy"], np.uint8),
+               true_label=str(sc["true_label"] or ""), predicted=str(sc["predicted"]),
+               confidence=float(sc["confidence"]), unknown=bool(sc["unknown"]), seed=int(seed),
+               attempt=int(sc["attempt"]),
+               grid_origin_G=np.asarray(protocol.grid_origin_G, float),
+               voxel_size=float(protocol.voxel_size_m))
         n += 1
     return n
+
+
+def _write(path: Path, **fields) -> None:
+    """One scan file, written whole or not at all (a temporary file renamed)."""
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
+    try:
+        np.savez_compressed(tmp, **fields)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def label_pile_scans(folder, labels: dict) -> int:
+    """Gives the scans of ``folder`` named in ``labels`` ({file stem, e.g. "seed3_attempt2":
+    the label of the object that attempt held}) that label: on the robot a person tells what
+    each scan held (``kiip run --save-scans`` saves them unlabelled). Every name and label is
+    checked before any file changes (PileBankError naming the first bad one); each file is
+    rewritten whole. Returns how many were labelled."""
+    folder = Path(folder)
+    todo = []
+    for name, label in labels.items():
+        path = folder / f"{name}.npz"
+        if not path.is_file():
+            raise PileBankError(f"{folder}: no scan {name!r} (its files: "
+                                f"{[f.stem for f in sorted(folder.glob('seed*_attempt*.npz'))][:8]}"
+                                "...)")
+        if not isinstance(label, str) or not label.strip() or label != label.strip():
+            raise PileBankError(f"{path}: label {label!r}: expected a class name such as "
+                                "'lego/ell'")
+        d = _load_one(path, old_ok=False)
+        todo.append((path, {k: d[k] for k in _FIELDS}, label))
+    for path, fields, label in todo:
+        fields["true_label"] = label
+        _write(path, **fields)
+    return len(todo)
 
 
 def _load_one(path: Path, old_ok: bool) -> dict:

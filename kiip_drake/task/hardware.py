@@ -325,8 +325,14 @@ def _robot_run(systems, context, *, name, seed, wall0, t_run, fault, stopped, he
     mem = planner.memory(planner.GetMyContextFromRoot(context))
     records, attempts = robot_records(mem)
     profile = {f"planner.{k}_s": float(v) for k, v in sorted(planner.wall_times().items())}
+    # The grids the robot classified, unlabelled (no ground truth on the robot): for a bank
+    # of its own pile scans once a person has labelled them (kiip run --save-scans).
+    scans = [dict(attempt=it.attempt, object=-1, true_label="", predicted=it.predicted,
+                  confidence=float(it.confidence), unknown=bool(it.unknown),
+                  occupancy=np.asarray(it.grid, np.uint8))
+             for it in mem.items if it.grid is not None]
     result = EpisodeResult(name, seed, records, attempts, list(mem.events), None, 0.0,
-                           float(t_run), time.perf_counter() - wall0, {}, profile)
+                           float(t_run), time.perf_counter() - wall0, {}, profile, scans)
     floor = [dict(p_W=[float(v) for v in f.p_W], why=f.why) for f in mem.floor_sightings]
     given_up = [dict(p_W=[float(v) for v in g.p_W], look=g.look, attempt=g.attempt, why=g.why)
                 for g in mem.given_up]
