@@ -203,3 +203,19 @@ def test_set_down_spots_avoid_the_bins_and_edges_and_the_height_follows_the_grid
         z0 + 0.1 - 0.05 + SET_DOWN_CLEAR_M + SET_DOWN_CUT_M)
     with pytest.raises(ValueError, match="empty grid"):
         set_down_height_m(proto, np.zeros_like(g), [0, 0, 0.05])
+
+
+def test_a_grid_larger_than_any_object_is_taken_to_hold_two():
+    g = np.zeros((30, 30, 30), np.uint8)
+    assert dec.grid_extent_m(g, 0.01) == 0.0
+    g[0:3, 0:4, 0:12] = 1                               # 3 x 4 x 12 voxels of 1 cm
+    assert dec.grid_extent_m(g, 0.01) == pytest.approx(0.13)   # the box's diagonal, 13 cm
+    g2 = g.copy()
+    g2[29, 29, 29] = 1                                  # one stray voxel: robust to it
+    assert dec.grid_extent_m(g2, 0.01) == pytest.approx(dec.grid_extent_m(g, 0.01), abs=0.01)
+    assert dec.more_than_one_reason(0.092, 0.085) == (
+        "more than one object in the hand? the grid spans 92 mm, more than 85 mm")
+    assert dec.more_than_one_reason(0.08, 0.085) == ""
+    assert dec.more_than_one_reason(0.5, 0.0) == ""                 # no limit
+    # The first scan held two objects: only the second scan's answer counts.
+    assert dec.fused_answer(None, ("b", 0.6, False)) == ("b", 0.6, False)

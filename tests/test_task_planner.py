@@ -212,12 +212,12 @@ def test_an_unsure_answer_sets_the_object_down_on_a_free_spot_to_regrasp_it(plan
     occ = np.zeros((30, 30, 30), np.uint8)
     occ[12:18, 12:18, 14:22] = 1
 
-    def classify(table_xy):
+    def classify(table_xy, confidence=0.6, grid=occ):
         ctx = fixed_context(planner)
         planner.label_input.FixValue(ctx, "lego/ell")
-        planner.confidence_input.FixValue(ctx, [0.6])
+        planner.confidence_input.FixValue(ctx, [confidence])
         s = set_state(planner, ctx, queue=(Then("classify"),), q_perceive=planner.q_perceive_home)
-        s.cur = dict(grasp=g, attempt=1, scan=dict(occupancy=occ), X_WG=RigidTransform(),
+        s.cur = dict(grasp=g, attempt=1, scan=dict(occupancy=grid), X_WG=RigidTransform(),
                      picked_W=[np.zeros((0, 3))])
         s.mem.items.append(Item(attempt=1))
         s.mem.home_look = dict(objects_W=np.array([[0.43, 0.06, 0.43]]), look=1,
@@ -240,6 +240,14 @@ def test_an_unsure_answer_sets_the_object_down_on_a_free_spot_to_regrasp_it(plan
     steps = [type(a).__name__ for a in s.queue]
     assert steps[-4:] == ["OpenHand", "Wait", "PlayArm", "Then"], steps
     assert s.queue[-1].name == "set_down_done"
+    # Sure of its answer, but the grid spans more than one LEGO structure can (85 mm): two
+    # objects in the hand; set down, and the first scan's answer is not to be used.
+    big = np.zeros((30, 30, 30), np.uint8)
+    big[2:28, 10:14, 3:25] = 1                   # 26 x 4 x 22 voxels of 3.3 mm: 114 mm
+    s = classify(table, confidence=1.0, grid=big)
+    assert s.mem.items[0].why.startswith("re-grasp: more than one object in the hand? the "
+                                         "grid spans 114 mm"), s.mem.items[0].why
+    assert s.cur["answer"] is None and s.queue[-1].name == "set_down_done"
     s = classify(np.zeros((0, 2)))                                   # no bare table seen
     assert any("no free spot on the table" in e and "-> bin 'lego/ell'" in e
                for e in s.mem.events), s.mem.events

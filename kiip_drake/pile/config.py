@@ -74,6 +74,14 @@ class PileConfig:
     # (task.decisions.fused_answer). 0 (or max 0) turns it off.
     regrasp_below_confidence: float = 0.8
     max_regrasps_per_object: int = 1
+    # A grid larger than this (the diagonal of its occupied voxels' box, task.decisions
+    # .grid_extent_m) holds more than one object: they are set down to come apart, and the
+    # first scan's answer is not used (0: no limit). The default is for the LEGO structures:
+    # of 94 labelled pile scans (benchmarks.pile seeds 0-9, 20-29) 89 span at most 79 mm (the
+    # kinematic training scans too); of the five over 84 mm, two held a second structure that
+    # went into the same bin unseen (seeds 22, 27: the report's truth check failed) and three
+    # one structure, for which the re-grasp costs time only.
+    max_object_extent_m: float = 0.085
     # When the table looks clear but for objects given up on, and the robot has picked
     # something since the last give-up (the pile changed: a neighbour that blocked the fingers
     # may be gone), it looks at them again with fresh attempts, up to this many times.
@@ -118,6 +126,8 @@ class PileConfig:
         need(0.0 <= self.regrasp_below_confidence <= 1.0, "regrasp_below_confidence",
              "a number in [0, 1]")
         need(self.max_regrasps_per_object >= 0, "max_regrasps_per_object", "an integer >= 0")
+        need(0.0 <= self.max_object_extent_m <= 1.0, "max_object_extent_m",
+             "metres in [0, 1] (0: no limit)")
         need(1e-4 <= self.time_step_s <= 0.01, "time_step_s", "seconds in [1e-4, 0.01]")
         labels = [b.label for b in self.bins]
         need(len(set(labels)) == len(labels), "bins", "one bin per label (labels repeat)")

@@ -154,11 +154,34 @@ def regrasp_reason(label: str, confidence: float, unknown: bool, *, below_confid
     return ""
 
 
+def grid_extent_m(occupancy, voxel_size_m: float) -> float:
+    """The diagonal of the box holding the middle 96% of a grid's occupied voxels (2nd to 98th
+    percentile on each axis, robust to stray voxels), m; 0 for an empty grid."""
+    idx = np.argwhere(np.asarray(occupancy) > 0)
+    if len(idx) < 2:
+        return 0.0
+    ext = np.percentile(idx, 98, axis=0) - np.percentile(idx, 2, axis=0) + 1.0
+    return float(np.linalg.norm(ext) * voxel_size_m)
+
+
+def more_than_one_reason(extent_m: float, max_extent_m: float) -> str:
+    """Why the grid is taken to hold more than one object ("" when it is not): it is larger
+    (``grid_extent_m``) than ``max_extent_m``, the largest object the robot sorts (0: no
+    limit). Two objects lifted together land in one bin and the second is never counted;
+    set down, they come apart and are picked one at a time."""
+    if max_extent_m > 0 and extent_m > max_extent_m:
+        return (f"more than one object in the hand? the grid spans {extent_m * 1000:.0f} mm, "
+                f"more than {max_extent_m * 1000:.0f} mm")
+    return ""
+
+
 def fused_answer(first, second):
     """The answer (label, confidence, unknown) from two scans of one object held two ways:
     when both name the same class, that class, at the higher confidence, unknown only if both
     are; otherwise the scan that is surer (an answer not flagged unknown beats one that is,
     then the higher confidence; the second scan on a tie)."""
+    if first is None:
+        return second
     (l1, c1, u1), (l2, c2, u2) = first, second
     if l1 == l2:
         return l1, max(c1, c2), bool(u1 and u2)

@@ -333,16 +333,23 @@ class LoopHandlers:
         again = s.cur.get("regrasp_of")
         if again is not None:
             label, conf, unknown = dec.fused_answer(again.answer, answer)
+            before = "not used" if again.answer is None else _answer_text(again.answer)
             self._event(s, m, f"re-grasp of attempt {again.attempt}: this scan "
-                        f"{_answer_text(answer)}, before {_answer_text(again.answer)} -> "
+                        f"{_answer_text(answer)}, before {before} -> "
                         f"{_answer_text((label, conf, unknown))}")
         s.cur["answer"] = (label, conf, unknown)
         grid = s.cur["scan"]["occupancy"]
         s.cur["picked_W"].append(occupied_points_W(self.protocol, grid, s.cur["X_WG"]))
-        regrasp_why = dec.regrasp_reason(
-            label, conf, unknown, below_confidence=self.pile.regrasp_below_confidence,
-            regrasps_done=again.regrasps if again else 0,
-            max_regrasps=self.pile.max_regrasps_per_object)
+        done = again.regrasps if again else 0
+        regrasp_why = dec.more_than_one_reason(
+            dec.grid_extent_m(grid, self.protocol.voxel_size_m),
+            self.pile.max_object_extent_m) if done < self.pile.max_regrasps_per_object else ""
+        if regrasp_why:
+            s.cur["answer"] = None          # not the answer of one object
+        else:
+            regrasp_why = dec.regrasp_reason(
+                label, conf, unknown, below_confidence=self.pile.regrasp_below_confidence,
+                regrasps_done=done, max_regrasps=self.pile.max_regrasps_per_object)
         if regrasp_why:
             s.mem.update_item(s.cur["attempt"], predicted=label, confidence=conf,
                               unknown=unknown, grid=grid, why=f"re-grasp: {regrasp_why}")
@@ -385,7 +392,7 @@ class LoopHandlers:
                        Then("set_down_done", (spot, why, self.ik.X_WG(release).rotation()
                                               .matrix()[:, 1].copy())))
             return
-        label, conf, unknown = answer
+        label, conf, unknown = s.cur["answer"] = answer or self._classifier_answer()
         use, discard_why = dec.choose_bin(label, conf, unknown,
                                           min_confidence=self.pile.min_confidence,
                                           bin_labels=[b.label for b in self.pile.bins])
@@ -397,7 +404,8 @@ class LoopHandlers:
 
     def _h_set_down_done(self, s, m, spot, why, closing_W):
         k, again = s.cur["attempt"], s.cur.get("regrasp_of")
-        rec = SetDown(np.asarray(spot, float), k, why, tuple(s.cur["answer"]),
+        answer = s.cur["answer"]
+        rec = SetDown(np.asarray(spot, float), k, why, None if answer is None else tuple(answer),
                       (again.regrasps if again else 0) + 1, np.asarray(closing_W, float))
         s.mem.set_downs.append(rec)
         s.mem.regrasp_pending = rec
