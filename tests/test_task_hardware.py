@@ -394,3 +394,22 @@ def test_an_object_set_down_and_picked_again_is_one_line_of_the_robot_report():
         "item1", 2, 1, 2, "lego/ell", "placed", 0.9)
     assert r.scan_sim_s == 18.5
     assert attempts[1].purpose == "re-grasp of attempt 1 (unsure: x)"
+    # The simulation's report joins both to the one object the truth says both attempts held;
+    # set down and never picked again, it is left on the table.
+    from types import SimpleNamespace
+
+    from kiip_drake.task.observer import TruthRecords
+    from kiip_drake.task.report import join_report
+
+    truth = TruthRecords(attempt_target={1: 0, 2: 0}, attempt_held={1: 0, 2: 0})
+    objects = [SimpleNamespace(name="obj0", label="lego/ell")]
+    records, _ = join_report(m, truth, objects, final_locations=["bin:lego/ell"],
+                             final_xyz=np.zeros((1, 3)))
+    r = records[0]
+    assert (r.attempts, r.regrasps, r.scans, r.outcome, r.bin, r.confidence) == (
+        2, 1, 2, "placed", "lego/ell", 0.9)
+    m.items = m.items[:1]
+    records, _ = join_report(m, TruthRecords(attempt_target={1: 0}, attempt_held={1: 0}),
+                             objects, final_locations=["table"], final_xyz=np.zeros((1, 3)))
+    assert (records[0].outcome, records[0].regrasps, records[0].why) == (
+        "left", 1, "re-grasp: unsure: x")
