@@ -119,6 +119,41 @@ def figure(bank: list[dict], before: list[dict], path: Path, max_rows: int = 5) 
                                  "(side views in the gripper frame; dashed: the crop)")
 
 
+def regrasp_pairs(bank: list[dict], episodes: list[dict]) -> list[tuple]:
+    """(seed, first scan, re-grasp's scan) of every re-grasp in ``episodes`` (benchmarks.pile
+    --json: an attempt whose purpose is "re-grasp of attempt K") whose two scans are in the
+    bank (the same seed's files of attempts K and the re-grasp's)."""
+    by = {(int(d["seed"]), int(d["attempt"])): d for d in bank}
+    pairs = []
+    for ep in episodes:
+        for a in ep["attempts"]:
+            purpose = a.get("purpose", "")
+            if not purpose.startswith("re-grasp of attempt "):
+                continue
+            first = int(purpose.split()[3])
+            key1, key2 = (int(ep["seed"]), first), (int(ep["seed"]), int(a["index"]))
+            if key1 in by and key2 in by:
+                pairs.append((int(ep["seed"]), by[key1], by[key2]))
+    return pairs
+
+
+def regrasp_figure(pairs, path: Path, max_rows: int = 5) -> Path:
+    """Side views of the first scan and the re-grasp's scan of re-grasped objects."""
+    from kiip_drake.plots import plot_grid_projections
+
+    if not pairs:
+        raise SystemExit("no re-grasp of the episodes has both its scans in the bank")
+    rows = []
+    for seed, a, b in pairs[:max_rows]:
+        panels = [(f"{tag} (attempt {x['attempt']}): {x['predicted']}"
+                   f"{'?' if x['unknown'] else ''} {float(x['confidence']):.2f}",
+                   x["occupancy"], *bank_crop(x)) for tag, x in (("first", a), ("re-grasp", b))]
+        rows.append((f"seed {seed} {a['true_label']}", panels))
+    return plot_grid_projections(rows, path, title="re-grasps: the object as the robot saw it "
+                                 "in the first grasp and after setting it down and picking it "
+                                 "up again (side views in the gripper frame)")
+
+
 def seed_folds(bank: list[dict]) -> list[set]:
     """The bank's pile seeds in two halves (sorted; the first half the smaller): the folds of
     ``--add-pile-scans``. ValueError for a bank of one seed."""
@@ -191,10 +226,22 @@ def main(argv=None) -> int:
                    help="also train each variant on its kinematic scans plus this bank's pile "
                    "scans (e.g. data/pile_scans/lego_clutter); it must share no pile seed "
                    "with the judged bank")
+    p.add_argument("--regrasp-figure", type=Path, default=None,
+                   help="a PNG of the first and the second scan of re-grasped objects (needs "
+                   "--episodes)")
+    p.add_argument("--episodes", type=Path, default=None,
+                   help="the benchmarks.pile --json report of the episodes that made the bank")
     args = p.parse_args(argv)
     if (args.figure is None) != (args.before is None):
         p.error("--figure and --before go together")
+    if (args.regrasp_figure is None) != (args.episodes is None):
+        p.error("--regrasp-figure and --episodes go together")
     bank = load_bank(args.bank)
+    if args.regrasp_figure is not None:
+        import json
+        pairs = regrasp_pairs(bank, json.loads(args.episodes.read_text()))
+        print(f"wrote {regrasp_figure(pairs, args.regrasp_figure)} ({len(pairs)} re-grasps "
+              "in the bank)")
     if args.add_pile_scans:
         try:
             seed_folds(bank)

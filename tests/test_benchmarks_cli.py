@@ -153,3 +153,32 @@ def test_pile_scans_refuses_a_training_bank_of_the_judged_seeds(tmp_path, capsys
         main([str(tmp_path / "a"), "--train-bank", str(tmp_path / "b"), "--out", "-"])
     assert "holds scans of pile seeds [6], which the judged bank holds too" in \
         capsys.readouterr().err
+
+
+def test_pile_scans_draws_each_regrasps_two_scans(tmp_path):
+    """--regrasp-figure: the re-grasps named by the episodes' attempts ("re-grasp of attempt
+    K") whose two scans are in the bank, drawn side by side."""
+    import json
+
+    import numpy as np
+
+    from benchmarks.pile import save_scans
+    from benchmarks.pile_scans import load_bank, main, regrasp_pairs
+    from kiip_drake.scenario import load_scenario
+
+    pile = load_scenario("scenarios/lego_clutter.yaml").protocol
+    g = np.zeros((30, 30, 30), np.uint8)
+    g[10:14, 12:16, 12:20] = 1
+    scans = [dict(attempt=a, true_label="lego/ell", predicted=p, confidence=c, unknown=False,
+                  occupancy=g) for a, p, c in ((2, "lego/tower", 0.6), (3, "lego/ell", 0.9))]
+    save_scans([dict(seed=5, scans=scans)], tmp_path / "bank", pile)
+    episodes = [dict(seed=5, attempts=[dict(index=2, purpose=""),
+                                       dict(index=3, purpose="re-grasp of attempt 2 (unsure)"),
+                                       dict(index=4, purpose="re-grasp of attempt 9 (x)")])]
+    pairs = regrasp_pairs(load_bank(tmp_path / "bank"), episodes)
+    assert [(s, a["attempt"], b["attempt"]) for s, a, b in pairs] == [(5, 2, 3)]
+    (tmp_path / "e.json").write_text(json.dumps(episodes))
+    png = tmp_path / "regrasp.png"
+    assert main([str(tmp_path / "bank"), "--regrasp-figure", str(png), "--episodes",
+                 str(tmp_path / "e.json"), "--scans-per-object", "--out", "-"]) == 0
+    assert png.stat().st_size > 10_000
