@@ -68,9 +68,13 @@ def test_the_robot_clears_a_two_object_pile_over_lcm_and_reports_the_bins_the_tr
     assert server.robot.bridge.grasps_finished >= 2   # by the grasp goals on the channels
     assert doc["totals"]["placed"] == 2
     # The grids it classified, kept unlabelled for a person to label (kiip run --save-scans).
-    classified = [o for o in run.result.objects if o.predicted]
-    assert len(run.result.scans) == sum(o.scans > 0 for o in classified) >= 2
+    # (This tiny classifier is unsure of most scans: the robot re-grasps them, over LCM too,
+    # and the report keeps one line per object.)
+    assert len(run.result.scans) >= 2
+    assert len({sc["attempt"] for sc in run.result.scans}) == len(run.result.scans)
     assert all(sc["true_label"] == "" and sc["occupancy"].any() for sc in run.result.scans)
+    assert sum(o.regrasps for o in run.result.objects) == sum(
+        a.purpose.startswith("re-grasp") for a in run.result.attempts)
 
 
 def test_no_robot_on_the_lcm_url_is_a_named_fault_and_a_written_report(tmp_path):
