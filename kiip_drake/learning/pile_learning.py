@@ -48,9 +48,11 @@ PILE_OPENSET_MARGIN = 2.0
 # reproduce's). Every step sees freshly varied grids, and 40-70 training scans at batch 16 with
 # the default got ~200 steps: too few to fit the variation. Judged on the 50 pile scans of
 # benchmarks.pile seeds 0-9 (top label right, mean of training seeds 0-2, two draws of 8
-# kinematic scans per structure; with the shipped bank of 32 pile scans, seeds 20-27):
+# kinematic scans per structure; with the bank as shipped then, 32 pile scans of seeds 20-27):
 # kinematic only 69% / 57% at 200 steps, 73% / 67% at 800, 81% / 68% at 1600; kinematic +
-# bank 75% / 76%, 81% / 82%, 83% / 86%. Training takes about 10 s on a core.
+# bank 75% / 76%, 81% / 82%, 83% / 86%. 3200 steps gave no more (hand-run, 2 learn seeds:
+# 84% / 81% on seeds 20-27's scans, as at 1600). Training on 40 kinematic scans and the
+# shipped bank takes 50-100 s on a core.
 PILE_TRAINING_STEPS = 1600
 
 
