@@ -58,6 +58,13 @@ def test_topmost_object_is_the_one_segmented(seed):
     assert owners(world, g.p_W[None])[0][0] == top
     for q in (g.q_pregrasp, g.q_grasp, g.q_lift):
         assert np.all(q >= world.ik.q_lower - 1e-6) and np.all(q <= world.ik.q_upper + 1e-6)
+    # unlike=: a grasp closing along another axis (over 30 deg off) comes first when there is
+    # one (a re-grasp, or after the fingers came down on something along this axis).
+    other = grasp_candidates(seg, view, world.ik, world.q_measured(), unlike=[g.closing_W])
+    far = [c for c in other if abs(c.closing_W @ g.closing_W) <= np.cos(np.radians(30))]
+    assert other                                      # a penalty, not a filter
+    if far:
+        assert abs(other[0].closing_W @ g.closing_W) <= np.cos(np.radians(30)), other[0]
 
 
 def top_face(center, size, z, step=0.0025):

@@ -92,6 +92,17 @@ def test_a_missed_grasp_is_detected_and_the_next_look_follows(planner):
     names = [type(a).__name__ for a in planner._get(ctx).queue]
     assert "PlayArm" in names and names[-1] == "Then"
     assert planner._get(ctx).queue[-1].name == "look"
+    assert mem.regions[0].blocked == ()                # a miss blocks no axis
+    # Blocked (the fingers came down on something): the place remembers the closing axis.
+    ctx = fixed_context(planner)
+    s = set_state(planner, ctx, queue=(Then("attempt_failed", ("blocked: the fingers ...",)),))
+    s.mem.attempts.append(AttemptRecord(1, (0.4, 0.05, 0.42), "g"))
+    s.mem.regions.append(Region(np.array([0.4, 0.05])))
+    s.cur = dict(grasp=g, attempt=1, region=0, thresholds=th, seg=None)
+    ctx.get_mutable_abstract_state(0).set_value(s)
+    Simulator(planner, ctx).AdvanceTo(0.02)
+    r = planner.memory(ctx).regions[0]
+    assert r.failures == 1 and len(r.blocked) == 1 and np.allclose(r.blocked[0], g.closing_W)
 
 
 def test_a_scan_hands_the_arm_to_the_sequencer_and_takes_it_back(planner):

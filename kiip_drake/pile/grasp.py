@@ -173,8 +173,8 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
 
     ``q_seed``: the current measured joints (the head and base stay as they are); ``skip``:
     (pad centre, closing axis) of grasps already tried on this object (not again: within 6 mm
-    and 16 deg of one of them); ``unlike``: closing axes (W) of how the object was held before
-    (a re-grasp): candidates within UNLIKE_ANGLE_RAD of one lose UNLIKE_PENALTY of their score,
+    and 16 deg of one of them); ``unlike``: closing axes (W) to avoid -- how the object was
+    held before a re-grasp, or attempts here whose fingers came down on something: candidates within UNLIKE_ANGLE_RAD of one lose UNLIKE_PENALTY of their score,
     so that another way of holding it comes first when there is one;
     ``rejected``, when given, collects (description, reason) of the candidates turned down."""
     rejected = [] if rejected is None else rejected

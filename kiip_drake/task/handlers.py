@@ -141,7 +141,8 @@ class LoopHandlers:
         again = s.cur.get("regrasp_of")
         cands = grasp_candidates(seg, view, self.ik, m.q, config=self.grasp_config,
                                  skip=list(region.tried), rejected=rejected,
-                                 unlike=[again.closing_W] if again is not None else [])
+                                 unlike=list(region.blocked)
+                                 + ([again.closing_W] if again is not None else []))
         if cands:
             self._begin_attempt(s, m, cands[0], k)
             return
@@ -243,7 +244,10 @@ class LoopHandlers:
         k, rk = s.cur["attempt"], s.cur["region"]
         s.mem.update_attempt(k, success=False, reason=reason, checked=True)
         region = s.mem.regions[rk]
-        s.mem.regions[rk] = region = dc.replace(region, failures=region.failures + 1)
+        blocked = region.blocked + ((np.asarray(s.cur["grasp"].closing_W, float),)
+                                    if reason.startswith("blocked") else ())
+        s.mem.regions[rk] = region = dc.replace(region, failures=region.failures + 1,
+                                                blocked=blocked)
         self._event(s, m, f"attempt {k} failed: {reason}")
         s.base_for_target = not self.base_home
         if s.base_for_target and s.target_xy is None:

@@ -95,12 +95,15 @@ class CarriedReport:
 
 @dc.dataclass(frozen=True)
 class Region:
-    """A place on the table the robot tries to pick from: failures there, and the grasps tried
-    (pad centre, closing axis) so as not to repeat them."""
+    """A place on the table the robot tries to pick from: failures there, the grasps tried
+    (pad centre, closing axis) so as not to repeat them, and the axes that were blocked."""
 
     xy: np.ndarray
     failures: int = 0
     tried: tuple = ()
+    # Closing axes (W) of attempts here whose fingers were blocked (came down on something):
+    # the next candidates close along another axis first.
+    blocked: tuple = ()
 
 
 @dc.dataclass
