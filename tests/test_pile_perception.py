@@ -62,7 +62,7 @@ def test_topmost_object_is_the_one_segmented(seed):
     # one (a re-grasp, or after the fingers came down on something along this axis).
     other = grasp_candidates(seg, view, world.ik, world.q_measured(), unlike=[g.closing_W])
     far = [c for c in other if abs(c.closing_W @ g.closing_W) <= np.cos(np.radians(30))]
-    assert other                                      # a penalty, not a filter
+    assert other                # a penalty, not a filter: never fewer than none
     if far:
         assert abs(other[0].closing_W @ g.closing_W) <= np.cos(np.radians(30)), other[0]
 

@@ -189,7 +189,7 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
     cloud = np.concatenate([view.p_W, view.objects_W])
     near = cloud[np.linalg.norm(cloud[:, :2] - c0, axis=1) < 0.12]
     seg_keys = _dilated_keys(seg.p_W, 0.003)
-    raw = []
+    raw, penalised = [], set()
     # Grasp centres: the top face's centroid and up to four more spread over the top face
     # (farthest-point sampling, >= 12 mm apart): a cross or an L is best held by an arm.
     centres = [c0]
@@ -271,9 +271,18 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
             score = antipodal - 6.0 * offset - 5.0 * width - 0.15 * k - 1.2 * misalign
             if any(abs(c @ np.asarray(u, float)) > np.cos(UNLIKE_ANGLE_RAD) for u in unlike):
                 score -= UNLIKE_PENALTY
+                penalised.add(len(raw))
             raw.append((score, p, sign * c, width, h_open, h_exp, point_G, desc))
+    # The same candidates without the ``unlike`` penalty.
+    plain = [(sc + UNLIKE_PENALTY * (k in penalised), *rest)
+             for k, (sc, *rest) in enumerate(raw)]
     raw.sort(key=lambda r: -r[0])
     out = _reachable(raw, ik, kin, q_seed, near, cfg, rejected)
+    if not out and penalised:
+        # Only ``max_ik_tries`` candidates are tried: with the penalised ones pushed past them
+        # and none of the others reachable, try them in their own order after all.
+        plain.sort(key=lambda r: -r[0])
+        out = _reachable(plain, ik, kin, q_seed, near, cfg, rejected)
     out.sort(key=lambda g: -g.score)
     return out
 
