@@ -165,14 +165,24 @@ def place_poses(ik: HsrIk, pile: PileConfig, b, point_G, scan_q0, hand_rad) -> t
     a = np.array([0.0, 0.6 * side, -0.8])
     seed = with_hand(np.r_[[0.45, -1.8, 0.0, -1.0, 0.0], np.asarray(scan_q0)[5:7], 0.0],
                      hand_rad)
+    over = np.array([b.center_m[0], b.center_m[1], top])
+    return _held_poses(ik, [over + [0, 0, dz] for dz in (0.20, 0.025)], a, point_G, seed,
+                       hand_rad, 1.0, lambda k: f"bin {b.label!r} at {b.center_m} is out of "
+                       f"reach ({(0.20, 0.025)[k]:.2f} m over its walls)")
+
+
+def _held_poses(ik: HsrIk, points_W, approach_W, point_G, seed, hand_rad, angle_tol_rad,
+                unreachable) -> tuple:
+    """Joint poses that hold the pad centre ``point_G`` at each of ``points_W`` in turn (z_G
+    within ``angle_tol_rad`` of ``approach_W``, any closing direction), each IK seeded by the
+    last. Raises MotionError(``unreachable(k)``) at the first point k out of reach."""
     poses = []
-    for dz in (0.20, 0.025):
-        p = np.array([b.center_m[0], b.center_m[1], top + dz])
-        r = ik.solve_grasp(p, a, np.array([1.0, 0.0, 0.0]), q_seed=seed, point_G=point_G,
-                           angle_tol_rad=1.0, closing_tol_rad=1.6)
+    for k, p in enumerate(points_W):
+        r = ik.solve_grasp(np.asarray(p, float), approach_W, np.array([1.0, 0.0, 0.0]),
+                           q_seed=seed, point_G=point_G, angle_tol_rad=angle_tol_rad,
+                           closing_tol_rad=1.6)
         if r is None:
-            raise MotionError(f"bin {b.label!r} at {b.center_m} is out of reach "
-                              f"({dz:.2f} m over its walls)")
+            raise MotionError(unreachable(k))
         seed = with_hand(r.q, hand_rad)
         poses.append(seed)
     return tuple(poses)
@@ -228,18 +238,12 @@ def set_down_poses(ik: HsrIk, spot_W, height_m: float, point_G, approach_W, hand
     """(over, release) joint poses that hold the pad centre ``height_m`` + 8 cm and
     ``height_m`` above the table point ``spot_W`` along ``approach_W`` (any closing
     direction). Raises MotionError when out of reach."""
-    seed = with_hand(q_seed, hand_rad)
-    poses = []
-    for dz in (0.08, 0.0):
-        p = np.asarray(spot_W, float) + [0.0, 0.0, height_m + dz]
-        r = ik.solve_grasp(p, approach_W, np.array([1.0, 0.0, 0.0]), q_seed=seed,
-                           point_G=point_G, angle_tol_rad=0.3, closing_tol_rad=1.6)
-        if r is None:
-            raise MotionError(f"the set-down spot {np.round(spot_W[:2], 3).tolist()} is out "
-                              f"of reach ({height_m + dz:.3f} m over the table)")
-        seed = with_hand(r.q, hand_rad)
-        poses.append(seed)
-    return tuple(poses)
+    spot = np.asarray(spot_W, float)
+    dzs = (height_m + 0.08, height_m)
+    return _held_poses(ik, [spot + [0.0, 0.0, dz] for dz in dzs], approach_W, point_G,
+                       with_hand(q_seed, hand_rad), hand_rad, 0.3,
+                       lambda k: f"the set-down spot {np.round(spot[:2], 3).tolist()} is out "
+                       f"of reach ({dzs[k]:.3f} m over the table)")
 
 
 def occupied_points_W(protocol, occupancy, X_WG: RigidTransform) -> np.ndarray:
