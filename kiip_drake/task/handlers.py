@@ -359,12 +359,18 @@ class LoopHandlers:
                               unknown=unknown, grid=grid, why=f"re-grasp: {regrasp_why}")
             self._push(s, Then("set_down", (regrasp_why,)))
             return
+        s.mem.update_item(s.cur["attempt"], predicted=label, confidence=conf, unknown=unknown,
+                          grid=grid)
+        self._to_bin(s, m, label, conf, unknown, "")
+
+    def _to_bin(self, s, m, label, conf, unknown, before):
+        """The bin the answer sends the held object to (``decisions.choose_bin``), recorded
+        with its reason, then the carry there. ``before``: what the event says first."""
         use, why = dec.choose_bin(label, conf, unknown, min_confidence=self.pile.min_confidence,
                                   bin_labels=[b.label for b in self.pile.bins])
-        self._event(s, m, f"classified as {label!r} (confidence {conf:.2f}"
+        self._event(s, m, f"{before}classified as {label!r} (confidence {conf:.2f}"
                     f"{', unknown' if unknown else ''}) -> bin {use!r}")
-        s.mem.update_item(s.cur["attempt"], predicted=label, confidence=conf, unknown=unknown,
-                          grid=grid, why=why)
+        s.mem.update_item(s.cur["attempt"], why=why)
         s.status = dc.replace(s.status, classified=(s.scan_id, label, conf, unknown, use))
         self._push(s, Then("carry", (use,)))
 
@@ -397,14 +403,8 @@ class LoopHandlers:
                                               .matrix()[:, 1].copy())))
             return
         label, conf, unknown = s.cur["answer"] = answer or self._classifier_answer()
-        use, discard_why = dec.choose_bin(label, conf, unknown,
-                                          min_confidence=self.pile.min_confidence,
-                                          bin_labels=[b.label for b in self.pile.bins])
-        self._event(s, m, f"{why}, but no free spot on the table within reach "
-                    f"({len(spots)} free seen): classified as {label!r} -> bin {use!r}")
-        s.mem.update_item(s.cur["attempt"], why=discard_why)
-        s.status = dc.replace(s.status, classified=(s.scan_id, label, conf, unknown, use))
-        self._push(s, Then("carry", (use,)))
+        self._to_bin(s, m, label, conf, unknown, f"{why}, but no free spot on the table within "
+                     f"reach ({len(spots)} free seen): ")
 
     def _h_set_down_done(self, s, m, spot, why, closing_W):
         k, again = s.cur["attempt"], s.cur.get("regrasp_of")
