@@ -167,22 +167,9 @@ def _run_local(todo, scenario_yaml, out_dir, workers, on_done):
 
 
 def _run_ray(todo, scenario, out_dir, workers, on_done, address):
-    import ray
-    started = False
-    if not ray.is_initialized():
-        kwargs = dict(address=address) if address else dict(num_cpus=workers,
-                                                            include_dashboard=False)
-        ray.init(log_to_driver=False, **kwargs)
-        started = True
-    try:
-        remote = ray.remote(num_cpus=1)(scan_item)
-        pending = [remote.remote(item, scenario, out_dir) for item in todo]
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            on_done(ray.get(ready[0]))
-    finally:
-        if started:
-            ray.shutdown()
+    from kiip_drake.ray_backend import ray_map, ray_session
+    with ray_session(address, workers):
+        ray_map(scan_item, [(item, scenario, out_dir) for item in todo], on_done)
 
 
 def check_collectable(scenario, out_dir, *, workers: int = 1, backend: str = "local"):

@@ -3,6 +3,7 @@
 import sys
 from pathlib import Path
 
+from kiip_drake.ray_backend import check_ray_address
 from kiip_drake.validate import output_dir_arg, positive_int_arg
 
 
@@ -17,27 +18,6 @@ def register(subparsers):
     p.add_argument("--ray-address", default=None,
                    help="an existing Ray cluster (default: start a local Ray instance)")
     p.set_defaults(func=run)
-
-
-def check_ray_address(address: str, backend: str):
-    """ValueError unless ``address`` (``HOST:PORT``, ``ray://HOST:PORT`` or ``auto``) is given
-    with ``--backend ray`` and something answers there: ray.init would otherwise retry for
-    minutes (or, for ``auto``, fail) after the dataset folder was made."""
-    import socket
-
-    if backend != "ray":
-        raise ValueError(f"--ray-address {address!r}: needs --backend ray")
-    if address == "auto":
-        return
-    host, sep, port = address.removeprefix("ray://").rpartition(":")
-    if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
-        raise ValueError(f"--ray-address {address!r}: expected HOST:PORT (e.g. 127.0.0.1:6379), "
-                         "ray://HOST:PORT or auto")
-    try:
-        socket.create_connection((host.strip("[]"), int(port)), timeout=3.0).close()
-    except OSError as e:
-        raise ValueError(f"--ray-address {address!r}: no Ray cluster answers there "
-                         f"({e.strerror or e})") from None
 
 
 def run(args) -> int:
