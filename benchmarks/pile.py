@@ -15,6 +15,18 @@ Targets (issue 5): every pile cleared (all objects in bins), >= 90% of grasp att
 object, no disagreement with the ground truth. The report (stdout) is also written to
 ``benchmarks/results/pile.txt`` (``--out``); progress goes to stderr. With ``--jobs`` > 1 the
 seeds run in parallel processes, so each one's wall time includes the others' load.
+
+``--backend ray`` runs each seed as one Ray task (one CPU) on a local Ray instance of ``--jobs``
+CPUs, or on the cluster at ``--ray-address`` (checked before anything runs, as ``kiip collect``
+does: kiip_drake/ray_backend.py). The seeds' results are gathered in seed order, so the report
+and the ``--json`` file are the local run's except for the times (wall, cpu, the profile) and the
+header line. The learned classifier reaches the workers as checkpoint bytes through Ray's object
+store, so its temporary folder need not be visible to them. The workers read ``--scenario``
+and ``--train-data`` at the driver's (absolute) paths and need this venv's packages (a local
+Ray's workers also find ``benchmarks`` through the driver's working directory): on a cluster of
+several machines, the same checkout, venv and data at the same paths on each, or a shared
+filesystem. Workers' stderr (progress, ``--verbose``) goes to Ray's worker logs, not the
+terminal.
 """
 
 from __future__ import annotations
@@ -32,6 +44,7 @@ from pathlib import Path
 
 from benchmarks._report import write_report
 from kiip_drake.atomic import write_text_atomic
+from kiip_drake.ray_backend import check_ray_address, ray_map, ray_session
 
 ROOT = Path(__file__).resolve().parent.parent
 PILE = ROOT / "scenarios" / "lego_clutter.yaml"
@@ -40,7 +53,7 @@ RESULTS = ROOT / "benchmarks" / "results" / "pile.txt"
 MODEL = "model.ckpt"        # the classifier learn() trained, in the training scans' folder
 
 
-def _classifier(spec: str, data_dir: str | None):
+def _classifier(spec: str, data_dir: str | None, model_bytes: bytes | None = None):
     if spec == "unknown":
         from kiip_drake.pile.classify import all_unknown
         return all_unknown, "unknown (every object to the discard bin)"
@@ -53,16 +66,19 @@ def _classifier(spec: str, data_dir: str | None):
         return clf, f"PoseNormalizedNearestMean on {len(scans)} scans of {data_dir}"
     # "learn": the model main() trained once with kiip demo's learn() (data_dir/MODEL), so
     # that every seed is judged by the same classifier (training picks its thread count from
-    # the load, and a result depends on it) and none pays for the training again.
+    # the load, and a result depends on it) and none pays for the training again. On Ray the
+    # checkpoint comes as bytes (model_bytes): a worker elsewhere cannot read the folder.
     from kiip_drake.learning.checkpoint import load_checkpoint
     from kiip_drake.pile.classify import from_trained_model
-    model = load_checkpoint(Path(data_dir) / MODEL)
+    model = (load_checkpoint(model_bytes, name=MODEL) if model_bytes is not None
+             else load_checkpoint(Path(data_dir) / MODEL))
     return from_trained_model(model), model.metrics["description"]
 
 
 def run_seed(seed: int, spec: str, data_dir: str | None, verbose: bool,
-             scenario_path: Path = PILE) -> dict:
-    """One episode (in a worker process): the report, the truth check and the times."""
+             scenario_path: Path = PILE, model_bytes: bytes | None = None) -> dict:
+    """One episode (in a worker process or a Ray task): the report, the truth check and the
+    times. ``model_bytes``: the learned classifier's checkpoint, instead of data_dir/MODEL."""
     import io
 
     from kiip_drake.scenario import load_scenario
@@ -70,7 +86,7 @@ def run_seed(seed: int, spec: str, data_dir: str | None, verbose: bool,
     from kiip_drake.task.report import print_table, truth_disagreements
 
     scenario = load_scenario(scenario_path)
-    clf, desc = _classifier(spec, data_dir)
+    clf, desc = _classifier(spec, data_dir, model_bytes)
     print(f"[pile] seed {seed}: start", file=sys.stderr, flush=True)
     c0, w0 = time.process_time(), time.perf_counter()
     r = run_episode(scenario, seed=seed, classify=clf, name=Path(scenario_path).name,
@@ -138,6 +154,37 @@ def profile_table(rows, out) -> None:
         out(f"{'phase ' + ph:<{width}}  " + "  ".join(f"{c:>22}" for c in cells))
 
 
+def _run_seeds(args, spec: str, data_dir: str | None, finished) -> None:
+    """Runs every seed, calling ``finished(row)`` as each one's episode ends: in this process
+    (--jobs 1), in --jobs spawned processes, or (--backend ray) one Ray task per seed."""
+    if args.backend == "ray":
+        with ray_session(args.ray_address, args.jobs) as ray:
+            model = None
+            if spec == "learn":           # the checkpoint, once into the object store
+                model = ray.put((Path(data_dir) / MODEL).read_bytes())
+                data_dir = None
+            elif data_dir is not None:    # a worker's working directory need not be ours
+                data_dir = str(Path(data_dir).resolve())
+            scenario = args.scenario.resolve()
+            ray_map(run_seed, [(s, spec, data_dir, args.verbose, scenario, model)
+                               for s in args.seeds], finished)
+    elif args.jobs > 1:
+        with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as ex:
+            futures = [ex.submit(run_seed, s, spec, data_dir, args.verbose, args.scenario)
+                       for s in args.seeds]
+            for f in as_completed(futures):
+                finished(f.result())
+    else:
+        for s in args.seeds:
+            finished(run_seed(s, spec, data_dir, args.verbose, args.scenario))
+
+
+def _backend_note(args) -> str:
+    if args.backend != "ray":
+        return ""
+    return f", on Ray at {args.ray_address}" if args.ray_address else ", on a local Ray"
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -146,7 +193,18 @@ def main(argv=None) -> int:
     p.add_argument("--classifier", choices=["learn", "unknown"], default="learn")
     p.add_argument("--train-data", type=Path, default=None,
                    help="a kiip collect folder: fit the fallback classifier on it instead")
-    p.add_argument("--jobs", type=int, default=1, help="seeds run in parallel")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="seeds run in parallel (with --backend ray and no --ray-address: the "
+                   "local Ray instance's CPUs)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local processes, or one Ray task per seed. The learned classifier "
+                   "reaches Ray's workers through its object store; on a multi-machine cluster "
+                   "--scenario, --train-data, this checkout and its venv must be at the same "
+                   "paths on every machine, e.g. a shared filesystem (benchmarks/pile.py's "
+                   "docstring)")
+    p.add_argument("--ray-address", default=None,
+                   help="with --backend ray: an existing Ray cluster (HOST:PORT, ray://HOST:PORT "
+                   "or auto; default: start a local Ray instance of --jobs CPUs)")
     p.add_argument("--out", type=Path, default=RESULTS, help="report file ('-': none)")
     p.add_argument("--json", type=Path, default=None, help="write the episode reports here")
     p.add_argument("--verbose", action="store_true", help="episode events on stderr")
@@ -158,9 +216,17 @@ def main(argv=None) -> int:
                    "kiip demo's, learning/pile_bank.py PILE_SCANS; 'none': kinematic scans "
                    "only); refused when it holds scans of a seed being run")
     args = p.parse_args(argv)
+    if args.jobs < 1:
+        p.error(f"--jobs {args.jobs}: expected an integer >= 1")
+    if args.ray_address is not None:
+        try:         # before the training and any episode: ray.init would retry for minutes
+            check_ray_address(args.ray_address, args.backend)
+        except ValueError as e:
+            p.error(str(e))
     t0 = time.perf_counter()
     from kiip_drake.scenario import load_scenario
-    protocol = load_scenario(args.scenario).protocol     # the pile's crop, read once
+    scenario = load_scenario(args.scenario)
+    protocol = scenario.protocol                          # the pile's crop, read once
     pile_scans = None
     if args.classifier == "learn" and not args.train_data:
         pile_scans = _pile_scans(p, args.pile_scans, args.seeds)
@@ -199,15 +265,7 @@ def main(argv=None) -> int:
             print(f"[pile] seed {row['seed']}: wrote {n} pile scans to {args.save_scans}",
                   file=sys.stderr, flush=True)
 
-    if args.jobs > 1:
-        with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as ex:
-            futures = [ex.submit(run_seed, s, spec, data_dir, args.verbose, args.scenario)
-                       for s in args.seeds]
-            for f in as_completed(futures):
-                finished(f.result())
-    else:
-        for s in args.seeds:
-            finished(run_seed(s, spec, data_dir, args.verbose, args.scenario))
+    _run_seeds(args, spec, data_dir, finished)
     rows.sort(key=lambda r: args.seeds.index(r["seed"]))
     if tmp is not None:
         tmp.cleanup()
@@ -218,10 +276,13 @@ def main(argv=None) -> int:
     load = os.getloadavg()
     out(f"pile benchmark ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-        f"--jobs {args.jobs}, load avg {load[0]:.2f}/{load[1]:.2f}/{load[2]:.2f} at the end)")
+        f"--jobs {args.jobs}{_backend_note(args)}, "
+        f"load avg {load[0]:.2f}/{load[1]:.2f}/{load[2]:.2f} at the end)")
     where = args.scenario.resolve()
     shown = where.relative_to(ROOT) if where.is_relative_to(ROOT) else where
-    out(f"scenario {shown}: 5-object piles, full 20-pose scans, dynamic "
+    n = (scenario.pile.num_objects if scenario.pile else 0) or len(scenario.objects)
+    full = "full " if protocol.num_poses == 20 else ""     # KiipProtocol's default
+    out(f"scenario {shown}: {n}-object piles, {full}{protocol.num_poses}-pose scans, dynamic "
         "fidelity (SAP, 2 ms)")
     out(f"classifier: {rows[0]['classifier']}"
         + (f" (training scans collected in {learn_s:.0f} s)" if learn_s else ""))
