@@ -25,9 +25,10 @@ from tests.test_hardware_task_ros import PILE
 SEED = 3
 
 
-def pile(tmp_path, n):
+def pile(tmp_path, n, *, max_regrasps=0):
     path = tmp_path / f"pile{n}.yaml"
-    path.write_text(PILE.format(n=n))
+    path.write_text(PILE.format(n=n).replace("max_regrasps_per_object: 0",
+                                             f"max_regrasps_per_object: {max_regrasps}"))
     return load_scenario(path)
 
 
@@ -37,7 +38,8 @@ def in_bins(objects, key):
 
 def test_the_robot_clears_a_two_object_pile_over_lcm_and_reports_the_bins_the_truth_has(
         tmp_path):
-    scenario = pile(tmp_path, 2)
+    # With re-grasps (PILE has none): the re-grasp over the robot's ports is tested here.
+    scenario = pile(tmp_path, 2, max_regrasps=1)
     lcm = DrakeLcm("memq://")
     config = LcmStationConfig(lcm_url="memq://", use_sim_clock=True)
     server = PileServer(scenario, seed=SEED, link=lcm_robot_link(config, lcm=lcm),
@@ -73,8 +75,9 @@ def test_the_robot_clears_a_two_object_pile_over_lcm_and_reports_the_bins_the_tr
     assert len(run.result.scans) >= 2
     assert len({sc["attempt"] for sc in run.result.scans}) == len(run.result.scans)
     assert all(sc["true_label"] == "" and sc["occupancy"].any() for sc in run.result.scans)
-    assert sum(o.regrasps for o in run.result.objects) == sum(
-        a.purpose.startswith("re-grasp") for a in run.result.attempts)
+    regrasps = sum(a.purpose.startswith("re-grasp") for a in run.result.attempts)
+    assert regrasps >= 1, doc["events"]
+    assert sum(o.regrasps for o in run.result.objects) == regrasps
 
 
 def test_no_robot_on_the_lcm_url_is_a_named_fault_and_a_written_report(tmp_path):

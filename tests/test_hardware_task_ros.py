@@ -32,7 +32,9 @@ pytestmark = pytest.mark.skipif(shutil.which("roscore") is None,
                                        "python3-rospy python3-genpy)")
 
 # Small: 4 wrist poses per scan, no depth noise (the simulated robot renders every frame it
-# publishes; the noise model would double its cost).
+# publishes; the noise model would double its cost), no re-grasps (the tests' classifiers are
+# unsure of most scans; the re-grasp over the robot's ports is tested over LCM,
+# tests/test_hardware_task_lcm.py, and in tests/test_pile_episode.py).
 PILE = """\
 description: {n} rebuilt LEGO structures (tests/test_hardware_task_ros.py)
 seed: 3
@@ -45,6 +47,7 @@ station:
   noise: {{enabled: false}}
 pile:
   num_objects: {n}
+  max_regrasps_per_object: 0
 """
 SEED = "3"
 
