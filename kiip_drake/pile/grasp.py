@@ -73,17 +73,8 @@ def closing_directions(seg: Segment, n: int) -> list[np.ndarray]:
 def _collisions(ik, q, points_W, margin) -> int:
     """Number of scene points inside the gripper's boxes (grown by ``margin``) at q (the base
     at ``ik.base_pose``)."""
-    kin = ik.kin
-    X_GW = ik.X_WG(q).inverse()
-    p_G = points_W @ X_GW.rotation().matrix().T + X_GW.translation()
-    near = p_G[np.linalg.norm(p_G - [0, 0, 0.05], axis=1) < 0.15]
-    if not len(near):
-        return 0
-    hits = 0
-    for X_GB, half in kin.gripper_boxes_G():
-        p_B = (near - X_GB.translation()) @ X_GB.rotation().matrix()
-        hits += int(np.sum(np.all(np.abs(p_B) <= half + margin, axis=1)))
-    return hits
+    X_WG = ik.X_WG(q)                  # sets the hand at q: the finger boxes follow it
+    return _box_hits(ik.kin.gripper_boxes_G(), X_WG, points_W, margin)
 
 
 # The HSR's wrist centre moves in the plane y_B = WRIST_PLANE_Y_M only, this far above the
@@ -148,6 +139,25 @@ def _dilated_keys(p, voxel, r=1):
 
 
 def _box_hits(boxes_G, X_WG, points_W, margin) -> int:
+    """Number of ``points_W`` (N, 3) inside the boxes ``boxes_G`` ((X_GB, half extents) in G,
+    each grown by ``margin``) with G at X_WG, counting only points within 0.15 m of
+    (0, 0, 0.05) in G (the hand's reach).
+
+    Speed: the planner calls this a few hundred times per choice of grasp, each time with the
+    whole cloud around the object (tens of thousands of points), and transforming every point
+    into every box took 80% of that choice. So the points are first cut to the boxes' bounding
+    sphere (one distance per point, in W, with a 1 mm allowance so that no counted point is
+    lost to rounding), and only those go through the exact per-box test, unchanged."""
+    if not len(points_W) or not boxes_G:
+        return 0
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    pts = np.vstack([X_GB.multiply(((half + margin) * corners).T).T for X_GB, half in boxes_G])
+    c_G = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    r = float(np.max(np.linalg.norm(pts - c_G, axis=1))) + 1e-3
+    d = points_W - X_WG.multiply(c_G)
+    points_W = points_W[np.einsum("ij,ij->i", d, d) <= r * r]
+    if not len(points_W):
+        return 0
     X_GW = X_WG.inverse()
     p_G = points_W @ X_GW.rotation().matrix().T + X_GW.translation()
     near = p_G[np.linalg.norm(p_G - [0, 0, 0.05], axis=1) < 0.15]
