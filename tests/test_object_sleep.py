@@ -10,15 +10,15 @@ import pytest
 from pydrake.geometry import (AddCompliantHydroelasticProperties, AddContactMaterial,
                               AddRigidHydroelasticProperties, Box, Cylinder,
                               ProximityProperties)
-from pydrake.math import RigidTransform
+from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.math import SpatialVelocity
 from pydrake.multibody.plant import (AddMultibodyPlant, CoulombFriction, MultibodyPlantConfig)
 from pydrake.multibody.tree import PrismaticJoint, SpatialInertia
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from kiip_drake.station.sleep import (ObjectSleep, SleepConfig, SleepingObjectForces,
-                                      _distance_to, _robot_shape)
+from kiip_drake.station.sleep import (ObjectSleep, RobotSolids, SleepConfig,
+                                      SleepingObjectForces, _distance_to, _robot_shape)
 
 MASS, SIDE = 0.1, 0.04
 
@@ -106,6 +106,26 @@ def test_distances_to_a_box_and_a_cylinder_are_exact():
     cyl = _robot_shape(Cylinder(0.1, 0.4))
     d = _distance_to(cyl, RigidTransform(), np.array([[0.5, 0.0, 0.5], [0.0, 0.05, 0.1]]))
     np.testing.assert_allclose(d, [0.5, 0.0])
+
+
+def test_robot_solids_give_the_nearest_solids_distance_for_every_point():
+    # Two bodies: body 3 with a box and a cylinder, body 7 with a box; posed by hand.
+    solids = [(3, RigidTransform([0.1, 0.0, 0.0]), _robot_shape(Box(0.2, 0.4, 0.6))),
+              (3, RigidTransform(RollPitchYaw(0.5, 0.0, 0.0), [0.0, 0.3, 0.0]),
+               _robot_shape(Cylinder(0.05, 0.2))),
+              (7, RigidTransform(), _robot_shape(Box(0.1, 0.1, 0.1)))]
+    poses = {3: RigidTransform(RollPitchYaw(0.0, 0.0, 0.7), [1.0, 0.0, 0.0]),
+             7: RigidTransform([-1.0, 0.0, 0.5])}
+    rng = np.random.default_rng(2)
+    p = rng.uniform(-1.5, 1.5, (50, 3))
+    per_solid = np.min([_distance_to(shape, poses[b].multiply(X), p)
+                        for b, X, shape in solids], axis=0)
+    np.testing.assert_allclose(RobotSolids(solids).distances(poses, p), per_solid,
+                               rtol=0, atol=1e-12)
+    # By hand: 0.05 m above body 7's box top (z 0.55), and inside it.
+    np.testing.assert_allclose(RobotSolids(solids[2:]).distances(
+        poses, [[-1.0, 0.0, 0.6], [-1.0, 0.01, 0.5]]), [0.05, 0.0], atol=1e-12)
+    assert np.all(np.isinf(RobotSolids([]).distances(poses, p)))
 
 
 def test_the_force_cancels_the_weight_at_the_centre_of_mass():

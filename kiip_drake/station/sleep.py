@@ -144,6 +144,48 @@ def _distance_to(shape, X_WG, p_W) -> np.ndarray:
     return np.hypot(radial, axial)
 
 
+class RobotSolids:
+    """The robot's collision geometry (``[(body index, X_BG, _robot_shape(...)), ...]``) as
+    arrays, for the distance from a few points to the nearest of them in a handful of numpy
+    operations (``distances``): ``ObjectSleep.due`` asks 60 times per simulated second, and a
+    Python loop over the geometries (a RigidTransform product, an inverse and a transform of
+    the points for each) took 8% of a pile episode's wall time. Same distances as
+    ``_distance_to`` per geometry, up to rounding."""
+
+    def __init__(self, solids):
+        self.bodies = sorted({bi for bi, _, _ in solids})
+        slot = {b: k for k, b in enumerate(self.bodies)}
+        self._slot = np.array([slot[bi] for bi, _, _ in solids], int)
+        self._R_BG = np.array([X.rotation().matrix() for _, X, _ in solids]).reshape(-1, 3, 3)
+        self._p_BG = np.array([X.translation() for _, X, _ in solids]).reshape(-1, 3)
+        kinds = [shape[0] for _, _, shape in solids]
+        self._box = np.flatnonzero([k == "box" for k in kinds])
+        self._cyl = np.flatnonzero([k == "cylinder" for k in kinds])
+        self._half = np.array([solids[i][2][1] for i in self._box], float).reshape(-1, 1, 3)
+        dims = np.array([solids[i][2][1] for i in self._cyl], float).reshape(-1, 2)
+        self._radius, self._half_len = dims[:, :1], dims[:, 1:]
+
+    def distances(self, poses, p_W) -> np.ndarray:
+        """(N,) distance from each of ``p_W`` (N, 3) to the nearest solid (0 inside; inf when
+        there are none), with ``poses`` the plant's body poses (RigidTransform per index)."""
+        p_W = np.asarray(p_W, float).reshape(-1, 3)
+        if not len(self._slot):
+            return np.full(len(p_W), np.inf)
+        R_WB = np.array([poses[b].rotation().matrix() for b in self.bodies])[self._slot]
+        p_WB = np.array([poses[b].translation() for b in self.bodies])[self._slot]
+        R_WG = R_WB @ self._R_BG
+        p_WG = np.einsum("gij,gj->gi", R_WB, self._p_BG) + p_WB
+        local = np.einsum("gji,gnj->gni", R_WG, p_W[None] - p_WG[:, None])   # R^T (p - t)
+        d = np.full(local.shape[:2], np.inf)
+        lb = local[self._box]
+        d[self._box] = np.linalg.norm(lb - np.clip(lb, -self._half, self._half), axis=2)
+        lc = local[self._cyl]
+        radial = np.maximum(np.linalg.norm(lc[..., :2], axis=2) - self._radius, 0.0)
+        axial = np.maximum(np.abs(lc[..., 2]) - self._half_len, 0.0)
+        d[self._cyl] = np.hypot(radial, axial)
+        return d.min(axis=0)
+
+
 class ObjectSleep:
     """Puts the resting objects of a dynamic station's plant to sleep and wakes them (module
     docstring). ``object_bodies``: the free bodies that may sleep; every other body with
@@ -165,11 +207,11 @@ class ObjectSleep:
         static = set(int(b.index()) for b in plant.GetBodiesWeldedTo(plant.world_body()))
         self._static_geoms = [g for bi in sorted(static) for g in
                               plant.GetCollisionGeometriesForBody(plant.get_body(BodyIndex(bi)))]
-        # The robot's collision geometry, for exact point-to-shape distances: (body index,
-        # X_BG, shape).
-        self._robot = [(bi, inspector.GetPoseInFrame(g), _robot_shape(inspector.GetShape(g)))
-                       for bi in range(plant.num_bodies()) if bi not in index and bi not in static
-                       for g in plant.GetCollisionGeometriesForBody(plant.get_body(BodyIndex(bi)))]
+        # The robot's collision geometry, for exact point-to-shape distances.
+        self._robot = RobotSolids([
+            (bi, inspector.GetPoseInFrame(g), _robot_shape(inspector.GetShape(g)))
+            for bi in range(plant.num_bodies()) if bi not in index and bi not in static
+            for g in plant.GetCollisionGeometriesForBody(plant.get_body(BodyIndex(bi)))])
         self.asleep: set = set()
         self._rest_since = [None] * len(self._bodies)
         self._pending = (set(), set())
@@ -186,9 +228,7 @@ class ObjectSleep:
         p = np.array([poses[b].multiply(c) for b, c in zip(self._idx, self._c_B)])
         v = np.array([np.linalg.norm(vels[b].translational()) for b in self._idx])
         w = np.array([np.linalg.norm(vels[b].rotational()) for b in self._idx])
-        robot = np.full(len(self._bodies), np.inf)     # each object's distance to the robot
-        for bi, X_BG, shape in self._robot:
-            robot = np.minimum(robot, _distance_to(shape, poses[bi].multiply(X_BG), p))
+        robot = self._robot.distances(poses, p)        # each object's distance to the robot
         return p, v, w, robot
 
     def _nearest_gap(self, i, p, v, robot):
