@@ -1,7 +1,8 @@
 """The pick-observe-classify episode on small piles with a short scan protocol: a forced grasp
-miss is detected and retried, an object dropped during the scan is detected, and the JSON report
-agrees with the simulator's ground truth (disturbances: test_pile_episode_disturbances.py); ``kiip run --json`` on a small pile reports per-object outcomes that agree with where the
-simulator has the objects. (The 3-seed, 5-object check is ``python -m benchmarks.pile``.)"""
+miss is detected and retried, an object dropped during the scan is detected, an unsure object is
+re-grasped, and the JSON report agrees with the simulator's ground truth (disturbances:
+test_pile_episode_disturbances.py; ``kiip run --json`` against the truth: test_visual_episode.py,
+on the run its replay comes from). (The 10-seed, 5-object check is ``python -m benchmarks.pile``.)"""
 
 import json
 
@@ -103,50 +104,4 @@ def location_from_truth(pile, xyz):
     if abs(x - tx) <= tsx / 2 and abs(y - ty) <= tsy / 2 and z > pile["table_height_m"] - 0.01:
         return "table"
     return "floor" if z < pile["table_height_m"] - 0.05 else "?"
-
-
-def test_kiip_run_json_outcomes_match_the_ground_truth(tmp_path):
-    """``kiip run SCENARIO --json`` (no classifier: every object to the discard bin) on a
-    2-object version of the LEGO pile with a short scan: the pile is cleared, every grasp
-    lifted what the robot says it did, and every object's reported outcome and bin agree with
-    its final pose in the simulator."""
-    import yaml
-
-    from kiip_drake.cli import main
-    from kiip_drake.scenario import load_scenario
-
-    doc = yaml.safe_load(open("scenarios/lego_clutter.yaml"))
-    doc["pile"]["num_objects"] = 2
-    doc["protocol"] = {"roll_count": 3, "pitch_poses_deg": [[0.0, 40.0]]}
-    scenario_path = tmp_path / "small_pile.yaml"
-    scenario_path.write_text(yaml.safe_dump(doc))
-    report = tmp_path / "run.json"
-    bank = tmp_path / "bank"
-    assert main(["run", str(scenario_path), "--seed", "0", "--json", str(report),
-                 "--quiet", "--save-scans", str(bank)]) == 0
-    out = json.loads(report.read_text())
-    # --save-scans: each classified grid, labelled with what the hand held (the simulation
-    # knows); a second run of the same seed into the bank is refused before it starts.
-    from kiip_drake.learning.pile_bank import load_pile_scans
-
-    saved = load_pile_scans(bank)
-    assert 1 <= len(saved) <= sum(o["scans"] for o in out["objects"])
-    assert {d["true_label"] for d in saved} <= {o["true_label"] for o in out["objects"]}
-    assert main(["run", str(scenario_path), "--seed", "0", "--quiet",
-                 "--save-scans", str(bank)]) == 2
-    pile = doc["pile"]
-    assert len(out["objects"]) == 2
-    for o in out["objects"]:
-        truth = location_from_truth(pile, o["final_xyz_m"])
-        assert o["final_location"] == truth, o
-        assert o["outcome"] in ("placed", "unscanned"), o         # cleared...
-        assert truth == f"bin:{o['bin']}" == "bin:discard", o     # ...into the bin it says
-        assert o["attempts"] >= 1 and o["scans"] >= 1, o
-    assert out["totals"]["cleared"] == 2
-    for a in out["attempts"]:
-        assert a["success"] == (a["held_truth"] >= 0), a
-    assert out["totals"]["grasp_success_rate"] >= 0.5
-    assert any("placement checked" in e for e in out["events"])   # verified by looking
-    # The scenario round-trips through the typed loader (what kiip run read).
-    assert load_scenario(scenario_path).pile.num_objects == 2
 

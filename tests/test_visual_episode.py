@@ -1,4 +1,5 @@
-"""``kiip run --meshcat --html`` on a one-object pile: the episode's HTML replay (one Diagram,
+"""``kiip run --meshcat --html --json`` on a one-object pile: the JSON report agrees with the
+simulator's ground truth, the episode's HTML replay (one Diagram,
 one clock) holds the robot, the pile and the scan's KIIP grid, the scan's content is shown from
 the scan's start and its camera and hand content hidden at its end, the grid's views appear
 within the scan, and headless Chromium sees the robot and the grid on the live page.
@@ -68,8 +69,8 @@ def episode(tmp_path_factory):
     mp.setattr(episode_meshcat, "episode_session_from_args", keep)
     try:
         code = main(["run", str(scenario), "--meshcat", "--html", str(html), "--json",
-                     str(tmp / "episode.json"), "--realtime-rate", "0", "--keep-open", "0",
-                     "--quiet"])
+                     str(tmp / "episode.json"), "--save-scans", str(tmp / "bank"),
+                     "--realtime-rate", "0", "--keep-open", "0", "--quiet"])
     finally:
         mp.undo()
     assert code == 0
@@ -148,6 +149,41 @@ def test_the_live_page_after_the_episode_shows_the_robot_and_the_last_grid(episo
                         ("background", ["/drake", "/kiip"])):
         take(key, hidden)
     check_robot_and_grid(**shots)
+
+
+def test_kiip_run_json_outcomes_match_the_ground_truth(episode):
+    """The same ``kiip run SCENARIO --json --save-scans`` (no classifier: every object to the
+    discard bin): the pile is cleared, every grasp lifted what the robot says it did, every
+    object's reported outcome and bin agree with its final pose in the simulator (from the
+    scene's geometry alone), and the classified grids are saved, labelled with what the hand
+    held; a second run of the same seed into the bank is refused before it starts."""
+    import dataclasses as dc
+    import json
+
+    from kiip_drake.learning.pile_bank import load_pile_scans
+    from kiip_drake.scenario import load_scenario
+    from tests.test_pile_episode import location_from_truth
+
+    tmp, _, _ = episode
+    scenario = tmp / "one_object.yaml"
+    out = json.loads((tmp / "episode.json").read_text())
+    saved = load_pile_scans(tmp / "bank")
+    assert 1 <= len(saved) <= sum(o["scans"] for o in out["objects"])
+    assert {d["true_label"] for d in saved} <= {o["true_label"] for o in out["objects"]}
+    assert main(["run", str(scenario), "--quiet", "--save-scans", str(tmp / "bank")]) == 2
+    pile = dc.asdict(load_scenario(scenario).pile)      # what kiip run read
+    assert len(out["objects"]) == 1
+    for o in out["objects"]:
+        truth = location_from_truth(pile, o["final_xyz_m"])
+        assert o["final_location"] == truth, o
+        assert o["outcome"] in ("placed", "unscanned"), o         # cleared...
+        assert truth == f"bin:{o['bin']}" == "bin:discard", o     # ...into the bin it says
+        assert o["attempts"] >= 1 and o["scans"] >= 1, o
+    assert out["totals"]["cleared"] == 1
+    for a in out["attempts"]:
+        assert a["success"] == (a["held_truth"] >= 0), a
+    assert out["totals"]["grasp_success_rate"] >= 0.5
+    assert any("placement checked" in e for e in out["events"])   # verified by looking
 
 
 def test_kiip_run_and_demo_reject_a_bad_realtime_rate_before_running(tmp_path, capsys):
