@@ -45,7 +45,16 @@ def test_the_robot_clears_a_two_object_pile_over_lcm_and_reports_the_bins_the_tr
     server = PileServer(scenario, seed=SEED, link=lcm_robot_link(config, lcm=lcm),
                         depth_period_s=1.0 / 15.0, sleeping=True)
     assert server.start().settled
-    classify = from_trained_model(load_checkpoint(tiny_pile_model(tmp_path)))
+    model = from_trained_model(load_checkpoint(tiny_pile_model(tmp_path)))
+    answers = []
+
+    def classify(occupancy):
+        # The tiny model's labels, unsure of the first scan only (one re-grasp, not one per
+        # object: each costs a set-down, a pick and a scan).
+        label, conf, unknown = model(occupancy)
+        answers.append((label, 0.55 if not answers else max(conf, 0.95), False))
+        return answers[-1]
+
     written = []
     run = run_on_robot(dc.replace(scenario, station=config), seed=SEED, classify=classify,
                        lcm=lcm, clock=LockstepClock(server), write_report=written.append,
@@ -70,13 +79,13 @@ def test_the_robot_clears_a_two_object_pile_over_lcm_and_reports_the_bins_the_tr
     assert server.robot.bridge.grasps_finished >= 2   # by the grasp goals on the channels
     assert doc["totals"]["placed"] == 2
     # The grids it classified, kept unlabelled for a person to label (kiip run --save-scans).
-    # (This tiny classifier is unsure of most scans: the robot re-grasps them, over LCM too,
-    # and the report keeps one line per object.)
+    # (The first scan is unsure: the robot re-grasps that object, over LCM too, and the report
+    # keeps one line per object.)
     assert len(run.result.scans) >= 2
     assert len({sc["attempt"] for sc in run.result.scans}) == len(run.result.scans)
     assert all(sc["true_label"] == "" and sc["occupancy"].any() for sc in run.result.scans)
     regrasps = sum(a.purpose.startswith("re-grasp") for a in run.result.attempts)
-    assert regrasps >= 1, doc["events"]
+    assert regrasps == 1, doc["events"]
     assert sum(o.regrasps for o in run.result.objects) == regrasps
 
 
