@@ -154,6 +154,23 @@ def profile_table(rows, out) -> None:
         out(f"{'phase ' + ph:<{width}}  " + "  ".join(f"{c:>22}" for c in cells))
 
 
+def speed_line(rows, jobs: int) -> str:
+    """Issue 14's two speed figures over the seeds: robot time per object (target <= 35 s) and
+    the episodes' wall time over their robot time (target <= 0.25x with --jobs 1; with more
+    jobs, each episode's wall time includes the others' load)."""
+    robot = sum(r["doc"]["totals"]["sim_time_s"] for r in rows)
+    wall = sum(r["wall_s"] for r in rows)
+    objects = sum(r["doc"]["totals"]["objects"] for r in rows)
+    if not objects or robot <= 0:
+        return "robot time: no objects"
+    per, ratio = robot / objects, wall / robot
+    return (f"robot time {robot:.0f} s for {objects} objects = {per:.1f} s per object (issue 14's "
+            f"target <= 35 s: {'MET' if per <= 35 else 'NOT MET'}); episode wall / robot time "
+            f"{ratio:.2f}x (target <= 0.25x on one core"
+            + (f": {'MET' if ratio <= 0.25 else 'NOT MET'})" if jobs == 1
+               else f"; --jobs {jobs} shares the cores, not judged)"))
+
+
 def _run_seeds(args, spec: str, data_dir: str | None, finished) -> None:
     """Runs every seed, calling ``finished(row)`` as each one's episode ends: in this process
     (--jobs 1), in --jobs spawned processes, or (--backend ray) one Ray task per seed."""
@@ -322,6 +339,7 @@ def main(argv=None) -> int:
     if n_obj:
         out(f"objects in a bin {n_clear}/{n_obj} = {n_clear / n_obj:.0%} (issue 16's target >= "
             f"95%), in their own class bin {n_own}/{n_obj} = {n_own / n_obj:.0%} (>= 90%)")
+    out(speed_line(rows, args.jobs))
     out(f"benchmark wall time {total:.0f} s")
     write_report("\n".join(lines) + "\n", args.out)
     if args.json:

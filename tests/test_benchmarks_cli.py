@@ -105,6 +105,22 @@ def test_the_pile_benchmark_keeps_each_seed_as_it_finishes(tmp_path, monkeypatch
     assert "seed 4: table" in capsys.readouterr().err
 
 
+def test_the_pile_benchmarks_speed_line_counts_by_hand():
+    from benchmarks.pile import speed_line
+
+    def row(objects, robot_s, wall_s):
+        return dict(doc=dict(totals=dict(objects=objects, sim_time_s=robot_s)), wall_s=wall_s)
+
+    rows = [row(5, 200.0, 40.0), row(5, 150.0, 60.0)]           # 350 s robot, 100 s wall
+    line = speed_line(rows, 1)
+    assert "350 s for 10 objects = 35.0 s per object" in line and "35 s: MET" in line
+    assert "0.29x" in line and "one core: NOT MET" in line
+    assert "--jobs 2 shares the cores, not judged" in speed_line(rows, 2)
+    assert "36.0 s per object" in speed_line([row(1, 36.0, 9.0)], 1)
+    assert "0.25x (target <= 0.25x on one core: MET" in speed_line([row(1, 36.0, 9.0)], 1)
+    assert speed_line([], 1) == "robot time: no objects"
+
+
 def test_pile_scans_folds_split_the_banks_seeds_in_two_and_refuse_one_seed(tmp_path, capsys):
     """--add-pile-scans judges each scan by a classifier trained without its pile seed: the
     folds are the sorted seeds' two halves; a bank of one seed is refused, naming it."""
