@@ -198,3 +198,18 @@ def test_pile_scans_draws_each_regrasps_two_scans(tmp_path):
     assert main([str(tmp_path / "bank"), "--regrasp-figure", str(png), "--episodes",
                  str(tmp_path / "e.json"), "--scans-per-object", "--out", "-"]) == 0
     assert png.stat().st_size > 10_000
+
+
+def test_the_open_set_studys_best_threshold_counts_by_hand():
+    import numpy as np
+
+    from benchmarks.open_set import best_under
+
+    new = [0.5, 2.0, 3.0, 4.0]
+    known = [0.1, 0.2, 0.3, 0.4, 0.6, 0.7, 0.8, 0.9, 1.0, 2.5]     # 10 known scans
+    # At most 1 of 10 known flagged: a threshold in [1.0, 2.5) flags 2.5 (10%) and 2, 3, 4.
+    assert best_under(new, known) == (0.75, 0.1)
+    # None flagged: above 2.5 only 3 and 4.
+    assert best_under(new, known, max_false=0.0) == (0.5, 0.0)
+    # inf is the highest score, NaN flags nothing.
+    assert best_under([np.inf, np.nan], [0.0], max_false=0.0) == (0.5, 0.0)

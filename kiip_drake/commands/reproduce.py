@@ -64,7 +64,8 @@ def register(subparsers):
 def _dataset(path, seed, data, workers, log, *, backend="local", ray_address=None):
     """The complete scans of the scenario file ``path`` (its seed offset by ``seed``),
     collected into ``data`` (resumable) with ``backend``, as load_dataset dicts."""
-    from kiip_drake.dataset import collect, load_dataset
+    from kiip_drake.dataset import collect
+    from kiip_drake.learning.reproduce import complete_scans
     from kiip_drake.scenario import load_scenario
     path = Path(path)
     scenario = load_scenario(path)
@@ -73,10 +74,7 @@ def _dataset(path, seed, data, workers, log, *, backend="local", ray_address=Non
     log(f"collecting {path.name} (seed {scenario.seed}) into {out}"
         + (f" on Ray ({ray_address or 'local instance'})" if backend == "ray" else ""))
     collect(scenario, out, workers=workers, backend=backend, ray_address=ray_address)
-    scans = load_dataset(out)
-    for d in scans:
-        d["grasp_index"] = d["manifest"]["grasp_index"]
-    return [d for d in scans if d["complete"]]
+    return complete_scans(out)
 
 
 def _fg(path, log):

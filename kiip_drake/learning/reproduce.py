@@ -75,6 +75,16 @@ class ReproduceResult:
                 "rows": [dc.asdict(r) for r in self.rows]}
 
 
+def complete_scans(folder) -> list[dict]:
+    """The complete scans of a ``kiip collect`` folder as load_dataset dicts, each with its
+    ``grasp_index`` (from the manifest, for ``first_grips``)."""
+    from kiip_drake.dataset import load_dataset
+    scans = load_dataset(folder)
+    for d in scans:
+        d["grasp_index"] = d["manifest"]["grasp_index"]
+    return [d for d in scans if d["complete"]]
+
+
 def first_grips(scans: list[dict], g: int) -> list[dict]:
     """The scans of each label with ``grasp_index`` < g."""
     return [d for d in scans if int(d["grasp_index"]) < g]
