@@ -275,6 +275,9 @@ def main(argv=None) -> int:
         """Each seed's results are kept as it finishes (a long run cut short keeps them)."""
         rows.append(row)
         print(row["table"], file=sys.stderr, flush=True)
+        # (On Ray a worker's own progress lines go to Ray's logs: this is the driver's.)
+        print(f"[pile] {len(rows)}/{len(args.seeds)} seeds done, "
+              f"{time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
         if args.json:
             write_text_atomic(args.json, json.dumps([r["doc"] for r in rows], indent=1))
         if args.save_scans:
