@@ -47,14 +47,16 @@ def mask_columns(lines, header_start: str, columns) -> None:
 
 def without_times(report: str) -> list[str]:
     """The report's lines without what a second run of the same seed changes: the header line
-    (date, load, backend), the wall-time profile, and the wall and cpu seconds."""
+    (date, load, backend), the wall-time profile, the wall and cpu seconds, and the wall /
+    robot time ratio."""
     lines = report.splitlines()[1:]
     start = next(i for i, ln in enumerate(lines) if ln.startswith("where the wall time went"))
     end = next(i for i, ln in enumerate(lines) if ln.startswith("grasp success over all"))
     lines = lines[:start] + lines[end:]
     mask_columns(lines, "object ", [("scan wall s", 12)])      # task/report.py print_table
     mask_columns(lines, "seed  cleared", [("wall s", 6), ("cpu s", 6)])
-    return [re.sub(r"\d+ s wall\b|wall time \d+ s", "#", ln) for ln in lines]
+    times = r"\d+ s wall\b|wall time \d+ s|wall / robot time [\d.]+x|one core: (NOT )?MET"
+    return [re.sub(times, "#", ln) for ln in lines]
 
 
 def json_without_times(path) -> str:
