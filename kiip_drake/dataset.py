@@ -73,15 +73,25 @@ def _scenario_from_yaml(text: str):
 def scan_item(item: ScanItem, scenario_yaml: str, out_dir: str) -> str:
     """Runs one scan and writes its file; returns the file's relative path. Runs in workers,
     which get the scenario as YAML text (Drake's config structs do not pickle)."""
+    from kiip_drake.scan import run_scan
+
+    result = run_scan(item_scan(item, _scenario_from_yaml(scenario_yaml)))
+    result.label = item.label
+    save_scan(Path(out_dir) / item.relpath, result)
+    return item.relpath
+
+
+def item_scan(item: ScanItem, scenario):
+    """The simulated scan (``scan.SimScan``, not yet run) of one planned item of
+    ``scenario``: its object, grasp and noise seeds, in kinematic fidelity."""
     import numpy as np
 
     from kiip_drake.objects.catalogue import get_object
     from kiip_drake.objects.grasp import sample_top_down_grasp
     from kiip_drake.robot import HsrKinematics
-    from kiip_drake.scan import build_sim_scan, run_scan
+    from kiip_drake.scan import build_sim_scan
     from kiip_drake.scenario import grasp_kind
 
-    scenario = _scenario_from_yaml(scenario_yaml)
     # In-hand scans are kinematic-fidelity scans even for a pile scenario whose station is
     # dynamic (its `station:` serves `kiip run`; see scenarios/lego_clutter.yaml).
     station = dc.replace(scenario.station, fidelity="kinematic",
@@ -90,13 +100,9 @@ def scan_item(item: ScanItem, scenario_yaml: str, out_dir: str) -> str:
     obj = get_object(item.name)
     grasp = (sample_top_down_grasp(obj, HsrKinematics(), np.random.default_rng(item.grasp_seed))
              if kind == "top-down" else None)
-    scan = build_sim_scan(object_model=obj, grasp_seed=item.grasp_seed,
+    return build_sim_scan(object_model=obj, grasp_seed=item.grasp_seed,
                           protocol=scenario.protocol, station_config=station,
                           grasp_axis_family=family, grasp=grasp)
-    result = run_scan(scan)
-    result.label = item.label
-    save_scan(Path(out_dir) / item.relpath, result)
-    return item.relpath
 
 
 def _is_done(path: Path, digest: str) -> bool:

@@ -219,11 +219,12 @@ def _station_fault(station, root_context) -> str:
 
 
 def run_scan(scan: SimScan, *, max_sim_time_s: float | None = None, progress=None,
-             realtime_rate: float = 0.0) -> ScanResult:
+             realtime_rate: float = 0.0, on_view=None) -> ScanResult:
     """Simulates ``scan`` until every pose's view is in the grid or a fault is reported.
 
     ``max_sim_time_s`` defaults to (poses + 1) * pose_timeout_s. ``progress(views, poses)`` is
-    called as views complete. ``realtime_rate`` > 0 paces the simulation (1.0 = robot time,
+    called as views complete, and ``on_view(views, occupancy)`` with the grid of the views so
+    far (a copy; benchmarks.scan_views). ``realtime_rate`` > 0 paces the simulation (1.0 = robot time,
     for watching it in Meshcat); 0 runs as fast as possible. Never raises for a faulted scan: the result says
     ``complete=False`` and lists the faults.
     """
@@ -239,9 +240,12 @@ def run_scan(scan: SimScan, *, max_sim_time_s: float | None = None, progress=Non
 
     def monitor(root_context):
         views = int(s.accumulator.views_integrated_output.Eval(acc_ctx)[0])
-        if progress is not None and views != seen[0]:
+        if views != seen[0] and (progress is not None or on_view is not None):
             seen[0] = views
-            progress(views, n)
+            if progress is not None:
+                progress(views, n)
+            if on_view is not None:
+                on_view(views, np.array(s.accumulator.occupancy_output.Eval(acc_ctx)))
         if (views >= n or s.sequencer.phase_name(seq_ctx) == "fault"
                 or _station_fault(s.station, root_context)):
             return EventStatus.ReachedTermination(s.accumulator, "scan finished")

@@ -213,3 +213,21 @@ def test_the_open_set_studys_best_threshold_counts_by_hand():
     assert best_under(new, known, max_false=0.0) == (0.5, 0.0)
     # inf is the highest score, NaN flags nothing.
     assert best_under([np.inf, np.nan], [0.0], max_false=0.0) == (0.5, 0.0)
+
+
+def test_the_scan_views_stop_rules_count_by_hand():
+    from benchmarks.scan_views import stop_rule, views_table
+
+    a = [("x", 0.5, False), ("y", 0.96, False), ("x", 0.97, True), ("x", 0.99, False)]
+    assert stop_rule(a, 1, 0.95) == 1             # view 2: sure (of the wrong label)
+    assert stop_rule(a, 3, 0.95) == 3             # view 3 is unknown: view 4
+    assert stop_rule(a, 1, 0.999) == 3            # never that sure: the whole scan
+    b = [("x", 0.9, False)] * 4
+    lines = views_table([a, b], ["x", "x"])
+    assert lines[1].split() == ["1", "100%", "0.70"]      # both "x" after one view
+    assert lines[2].split() == ["2", "50%", "0.93"]
+    assert lines[3].split() == ["3", "50%", "0.94"]       # an unknown answer is not right
+    full = next(ln for ln in lines if ln.startswith("the full scan"))
+    assert full.split()[3:] == ["100%", "4.0", "0.0"]
+    rule = next(ln for ln in lines if ln.startswith("k_min 4, c 0.90"))
+    assert rule.split()[4:] == ["100%", "4.0", "0.0"]

@@ -65,6 +65,21 @@ def test_same_seeds_give_the_same_grid():
     np.testing.assert_array_equal(grids[0], grids[1])
 
 
+def test_on_view_gets_the_grid_of_the_views_so_far():
+    quick = KiipProtocol(roll_count=3, pitch_poses_deg=[[0.0, 40.0]])
+    scan = build_sim_scan(object_model=parse_object_spec("cylinder:0.03,0.08"), grasp_seed=4,
+                          protocol=quick)
+    seen = []
+    result = run_scan(scan, on_view=lambda views, grid: seen.append((views, grid)))
+    assert [v for v, _ in seen] == [1, 2, 3, 4]
+    grids = [g for _, g in seen]
+    # Each view adds to the grid (occupancy is counts >= 4, and counts only grow); the last
+    # one is the scan's.
+    for before, after in zip(grids, grids[1:]):
+        assert np.all(after >= before) and after.sum() > before.sum()
+    np.testing.assert_array_equal(grids[-1], result.occupancy)
+
+
 def test_kiip_scan_command_writes_a_self_contained_scan_file(tmp_path, capsys):
     out = tmp_path / "scan.npz"
     assert main(["scan", "--object", "box:0.05,0.03,0.07", "--grasp-seed", "3",
