@@ -32,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks._report import write_report
+
 DETECTORS = ("joint", "shape", "match", "softmax")
 MAX_FALSE = 0.10          # the ceiling on known scans answered unknown
 
@@ -146,11 +148,7 @@ def main(argv=None) -> int:
         rows.append(held_out_scores(train, test, held, args.grips))
     lines = [f"open-set study: {args.train} ({len(train)} scans) / {args.test} ({len(test)} "
              f"scans), OL-E2E on {args.grips} grips of the known objects", ""] + table(rows)
-    text = "\n".join(lines) + "\n"
-    print(text, end="")
-    if args.out is not None:
-        from kiip_drake.atomic import write_text_atomic
-        write_text_atomic(args.out, text)
+    write_report("\n".join(lines) + "\n", args.out or "-")
     return 0
 
 

@@ -32,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks._report import write_report
+
 ROOT = Path(__file__).resolve().parent.parent
 PILE = ROOT / "scenarios" / "lego_clutter.yaml"
 LEARN = ROOT / "scenarios" / "lego_learn.yaml"
@@ -142,11 +144,7 @@ def main(argv=None) -> int:
              f"grasps, seeds from {args.seed}; {scenario.protocol.num_poses}-pose protocol",
              f"classifier: {desc}", ""] + views_table(per_scan, truths)
     lines.append(f"\nbenchmark wall time {time.perf_counter() - t0:.0f} s")
-    text = "\n".join(lines) + "\n"
-    print(text, end="")
-    if args.out is not None:
-        from kiip_drake.atomic import write_text_atomic
-        write_text_atomic(args.out, text)
+    write_report("\n".join(lines) + "\n", args.out or "-")
     return 0
 
 
