@@ -81,8 +81,8 @@ def test_a_settled_screenshot_waits_for_a_page_that_agrees_with_itself(tmp_path)
     assert (load_rgb(png) == [200, 40, 40]).all()
 
 
-def test_settling_compares_consecutive_shots_and_names_a_page_that_never_settles(tmp_path,
-                                                                                 monkeypatch):
+def test_settling_compares_each_shot_with_the_earlier_ones_and_names_a_page_that_never_settles(
+        tmp_path, monkeypatch):
     # The browser stood in for by a fake that draws a given colour per call: a page that
     # differs at every load must give the named error whatever the machine's load (a real
     # page with a random colour once loaded twice alike on CI's loaded cores).
@@ -101,6 +101,10 @@ def test_settling_compares_consecutive_shots_and_names_a_page_that_never_settles
     monkeypatch.setattr(browser, "screenshot", fake([(255, 0, 0), (0, 255, 0), (0, 255, 0)]))
     png = settled_screenshot("page.html", tmp_path / "p.png", max_shots=3)
     assert (load_rgb(png) == [0, 255, 0]).all()     # settled at the third shot
+    # A page whose loads alternate between two pictures settles on the first one seen twice.
+    monkeypatch.setattr(browser, "screenshot", fake([(255, 0, 0), (0, 255, 0), (255, 0, 0)]))
+    png = settled_screenshot("page.html", tmp_path / "p.png", max_shots=3)
+    assert (load_rgb(png) == [255, 0, 0]).all()
     monkeypatch.setattr(browser, "screenshot", fake([(255, 0, 0), (0, 255, 0), (0, 0, 255)]))
     with pytest.raises(BrowserError, match=r"flicker.html did not settle: consecutive "
                                            r"screenshots differ in \[3072, 3072\] pixels"):

@@ -83,24 +83,28 @@ def screenshot(target, png, *, size=(1280, 800), virtual_time_ms: int = 4000,
 def settled_screenshot(target, png, *, max_shots: int = 4, tolerance: float = 0.001,
                        **kwargs) -> Path:
     """A screenshot of a page that has finished loading: ``target`` is shot again (each time a
-    fresh browser, see :func:`screenshot`) until two consecutive shots differ in at most
-    ``tolerance`` of their pixels, and the last is kept at ``png``. A page whose meshes or
+    fresh browser, see :func:`screenshot`) until a shot differs in at most ``tolerance`` of its
+    pixels from an earlier one, and that shot is kept at ``png``. A page whose meshes or
     textures arrive after one shot's virtual time (a loaded machine) gives two different
     pictures; comparing such a shot with another page's would count the late content as a
-    difference between the pages. Raises BrowserError when ``max_shots`` shots never agree."""
+    difference between the pages. Any earlier shot counts, not only the one before: CI once saw
+    a live Meshcat page whose loads alternated between two pictures (four consecutive
+    differences of exactly 353774 px), and its picture seen twice is the settled one (a wrong
+    one fails the caller's pixel checks; it cannot pass them). Raises BrowserError when no two
+    of ``max_shots`` shots agree; the message lists each shot's difference from the one before."""
     png = Path(png)
-    previous, changes = None, []
+    seen, changes = [], []
     tries = [png.with_name(f"{png.stem}.try{i}{png.suffix}") for i in range(max(2, max_shots))]
     try:
         for shot in tries:
             rgb = load_rgb(screenshot(target, shot, **kwargs))
-            if previous is not None:
-                changed = int(changed_pixels(previous, rgb).sum())
-                changes.append(changed)
-                if changed <= tolerance * rgb.shape[0] * rgb.shape[1]:
-                    shot.replace(png)
-                    return png
-            previous = rgb
+            limit = tolerance * rgb.shape[0] * rgb.shape[1]
+            if seen:
+                changes.append(int(changed_pixels(seen[-1], rgb).sum()))
+            if any(int(changed_pixels(before, rgb).sum()) <= limit for before in seen):
+                shot.replace(png)
+                return png
+            seen.append(rgb)
     finally:
         for shot in tries:
             shot.unlink(missing_ok=True)
