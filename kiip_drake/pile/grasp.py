@@ -138,6 +138,9 @@ def _dilated_keys(p, voxel, r=1):
     return np.unique(np.concatenate([_keys(p + o, voxel) for o in offs]))
 
 
+_CORNERS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+
+
 def _box_hits(boxes_G, X_WG, points_W, margin) -> int:
     """Number of ``points_W`` (N, 3) inside the boxes ``boxes_G`` ((X_GB, half extents) in G,
     each grown by ``margin``) with G at X_WG, counting only points within 0.15 m of
@@ -150,8 +153,7 @@ def _box_hits(boxes_G, X_WG, points_W, margin) -> int:
     lost to rounding), and only those go through the exact per-box test, unchanged."""
     if not len(points_W) or not boxes_G:
         return 0
-    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
-    pts = np.vstack([X_GB.multiply(((half + margin) * corners).T).T for X_GB, half in boxes_G])
+    pts = np.vstack([X_GB.multiply(((half + margin) * _CORNERS).T).T for X_GB, half in boxes_G])
     c_G = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
     r = float(np.max(np.linalg.norm(pts - c_G, axis=1))) + 1e-3
     d = points_W - X_WG.multiply(c_G)

@@ -98,10 +98,10 @@ def settled_screenshot(target, png, *, max_shots: int = 4, tolerance: float = 0.
     try:
         for shot in tries:
             rgb = load_rgb(screenshot(target, shot, **kwargs))
-            limit = tolerance * rgb.shape[0] * rgb.shape[1]
-            if seen:
-                changes.append(int(changed_pixels(seen[-1], rgb).sum()))
-            if any(int(changed_pixels(before, rgb).sum()) <= limit for before in seen):
+            diffs = [int(changed_pixels(before, rgb).sum()) for before in seen]
+            if diffs:
+                changes.append(diffs[-1])
+            if any(d <= tolerance * rgb.shape[0] * rgb.shape[1] for d in diffs):
                 shot.replace(png)
                 return png
             seen.append(rgb)
