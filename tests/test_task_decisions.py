@@ -46,6 +46,35 @@ def test_an_out_of_reach_target_leads_to_a_base_move():
                              max_attempts_per_object=3) == "give_up"
 
 
+def test_a_crowded_object_is_pushed_before_the_base_moves_or_the_robot_gives_up():
+    goal = ("right", np.array([0.5, -0.3, 1.57]))
+    kw = dict(base_home=True, base_goal=goal, failures_here=0, max_attempts_per_object=3)
+    # Hemmed in (the grasps were turned down for the scene in the way): a push first.
+    assert dec.when_no_grasp(**kw, crowded=True, can_push=True) == "push"
+    # Out of reach (not crowded), or no pushes left: the base moves, as before.
+    assert dec.when_no_grasp(**kw, crowded=False, can_push=True) == "move_base"
+    assert dec.when_no_grasp(**kw, crowded=True, can_push=False) == "move_base"
+    # Where the robot would give up, a push if one is allowed.
+    kw.update(base_goal=None, failures_here=2)
+    assert dec.when_no_grasp(**kw, can_push=True) == "push"
+    assert dec.when_no_grasp(**kw, can_push=False) == "give_up"
+    kw.update(failures_here=0)
+    assert dec.when_no_grasp(**kw, can_push=True) == "look_again"
+
+
+def test_crowded_means_mostly_collisions_not_reach():
+    hit = "the open hand would hit the scene at every depth"
+    ik = "no IK solution"
+    assert dec.crowded([hit, hit, ik])
+    assert dec.crowded(["the open hand (tilted 3 deg by the IK) hits 12 scene points 2 cm "
+                        "before the grasp"])
+    assert not dec.crowded([hit, ik, ik])
+    assert not dec.crowded(["the open hand (tilted 3 deg by the IK) hits 12 scene points", ik,
+                            ik])
+    assert not dec.crowded(["width out of range"])
+    assert not dec.crowded([])
+
+
 @pytest.mark.parametrize("kw, expected", [
     (dict(finished=True, complete=True, still_held=True, empty_views=0), "classify"),
     (dict(finished=True, complete=False, still_held=False, empty_views=0), "dropped"),

@@ -278,3 +278,105 @@ def test_a_set_down_object_is_remembered_for_the_next_pick(planner):
     p = mem.regrasp_pending
     assert p is mem.set_downs[0] and p.attempt == 2 and p.regrasps == 1
     assert p.answer == ("lego/ell", 0.6, False) and np.allclose(p.closing_W, [0, 1, 0])
+
+
+def _push_scene():
+    """The tower and the brick of tests/test_pile_push.py's first scene, as a view."""
+    from tests.test_pile_push import box_points, scene
+    return scene(box_points(0.43, 0.06, 0.008, 0.008, 0.038),
+                 box_points(0.43, 0.14, 0.03, 0.008, 0.019))
+
+
+def _choose(planner, *, home_looks=1, region=None, pushes=0):
+    ctx = fixed_context(planner, hand_rad=1.0)
+    seg, view = _push_scene()
+    s = set_state(planner, ctx, queue=(Then("choose_grasp"),), home_looks=home_looks)
+    s.cur = dict(seg=seg, view=view, from_home=True, regrasp_of=None)
+    if region is not None:
+        s.mem.regions.append(region)
+    from kiip_drake.task.memory import PushRecord
+    s.mem.pushes.extend(PushRecord(k + 1, (0.3, 0.0), (1.0, 0.0, 0.0), 0.05, "x", 0)
+                        for k in range(pushes))
+    ctx.get_mutable_abstract_state(0).set_value(s)
+    Simulator(planner, ctx).AdvanceTo(0.02)
+    return planner._get(ctx)
+
+
+@pytest.fixture(scope="module")
+def nest_planner():
+    """A planner whose grasp choice at home look 1 finds every candidate in collision (the
+    test hook of FaultInjection.no_grasp_looks)."""
+    q0, _ = scan_start_q(SHORT, HsrKinematics(), 0.5)
+    return TaskPlanner(pile=PileConfig(), protocol=SHORT,
+                       camera_info=camera_info_of(head_camera_config()), scan_q0=q0,
+                       forced_no_grasp_looks=(1,))
+
+
+def test_an_object_with_no_grasp_for_its_neighbours_is_pushed_then_looked_at(nest_planner):
+    s = _choose(nest_planner)
+    (push,) = s.mem.pushes
+    assert push.direction_W[1] < -0.8 and push.attempts_before == 0     # away from the brick
+    assert push.why.startswith("no collision-free grasp: the open hand would hit the scene")
+    assert any(e.split("] ", 1)[1].startswith("push 1: push the object at [0.43, 0.06]")
+               for e in s.mem.events), s.mem.events
+    steps = [(type(a).__name__, getattr(a, "name", "")) for a in s.queue]
+    assert steps[-4:] == [("PlayArm", ""), ("Then", "pushed"), ("PlayArm", ""),
+                          ("Then", "look")], steps
+    assert s.mode == "push" and s.mem.regions[0].pushed and not s.mem.given_up
+    assert len(s.queue[-4].waypoints) >= 8          # down, along the push, up
+    # No pushes left (PileConfig.max_pushes): the base moves or the robot looks again, as
+    # before pushes existed.
+    n = PileConfig().max_pushes
+    s = _choose(nest_planner, pushes=n)
+    assert len(s.mem.pushes) == n and not any(f"push {n + 1}:" in e for e in s.mem.events)
+    assert any("driving to the table's" in e or "no reachable collision-free grasp" in e
+               for e in s.mem.events), s.mem.events
+
+
+def test_the_attempts_at_a_place_run_out_into_a_push_or_else_a_give_up(planner):
+    """A region whose attempts ran out (push_due, set by the failed attempt): the next
+    choice there is a push; with no push possible (pushed that way and every other way
+    already), the robot gives up on it."""
+    import math
+
+    seg, _ = _push_scene()
+    top = seg.p_W[np.argmax(seg.p_W[:, 2]), :2]
+    s = _choose(planner, region=Region(top, failures=3, push_due=True))
+    assert len(s.mem.pushes) == 1 and s.mem.pushes[0].why == "3 failed attempts"
+    assert s.mem.regions[0].failures == 0 and not s.mem.regions[0].push_due
+    every = tuple(np.array([math.cos(a), math.sin(a), 0.0])
+                  for a in np.radians(np.arange(0, 360, 15)))
+    s = _choose(planner, region=Region(top, failures=3, push_due=True, pushed=every))
+    assert not s.mem.pushes
+    assert [g.why for g in s.mem.given_up] == ["3 failed attempts, and no push"]
+    assert any("no push either" in e for e in s.mem.events)
+
+
+def test_the_last_failed_attempt_at_a_place_makes_the_next_choice_there_a_push(planner):
+    """The third failure at a place (max_attempts_per_object): with pushes left the region
+    is marked for a push and nothing is given up yet; with none left, the give-up follows
+    as before."""
+    from kiip_drake.task.memory import PushRecord
+
+    g = grasp(planner.q_perceive_home)
+    th = dec.hand_thresholds(closed_rad=-0.9, angle_for_width=planner.kin.hand_motor_for_width,
+                             width_m=g.width_m, max_width_m=planner.max_w)
+
+    def fail(pushes):
+        ctx = fixed_context(planner)
+        s = set_state(planner, ctx, queue=(Then("attempt_failed", ("missed: x",)),))
+        s.mem.attempts.append(AttemptRecord(1, (0.4, 0.05, 0.42), "g"))
+        s.mem.regions.append(Region(np.array([0.4, 0.05]), failures=2))
+        s.mem.pushes.extend(PushRecord(k + 1, (0.3, 0.0), (1.0, 0.0, 0.0), 0.05, "x", 0)
+                            for k in range(pushes))
+        s.cur = dict(grasp=g, attempt=1, region=0, thresholds=th, seg=None)
+        ctx.get_mutable_abstract_state(0).set_value(s)
+        Simulator(planner, ctx).AdvanceTo(0.02)
+        return planner._get(ctx)
+
+    s = fail(pushes=0)
+    assert s.mem.regions[0].push_due and s.mem.regions[0].failures == 3
+    assert "give_up_here" not in [getattr(a, "name", "") for a in s.queue]
+    s = fail(pushes=PileConfig().max_pushes)
+    assert not s.mem.regions[0].push_due
+    assert "give_up_here" in [getattr(a, "name", "") for a in s.queue]

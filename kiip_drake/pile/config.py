@@ -82,8 +82,12 @@ class PileConfig:
     # went into the same bin unseen (seeds 22, 27: the report's truth check failed) and three
     # one structure, for which the re-grasp costs time only.
     max_object_extent_m: float = 0.085
+    # Pushes (pile.push) in an episode: an object with no collision-free grasp where it lies
+    # (the open hand would hit its neighbours), or whose grasp attempts ran out, is pushed a
+    # few centimetres away from what hems it in, and looked at again. 0 turns it off.
+    max_pushes: int = 4
     # When the table looks clear but for objects given up on, and the robot has picked
-    # something since the last give-up (the pile changed: a neighbour that blocked the fingers
+    # or pushed something since the last give-up (the pile changed: a neighbour that blocked the fingers
     # may be gone), it looks at them again with fresh attempts, up to this many times.
     max_retry_rounds: int = 1
     # Rescans of an object still in hand whose scan had more than half its views empty (it
@@ -120,6 +124,7 @@ class PileConfig:
         need(0.0 <= self.drop_spread_m <= 0.2, "drop_spread_m", "metres in [0, 0.2]")
         need(0.0 < self.drop_height_m <= 0.5, "drop_height_m", "metres in (0, 0.5]")
         need(self.max_attempts_per_object >= 1, "max_attempts_per_object", "an integer >= 1")
+        need(self.max_pushes >= 0, "max_pushes", "an integer >= 0 (0: no pushes)")
         need(self.max_rescans >= 0, "max_rescans", "an integer >= 0")
         need(self.max_retry_rounds >= 0, "max_retry_rounds", "an integer >= 0")
         need(0.0 <= self.min_confidence <= 1.0, "min_confidence", "a number in [0, 1]")

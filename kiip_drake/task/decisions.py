@@ -75,20 +75,39 @@ def after_failed_attempt(failures_here: int, max_attempts_per_object: int) -> st
 
 
 def when_no_grasp(*, base_home: bool, base_goal, failures_here: int,
-                  max_attempts_per_object: int) -> str:
-    """What to do when the topmost object has no reachable collision-free grasp:
-    "move_base" (a base pose reaches it), "give_up", or "look_again"."""
+                  max_attempts_per_object: int, crowded: bool = False,
+                  can_push: bool = False) -> str:
+    """What to do when the topmost object has no reachable collision-free grasp: "push" (it
+    is ``crowded`` -- the grasps were turned down for the scene in the way -- and a push is
+    allowed; or a push instead of giving up), "move_base" (a base pose reaches it),
+    "give_up", or "look_again"."""
+    if crowded and can_push:
+        return "push"
     if base_home and base_goal is not None:
         return "move_base"
-    return "give_up" if failures_here + 1 >= max_attempts_per_object else "look_again"
+    if failures_here + 1 >= max_attempts_per_object:
+        return "push" if can_push else "give_up"
+    return "look_again"
+
+
+def crowded(reasons) -> bool:
+    """Whether grasp candidates turned down for these reasons (``pile.grasp``'s rejection
+    reasons) were turned down mostly because the open hand would hit the scene (neighbours
+    hem the object in: a push can help), rather than for reach or for the object's width."""
+    reasons = list(reasons)
+    hits = [("hit" in r) or ("cannot see" in r) for r in reasons]
+    reach = sum("IK" in r and not h for r, h in zip(reasons, hits))
+    hits = sum(hits)
+    return hits > 0 and hits >= reach
 
 
 def retry_given_up(*, picked_at_give_ups, picked_now: int, rounds_done: int,
                    max_rounds: int) -> bool:
     """Whether to look again at the objects given up on once the table looks clear but for
-    them: there are some (``picked_at_give_ups``: the number of objects picked when each was
-    given up), rounds are left, and the robot has picked something since the last give-up
-    (otherwise the scene is as it was and the same grasps would fail again)."""
+    them: there are some (``picked_at_give_ups``: the number of objects picked or pushed when
+    each was given up), rounds are left, and the robot has picked or pushed something since
+    the last give-up (otherwise the scene is as it was and the same grasps would fail
+    again)."""
     picked_at_give_ups = list(picked_at_give_ups)
     return (bool(picked_at_give_ups) and rounds_done < max_rounds
             and picked_now > max(picked_at_give_ups))

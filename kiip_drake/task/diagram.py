@@ -47,8 +47,8 @@ class TaskSystems:
 
 
 def build_task_diagram(*, scenario, pile, seed: int, protocol, classify, perception=None,
-                       grasp_config=None, forced_miss_attempts=(), log=None,
-                       viz=None, lcm=None) -> TaskSystems:
+                       grasp_config=None, forced_miss_attempts=(), forced_no_grasp_looks=(),
+                       log=None, viz=None, lcm=None) -> TaskSystems:
     """Builds the task Diagram for ``scenario``'s pile (``pile``) with pile seed ``seed``.
     ``viz`` (optional, ``viz.episode_meshcat.EpisodeMeshcat``) adds its systems before
     Build. ``lcm``: the DrakeLcm of an ``!Lcm`` station (``make_task_station``)."""
@@ -67,7 +67,8 @@ def build_task_diagram(*, scenario, pile, seed: int, protocol, classify, percept
     planner = builder.AddNamedSystem("task_planner", TaskPlanner(
         pile=pile, protocol=protocol, camera_info=station.camera_info, scan_q0=scan_q0,
         perception=perception, grasp_config=grasp_config,
-        forced_miss_attempts=forced_miss_attempts, initial_q=q_home, log=log))
+        forced_miss_attempts=forced_miss_attempts,
+        forced_no_grasp_looks=forced_no_grasp_looks, initial_q=q_home, log=log))
     _wire_commands(builder, planner, kiip, sd)
     _wire_measurements(builder, planner, kiip, classifier, sd)
     observer = None

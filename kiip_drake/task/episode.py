@@ -30,7 +30,7 @@ from kiip_drake.station.sleep import ObjectSleep
 from kiip_drake.systems.joint_state import split_state
 from kiip_drake.task.diagram import build_task_diagram
 from kiip_drake.task.motion_plan import floor_views
-from kiip_drake.task.report import EpisodeResult, join_report, scan_grids
+from kiip_drake.task.report import EpisodeResult, join_report, push_reports, scan_grids
 
 # Objects whose origin is this close to the gripper's stay in the simulation during a scan
 # (PileParking): the held object and anything that came up with it, m.
@@ -52,13 +52,16 @@ class FaultInjection:
     attempt's object is let go over its bin, another object still on the table falls into
     the same bin, as if it had come up wedged against it), ``move_to`` ({attempt index:
     (object index, (x, y)): the object is put on the table top there, as if it had been
-    pushed there, just before that attempt's look})."""
+    pushed there, just before that attempt's look}), ``no_grasp_looks`` (home look indices,
+    1-based, at which the grasp planner finds every candidate in collision, as in a nest: the
+    robot's fall-back, a push, is then what it does)."""
 
     miss_attempts: tuple = ()
     drop_scans: dict = dc.field(default_factory=dict)
     knock_off: dict = dc.field(default_factory=dict)
     carry_along: tuple = ()
     move_to: dict = dc.field(default_factory=dict)
+    no_grasp_looks: tuple = ()
 
 
 def park_objects(station, root_context, q_home, objects) -> None:
@@ -86,7 +89,8 @@ class TaskWorld:
         self.systems = build_task_diagram(
             scenario=scenario, pile=pile, seed=seed, protocol=protocol, classify=classify,
             perception=perception, grasp_config=grasp_config,
-            forced_miss_attempts=faults.miss_attempts, log=log, viz=viz)
+            forced_miss_attempts=faults.miss_attempts,
+            forced_no_grasp_looks=faults.no_grasp_looks, log=log, viz=viz)
         s = self.systems
         self.station, self.planner, self.objects = s.station, s.planner, s.objects
         if not hasattr(self.station, "initialize"):
@@ -395,6 +399,7 @@ def _result(world: TaskWorld, name, seed, report, sim_events, wall0, profile) ->
                  for i in range(len(world.objects))]
     records, attempts = join_report(mem, truth, world.objects, final_locations=locations,
                                     final_xyz=np.array([X.translation() for X in final]))
+    pushes = push_reports(mem, truth, records)
     events = sorted(sim_events + list(mem.events), key=_event_time)
     planner_wall = world.planner.wall_times()
     profile = dict(profile, planner_handlers_s=float(sum(planner_wall.values())),
@@ -403,7 +408,7 @@ def _result(world: TaskWorld, name, seed, report, sim_events, wall0, profile) ->
                          report.sim_time_s, world.time_s,
                          time.perf_counter() - wall0,
                          {k: float(v) for k, v in truth.stability.items()}, profile,
-                         scan_grids(mem, truth, world.objects))
+                         scan_grids(mem, truth, world.objects), pushes)
 
 
 def _event_time(line: str) -> float:

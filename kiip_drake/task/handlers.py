@@ -2,7 +2,7 @@
 and putting the next plan steps in front of the plan. A mixin of ``planner.TaskPlanner``; each
 handler reads only the planner's state ``s`` and the measured values ``m``.
 
-Modes (``s.mode``): look, segment, choose_grasp, approach, close, lift, scan, classify, carry,
+Modes (``s.mode``): look, segment, choose_grasp, push, approach, close, lift, scan, classify, carry,
 drop, verify, recover, move_base, look_floor, done, fault.
 """
 
@@ -15,13 +15,14 @@ import numpy as np
 from kiip_drake.motion import HAND, MotionError
 from kiip_drake.pile import reach
 from kiip_drake.pile.grasp import WRIST_PLANE_Y_M, expected_approach, grasp_candidates
+from kiip_drake.pile.push import push_candidates
 from kiip_drake.pile.perception import (bin_voxels, new_voxels, perceive, topmost_segment,
                                         vanished_objects)
 from kiip_drake.task import decisions as dec
 from kiip_drake.task.actions import (AwaitScan, CloseHand, Look, MoveBase, OpenHand, PlayArm,
                                      Then, Wait)
 from kiip_drake.task.memory import (AttemptRecord, CarriedReport, FloorSighting, GiveUp, Item,
-                                    SetDown)
+                                    PushRecord, SetDown)
 from kiip_drake.task.motion_plan import (floor_clusters, floor_views, look_pose,
                                          occupied_points_W, place_poses, scan_raised_q,
                                          set_down_candidates, set_down_height_m,
@@ -107,7 +108,7 @@ class LoopHandlers:
         if seg is None and s.mem.ignore_boxes and dec.retry_given_up(
                 picked_at_give_ups=[g.picked_before for g in s.mem.given_up
                                     if g.look > s.mem.retry_look],
-                picked_now=len(s.mem.items), rounds_done=s.mem.retry_rounds,
+                picked_now=s.mem.changes(), rounds_done=s.mem.retry_rounds,
                 max_rounds=self.pile.max_retry_rounds):
             s.mem.retry_rounds += 1
             s.mem.retry_look = s.home_looks
@@ -137,19 +138,35 @@ class LoopHandlers:
         top_xy = seg.p_W[np.argmax(seg.p_W[:, 2]), :2]
         k = s.mem.region_of(top_xy)
         region = s.mem.regions[k]
+        if region.push_due:
+            # The grasp attempts here ran out: a push instead of giving up, if there is one.
+            if not self._try_push(s, m, seg, view, k, f"{region.failures} failed attempts"):
+                self._give_up(s, m, seg, f"{region.failures} failed attempts, and no push")
+                self._push(s, Then("look"))
+            return
         rejected = []
         again = s.cur.get("regrasp_of")
-        cands = grasp_candidates(seg, view, self.ik, m.q, config=self.grasp_config,
-                                 skip=list(region.tried), rejected=rejected,
-                                 unlike=list(region.blocked)
-                                 + ([again.closing_W] if again is not None else []))
+        forced = s.home_looks in self.forced_no_grasp and self.base_home
+        cands = [] if forced else grasp_candidates(
+            seg, view, self.ik, m.q, config=self.grasp_config, skip=list(region.tried),
+            rejected=rejected, unlike=list(region.blocked)
+            + ([again.closing_W] if again is not None else []))
+        if forced:
+            rejected.append(("every axis", "the open hand would hit the scene at every depth "
+                                           "(forced for this look)"))
         if cands:
             self._begin_attempt(s, m, cands[0], k)
             return
         goal = self._base_goal_for(seg, s.mem.base_moves) if self.base_home else None
-        what = dec.when_no_grasp(base_home=self.base_home, base_goal=goal,
-                                 failures_here=region.failures,
-                                 max_attempts_per_object=self.pile.max_attempts_per_object)
+        why = "; ".join(sorted({r for _, r in rejected}))[:300] or "no candidate axis"
+        kw = dict(base_home=self.base_home, base_goal=goal, failures_here=region.failures,
+                  max_attempts_per_object=self.pile.max_attempts_per_object)
+        what = dec.when_no_grasp(**kw, crowded=dec.crowded(r for _, r in rejected),
+                                 can_push=self._pushes_left(s))
+        if what == "push":
+            if self._try_push(s, m, seg, view, k, f"no collision-free grasp: {why}"):
+                return
+            what = dec.when_no_grasp(**kw)
         if what == "move_base":
             side, pose = goal
             s.mem.base_moves.append((np.asarray(top_xy, float), side))
@@ -162,12 +179,45 @@ class LoopHandlers:
             self._push(s, *self._base_steps(s, pose, look_at=look_at), Then("look"))
             return
         s.mem.regions[k] = dc.replace(region, failures=region.failures + 1)
-        why = "; ".join(sorted({r for _, r in rejected}))[:300] or "no candidate axis"
         self._event(s, m, f"no reachable collision-free grasp on the topmost object at "
                     f"{np.round(top_xy, 3).tolist()} ({len(seg.p_W)} points): {why}")
         if what == "give_up":
             self._give_up(s, m, seg, "no grasp")
         self._push(s, Then("look"))
+
+    # --- pushing ----------------------------------------------------------------------------
+    def _pushes_left(self, s) -> bool:
+        return len(s.mem.pushes) < self.pile.max_pushes
+
+    def _try_push(self, s, m, seg, view, k, why) -> bool:
+        """Plans a push of ``seg``'s object (``pile.push``) and puts its steps, then a look, in
+        the plan; False (with the reasons in the log) when there is none."""
+        region = s.mem.regions[k]
+        rejected = []
+        plans = push_candidates(seg, view, self.ik, m.q, self.pile, tried=region.pushed,
+                                rejected=rejected)
+        if not plans:
+            reasons = "; ".join(sorted({r for _, r in rejected}))[:300] or "no direction left"
+            self._event(s, m, f"no push either ({reasons})")
+            return False
+        plan = plans[0]
+        index = len(s.mem.pushes) + 1
+        s.mem.pushes.append(PushRecord(index, tuple(round(float(v), 4) for v in plan.object_xy),
+                                       tuple(round(float(v), 4) for v in plan.direction_W),
+                                       plan.distance_m,
+                                       why, len(s.mem.attempts)))
+        # The same object where it lies gets fresh attempts after a push that did not move
+        # it (but not the grasps already tried, nor the same push).
+        s.mem.regions[k] = dc.replace(region, failures=0, push_due=False,
+                                      pushed=region.pushed + (plan.direction_W,))
+        self._event(s, m, f"push {index}: {plan.describe()} ({why})")
+        s.mode = "push"
+        self._push(s, PlayArm(plan.waypoints), Then("pushed", (index,)),
+                   PlayArm((self._open_q(s.q_perceive),)), Then("look"))
+        return True
+
+    def _h_pushed(self, s, m, index):
+        s.mem.pushes[index - 1] = dc.replace(s.mem.pushes[index - 1], done=True)
 
     def _begin_attempt(self, s, m, g, region_k):
         s.mode = "approach"
@@ -257,7 +307,12 @@ class LoopHandlers:
                                         f"after failed attempt {k}")
         if dec.after_failed_attempt(region.failures, self.pile.max_attempts_per_object) \
                 == "give_up":
-            steps.append(Then("give_up_here", (f"{region.failures} failed attempts",)))
+            if self._pushes_left(s):
+                # Looked at again first: the next choice here is a push (or, with none, the
+                # give-up).
+                s.mem.regions[rk] = dc.replace(region, push_due=True)
+            else:
+                steps.append(Then("give_up_here", (f"{region.failures} failed attempts",)))
         self._push(s, *steps, Then("look"))
 
     def _h_give_up_here(self, s, m, why):
@@ -271,7 +326,7 @@ class LoopHandlers:
         pending = s.mem.regrasp_pending
         if pending is not None and np.all((pending.p_W >= lo) & (pending.p_W <= hi)):
             s.mem.regrasp_pending = None
-        s.mem.given_up.append(GiveUp(p, s.home_looks, attempt, why, len(s.mem.items)))
+        s.mem.given_up.append(GiveUp(p, s.home_looks, attempt, why, s.mem.changes()))
         self._event(s, m, f"giving up on the object at {np.round(p, 3).tolist()} ({why})")
 
     # --- the scan ---------------------------------------------------------------------------
@@ -605,3 +660,4 @@ def _table_xy(view, step: int = 4) -> np.ndarray:
 def _answer_text(answer) -> str:
     label, conf, unknown = answer
     return f"{label!r} {conf:.2f}{' unknown' if unknown else ''}"
+

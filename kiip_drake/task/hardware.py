@@ -44,7 +44,8 @@ from pydrake.systems.framework import EventStatus
 
 from kiip_drake.station.stamp_matching import STATION_FAULT
 from kiip_drake.task.diagram import build_task_diagram
-from kiip_drake.task.report import IN_BIN_OUTCOMES, Attempt, EpisodeResult, ObjectRecord
+from kiip_drake.task.report import (IN_BIN_OUTCOMES, Attempt, EpisodeResult, ObjectRecord,
+                                    push_reports)
 
 # The runner looks at the planner's status and the station's fault this often, s (Diagram).
 CHECK_PERIOD_S = 1.0 / 30.0
@@ -332,7 +333,8 @@ def _robot_run(systems, context, *, name, seed, wall0, t_run, fault, stopped, he
                   occupancy=np.asarray(it.grid, np.uint8))
              for it in mem.items if it.grid is not None]
     result = EpisodeResult(name, seed, records, attempts, list(mem.events), None, 0.0,
-                           float(t_run), time.perf_counter() - wall0, {}, profile, scans)
+                           float(t_run), time.perf_counter() - wall0, {}, profile, scans,
+                           push_reports(mem))
     floor = [dict(p_W=[float(v) for v in f.p_W], why=f.why) for f in mem.floor_sightings]
     given_up = [dict(p_W=[float(v) for v in g.p_W], look=g.look, attempt=g.attempt, why=g.why)
                 for g in mem.given_up]

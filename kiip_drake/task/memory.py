@@ -67,12 +67,26 @@ class SetDown:
 
 
 @dc.dataclass(frozen=True)
+class PushRecord:
+    """A push (``pile.push``): the object's centre (x, y) before it, the direction and the
+    distance, why the robot pushed, and how many grasp attempts came before it."""
+
+    index: int
+    object_xy: tuple
+    direction_W: tuple
+    distance_m: float
+    why: str
+    attempts_before: int
+    done: bool = False          # the fingers have been lifted away after it
+
+
+@dc.dataclass(frozen=True)
 class GiveUp:
     p_W: np.ndarray
     look: int                   # the look it was seen in
     attempt: int = -1           # the last attempt at it, if any
     why: str = ""               # why the robot gave up on it
-    picked_before: int = 0      # objects the robot had lifted by then
+    picked_before: int = 0      # objects the robot had lifted or pushed by then
 
 
 @dc.dataclass(frozen=True)
@@ -104,6 +118,10 @@ class Region:
     # Closing axes (W) of attempts here whose fingers were blocked (came down on something):
     # the next candidates close along another axis first.
     blocked: tuple = ()
+    # Directions (W) the object here was pushed in, and whether the next choice here is a push
+    # (the grasp attempts here ran out).
+    pushed: tuple = ()
+    push_due: bool = False
 
 
 @dc.dataclass
@@ -122,6 +140,7 @@ class TaskMemory:
     retry_rounds: int = 0                                    # given-up objects looked at again
     retry_look: int = 0                                      # the home look of the last retry
     set_downs: list = dc.field(default_factory=list)         # SetDown
+    pushes: list = dc.field(default_factory=list)            # PushRecord
     regrasp_pending: SetDown | None = None                   # set down, not yet picked again
     scan_sim_total_s: float = 0.0
 
@@ -145,6 +164,10 @@ class TaskMemory:
     def update_item(self, attempt: int, **changes) -> None:
         k = self.item_index(attempt)
         self.items[k] = dc.replace(self.items[k], **changes)
+
+    def changes(self) -> int:
+        """How many times the robot changed the pile on purpose: objects lifted and pushes."""
+        return len(self.items) + len(self.pushes)
 
     def region_of(self, xy, radius_m: float = 0.025) -> int:
         """Index of the region within ``radius_m`` of ``xy`` (a new one if none)."""

@@ -6,7 +6,7 @@ It records, from the planner's ``status``: the object each grasp attempt was aim
 true object origin nearest the grasp's pad centre when the attempt starts), the object in the
 hand when the attempt's outcome is known (the one squeezed by both fingers), the object
 positions at every look from home (to name what the robot saw vanish), the object held in
-each scan; and, every period, physics checks: no object under the floor or sunk into the
+each scan, the object each push moved and where it went; and, every period, physics checks: no object under the floor or sunk into the
 table top (tunnelling), no wild speeds.
 """
 
@@ -28,6 +28,11 @@ class TruthRecords:
     attempt_held: dict = dc.field(default_factory=dict)
     look_positions: dict = dc.field(default_factory=dict)
     scan_held: dict = dc.field(default_factory=dict)
+    # Per push: the object nearest the pushed object's x, y as it starts, and every object's
+    # position as it starts and once the fingers are lifted away.
+    push_target: dict = dc.field(default_factory=dict)
+    push_before: dict = dc.field(default_factory=dict)
+    push_after: dict = dc.field(default_factory=dict)
     stability: dict = dc.field(default_factory=lambda: dict(
         min_bottom_above_floor_m=np.inf, min_bottom_above_table_m=np.inf,
         max_object_speed_m_s=0.0))
@@ -35,7 +40,8 @@ class TruthRecords:
     def __deepcopy__(self, memo):
         return TruthRecords(dict(self.attempt_target), dict(self.attempt_held),
                             dict(self.look_positions), dict(self.scan_held),
-                            dict(self.stability))
+                            dict(self.push_target), dict(self.push_before),
+                            dict(self.push_after), dict(self.stability))
 
 
 class TruthObserver(LeafSystem):
@@ -91,6 +97,13 @@ class TruthObserver(LeafSystem):
                 r.attempt_held[k] = held
         if status.home_looks and status.home_looks not in r.look_positions:
             r.look_positions[status.home_looks] = p
+        for k, xy in status.pushes:
+            if k not in r.push_target:
+                r.push_target[k] = nearest_truth(p[:, :2], xy)
+                r.push_before[k] = p
+        for k, _ in status.pushes[:status.pushes_done]:
+            if k not in r.push_after:
+                r.push_after[k] = p
         if status.scanning and status.scan_index not in r.scan_held:
             r.scan_held[status.scan_index] = held
         self._check_physics(context, r.stability)

@@ -68,6 +68,8 @@ class TaskStatus:
     home_looks: int = 0
     attempts: tuple = ()           # (index, pad centre p_W) of every attempt started
     attempts_checked: int = 0
+    pushes: tuple = ()             # (index, object x, y) of every push started
+    pushes_done: int = 0
     scan_index: int = 0            # scans started
     scanning: bool = False
     classified: tuple = ()         # (scan index, label, confidence, unknown, bin) of the last
@@ -160,7 +162,7 @@ class TaskPlanner(LoopHandlers, LeafSystem):
     def __init__(self, *, pile: PileConfig, protocol: KiipProtocol, camera_info,
                  scan_q0, perception: PerceptionConfig | None = None,
                  grasp_config: GraspConfig | None = None, initial_q=None,
-                 forced_miss_attempts=(), period_s: float = 1.0 / 30.0, log=None):
+                 forced_miss_attempts=(), forced_no_grasp_looks=(), period_s: float = 1.0 / 30.0, log=None):
         super().__init__()
         self.pile, self.protocol = pile, protocol
         self.perception = perception or PerceptionConfig()
@@ -172,6 +174,9 @@ class TaskPlanner(LoopHandlers, LeafSystem):
         self.camera_info = camera_info
         self.to_cloud = DepthToWorldCloud(camera_info)
         self.forced_miss = set(forced_miss_attempts)
+        # Test hook (FaultInjection.no_grasp_looks): at these home looks the grasp planner
+        # finds every candidate in collision, as in a nest.
+        self.forced_no_grasp = set(forced_no_grasp_looks)
         self.log = log
         self._wall = {}
         self._base_goal = np.zeros(3)
@@ -302,7 +307,9 @@ class TaskPlanner(LoopHandlers, LeafSystem):
                                   home_looks=s.home_looks, scan_index=s.scan_id,
                                   scanning=s.control == SEQUENCER,
                                   attempts=tuple((a.index, a.p_W) for a in s.mem.attempts),
-                                  attempts_checked=sum(a.checked for a in s.mem.attempts))
+                                  attempts_checked=sum(a.checked for a in s.mem.attempts),
+                                  pushes=tuple((p.index, p.object_xy) for p in s.mem.pushes),
+                                  pushes_done=sum(p.done for p in s.mem.pushes))
         state.get_mutable_abstract_state(self._s).set_value(s)
 
     def _step(self, s: PlannerState, m: Measured, context) -> bool:

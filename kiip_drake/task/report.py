@@ -46,6 +46,8 @@ class ObjectRecord:
     attempts: int = 0
     # Times the robot set it down on the table to pick it up again another way.
     regrasps: int = 0
+    # Times the robot pushed it (pile.push) because it could not grasp it where it lay.
+    pushes: int = 0
     scans: int = 0
     scan_sim_s: float = 0.0
     scan_wall_s: float = 0.0
@@ -76,6 +78,8 @@ class EpisodeResult:
     profile: dict = dc.field(default_factory=dict)
     # The classified grids with their truth (``scan_grids``; simulation only; not in the JSON).
     scans: list = dc.field(default_factory=list, repr=False)
+    # The pushes (``push_reports``): the robot's record, with the truth in simulation.
+    pushes: list = dc.field(default_factory=list)
 
     def totals(self) -> dict:
         n_att = len(self.attempts)
@@ -87,7 +91,7 @@ class EpisodeResult:
         return dict(objects=len(self.objects), cleared=sum(o.final_location.startswith("bin:")
                                                            for o in self.objects),
                     placed=len(placed), correct=correct, own_bin=own_bin, attempts=n_att,
-                    regrasps=regrasps,
+                    regrasps=regrasps, pushes=len(self.pushes),
                     successful_attempts=ok,
                     grasp_success_rate=(ok / n_att) if n_att else float("nan"),
                     accuracy=(correct / len(placed)) if placed else float("nan"),
@@ -98,7 +102,8 @@ class EpisodeResult:
                     objects=[dc.asdict(o) for o in self.objects],
                     attempts=[dc.asdict(a) for a in self.attempts], events=self.events,
                     pile=dict(settled=self.pile_settled, sim_s=self.pile_sim_s),
-                    stability=self.stability, profile=self.profile, totals=self.totals())
+                    pushes=self.pushes, stability=self.stability, profile=self.profile,
+                    totals=self.totals())
 
 
 def truth_disagreements(doc: dict) -> list[str]:
@@ -219,16 +224,41 @@ def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[
     return records, attempts
 
 
+def push_reports(memory, truth=None, records=()) -> list[dict]:
+    """One dict per push in the robot's ``memory``: its index, the pushed object's x, y, the
+    direction, the distance and why (robot side); with the observer's ``truth``
+    (``TruthRecords``, simulation) also the object it moved (index, -1: none near), how far
+    that object went (m; NaN before the fingers were lifted away) and how far the others did,
+    and each pushed object's ``ObjectRecord.pushes`` in ``records`` is counted."""
+    out = []
+    for p in memory.pushes:
+        d = dict(index=p.index, object_xy=[float(v) for v in p.object_xy],
+                 direction=[float(v) for v in p.direction_W], distance_m=float(p.distance_m),
+                 why=p.why, attempts_before=p.attempts_before)
+        if truth is not None:
+            i = truth.push_target.get(p.index, -1)
+            before, after = truth.push_before.get(p.index), truth.push_after.get(p.index)
+            moved = (np.full(len(before), np.nan) if before is None or after is None
+                     else np.linalg.norm(np.asarray(after) - np.asarray(before), axis=1))
+            d.update(object=int(i), moved_m=float(moved[i]) if i >= 0 else float("nan"),
+                     others_moved_m=float(np.max(np.delete(moved, i), initial=0.0))
+                     if i >= 0 else float("nan"))
+            if 0 <= i < len(records):
+                records[i].pushes += 1
+        out.append(d)
+    return out
+
+
 def print_table(result, stream=None):
     out = stream or sys.stdout
     print(f"\n{'object':<8}{'true label':<16}{'predicted':<16}{'conf':>6}{'attempts':>9}"
-          f"{'re-grasps':>10}{'scan robot s':>13}{'scan wall s':>12}  outcome (ground truth)",
+          f"{'re-grasps':>10}{'pushes':>7}{'scan robot s':>13}{'scan wall s':>12}  outcome (ground truth)",
           file=out)
     for o in result.objects:
         conf = "" if math.isnan(o.confidence) else f"{o.confidence:.2f}"
         pred = (o.predicted + ("?" if o.unknown else "")) or "-"
         print(f"{o.name:<8}{o.true_label:<16}{pred:<16}{conf:>6}{o.attempts:>9}"
-              f"{o.regrasps:>10}{o.scan_sim_s:>13.1f}{o.scan_wall_s:>12.1f}  {o.outcome} "
+              f"{o.regrasps:>10}{o.pushes:>7}{o.scan_sim_s:>13.1f}{o.scan_wall_s:>12.1f}  {o.outcome} "
               f"({o.final_location}){': ' + o.why if o.why else ''}", file=out)
     t = result.totals()
     rate = "n/a" if math.isnan(t["grasp_success_rate"]) else f"{t['grasp_success_rate']:.0%}"

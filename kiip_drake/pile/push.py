@@ -1,0 +1,283 @@
+"""Pushes that singulate an object the hand cannot grasp where it lies (issue 16: "singulate what
+cannot be grasped"): the closed fingers come down beside the object, low over the surface it
+rests on, and move it a few centimetres across the table, away from what hems it in; then the
+robot looks again.
+
+A push moves the closed hand along x_G (the fingers' broad side, 66 mm across both fingers
+along y_G), so the closing axis y_G is horizontal and across the push. Directions are ranked by
+what they sweep into: the object's footprint moved along the push must not run into other
+objects' points, off the table or over a bin; among those, pushes away from the neighbours
+come first. The fingers' start must be clear of the whole scene (they come straight down
+there), and the IK must reach the start, every 1 cm of the path, and the retreat.
+
+Everything here is computed from the robot's view (``perception.SceneView``) and its own
+kinematics: no ground truth.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import math
+
+import numpy as np
+
+from kiip_drake.motion import HAND, HsrIk
+from kiip_drake.pile.config import PileConfig
+from kiip_drake.pile.grasp import (_CORNERS, _box_hits, _collisions, _ideal_X_WG, _keys,
+                                   expected_approach)
+from kiip_drake.pile.grasp_config import pad_center_G
+from kiip_drake.pile.perception import SceneView, Segment
+
+# The fingers' gap while pushing, m: closed, without squeezing each other.
+PUSH_GAP_M = 0.002
+_GROW = np.array([[a, b] for a in (-1, 0, 1) for b in (-1, 0, 1)], float)
+
+
+@dc.dataclass(frozen=True)
+class PushConfig:
+    """How pushes are sampled (m)."""
+
+    num_directions: int = 12
+    distance_m: float = 0.05          # how far the object is to move
+    clearance_m: float = 0.012        # the fingers come down this far from the object
+    # The fingertips go as low as the scene lets them: this far over the table, or else this
+    # far over the object's lowest seen point (it may lie on something).
+    tip_above_table_m: float = 0.006
+    tip_above_support_m: float = 0.006
+    min_contact_m: float = 0.008      # fingertips at least this far below the object's top
+    step_m: float = 0.01              # IK waypoints along the push
+    retreat_m: float = 0.02           # straight up from the end first
+    max_step_rad: float = 0.25        # largest joint change between waypoints near the table
+    above_m: float = 0.08             # the fingers come down from this high
+    footprint_voxel_m: float = 0.005  # the swept footprint's grid
+    table_margin_m: float = 0.03      # the pushed footprint stays this far inside the table
+    max_swept_points: int = 15        # other objects' points the pushed footprint may meet
+    collision_margin_m: float = 0.002
+    max_collision_points: int = 8
+    max_ik_tries: int = 6
+
+
+@dc.dataclass
+class PushPlan:
+    """A push of the object at ``object_xy`` along ``direction_W`` (unit, horizontal) by
+    ``distance_m``: the pads' centre from ``start_W`` to ``end_W`` with the hand at
+    ``hand_rad``; joint waypoints to come down (``q_above``, ``q_start``), along the push
+    (``q_path``), and away (``q_retreat``: straight up, ``q_lift``). ``swept`` counts the other objects'
+    points in the pushed footprint; ``score``: higher is better."""
+
+    object_xy: np.ndarray
+    direction_W: np.ndarray
+    distance_m: float
+    start_W: np.ndarray
+    end_W: np.ndarray
+    hand_rad: float
+    swept: int
+    score: float
+    closing_W: np.ndarray = None       # the hand's y_G: across the push or along it
+    q_above: np.ndarray = None
+    q_start: np.ndarray = None
+    q_path: tuple = ()
+    q_retreat: np.ndarray = None
+    q_lift: np.ndarray = None
+
+    def describe(self) -> str:
+        ang = math.degrees(math.atan2(self.direction_W[1], self.direction_W[0]))
+        r = lambda p: [round(float(v), 3) for v in p]      # noqa: E731
+        return (f"push the object at {r(self.object_xy)} m {ang:.0f} deg by "
+                f"{self.distance_m * 100:.0f} cm, fingers from {r(self.start_W)} to "
+                f"{r(self.end_W)} m"
+                f" ({self.swept} points in the way, score {self.score:.2f})")
+
+    @property
+    def waypoints(self) -> tuple:
+        return (self.q_above, self.q_start, *self.q_path, self.q_retreat, self.q_lift)
+
+
+def swept_hits(seg_xy: np.ndarray, others_xy: np.ndarray, d: np.ndarray, distance_m: float,
+               voxel: float) -> int:
+    """How many of ``others_xy`` (the other objects' points, x, y) lie in the footprint
+    ``seg_xy`` moved along ``d`` by one voxel up to ``distance_m`` (on a ``voxel`` grid, the
+    footprint grown by one voxel)."""
+    if not len(others_xy) or not len(seg_xy):
+        return 0
+    grow = _GROW * voxel
+    shifts = np.arange(voxel, distance_m + 0.5 * voxel, voxel)
+    moved = np.concatenate([seg_xy + t * d[:2] + g for t in shifts for g in grow])
+    return int(np.sum(np.isin(_xy_keys(others_xy, voxel), np.unique(_xy_keys(moved, voxel)))))
+
+
+def _xy_keys(xy: np.ndarray, voxel: float) -> np.ndarray:
+    return _keys(np.column_stack([xy, np.zeros(len(xy))]), voxel)
+
+
+def on_table(xy: np.ndarray, pile: PileConfig, margin_m: float) -> bool:
+    """Whether every point (x, y) is on the table top at least ``margin_m`` inside its edges
+    and outside every bin (with the same margin)."""
+    c, s = np.asarray(pile.table_center_m), np.asarray(pile.table_size_m)
+    if not np.all(np.abs(xy - c) <= s / 2 - margin_m):
+        return False
+    for b in pile.bins:
+        bc = np.asarray(b.center_m)
+        half = np.asarray(b.inner_size_m) / 2 + b.wall_thickness_m + margin_m
+        if np.any(np.all(np.abs(xy - bc) <= half, axis=1)):
+            return False
+    return True
+
+
+def push_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, pile: PileConfig, *,
+                    config: PushConfig | None = None, tried=(),
+                    rejected: list | None = None) -> list[PushPlan]:
+    """Reachable pushes of the segment's object, best first (empty when none). ``tried``:
+    directions (unit, W) already pushed at this place (not again within 30 deg);
+    ``rejected`` collects (direction in degrees, reason) of the directions turned down."""
+    cfg = config or PushConfig()
+    rejected = [] if rejected is None else rejected
+    kin = ik.kin
+    hand = kin.hand_motor_for_width(PUSH_GAP_M)
+    point_G = pad_center_G(kin, hand)            # sets the hand's angle in kin
+    boxes = kin.gripper_boxes_G()
+    box_pts_G = np.concatenate([X.multiply((_CORNERS * half).T).T for X, half in boxes])
+    tip_G = float(box_pts_G[:, 2].max())         # the fingertips' end along z_G
+    table_z = view.table_z_m
+    z = seg.p_W[:, 2]
+    support = max(table_z, float(np.percentile(z, 2)))
+    z_high = max(min(support + cfg.tip_above_support_m, seg.top_z_m - cfg.min_contact_m),
+                 table_z + cfg.tip_above_table_m)
+    heights = sorted({min(table_z + cfg.tip_above_table_m, z_high), z_high})
+    seg_xy = seg.p_W[:, :2]
+    c = seg_xy.mean(axis=0)
+    others = view.objects_W if seg.mask is None else view.objects_W[~seg.mask]
+    # What the pushed object would run into: other objects' points higher than the fingertips
+    # at their highest (the one it lies on, below them, is not in the way), and not over the
+    # object's own footprint (its parts the segment left out, or what it lies on).
+    others = others[(np.linalg.norm(others[:, :2] - c, axis=1) < 0.2)
+                    & (others[:, 2] > z_high)]
+    own = np.unique(np.concatenate([_xy_keys(seg_xy + g, cfg.footprint_voxel_m)
+                                    for g in _GROW * cfg.footprint_voxel_m]))
+    others = others[~np.isin(_xy_keys(others[:, :2], cfg.footprint_voxel_m), own)]
+    scene = view.p_W[np.linalg.norm(view.p_W[:, :2] - c, axis=1) < 0.2]
+    near = others[np.linalg.norm(others[:, :2] - c, axis=1) < 0.1]
+    toward = (near[:, :2] - c) / np.maximum(np.linalg.norm(near[:, :2] - c, axis=1),
+                                            1e-6)[:, None]
+    raw = []
+    for k in range(cfg.num_directions):
+        a = 2 * math.pi * k / cfg.num_directions
+        d = np.array([math.cos(a), math.sin(a), 0.0])
+        deg = f"{math.degrees(a):.0f} deg"
+        if any(float(d @ np.asarray(t, float)) > math.cos(math.radians(30)) for t in tried):
+            continue
+        moved = seg_xy + cfg.distance_m * d[:2]
+        if not on_table(moved, pile, cfg.table_margin_m):
+            rejected.append((deg, "it would go off the table or over a bin"))
+            continue
+        n_swept = swept_hits(seg_xy, others[:, :2], d, cfg.distance_m, cfg.footprint_voxel_m)
+        if n_swept > cfg.max_swept_points:
+            rejected.append((deg, f"{n_swept} points of other objects in the way"))
+            continue
+        e_lo = float(np.percentile((seg_xy - c) @ d[:2], 1))
+        found, n_hit = None, 0
+        # The fingers' broad side first (66 mm across, closing axis across the push), then
+        # their narrow side (40 mm; the closing axis along the push).
+        for closing, z_tip in [(cl, h) for cl in (np.array([-d[1], d[0], 0.0]), d.copy())
+                               for h in heights]:
+            # The pads' centre over the object's centre with the lowest finger point at z_tip
+            # (the hand tilts sideways off the wrist plane: the IK's expected frame), and how
+            # far the fingers' front face is ahead of it along d.
+            p = np.array([c[0], c[1], z_tip + tip_G - point_G[2]])
+            pts = _ideal_X_WG(p, closing, point_G, ik.X_WB()).multiply(box_pts_G.T).T
+            p[2] += z_tip - float(pts[:, 2].min())
+            front = float(np.max((pts - p) @ d))   # d is horizontal: the shift in z is moot
+            start = p + d * (e_lo - cfg.clearance_m - front)
+            n_hit = max(_box_hits(boxes, _ideal_X_WG(start + [0, 0, h], closing, point_G,
+                                                     ik.X_WB()), scene, cfg.collision_margin_m)
+                        for h in (0.0, 0.02, 0.04))
+            if n_hit <= cfg.max_collision_points:
+                found = (closing, start)
+                break
+        if found is None:
+            rejected.append((deg, f"the closed fingers would come down on {n_hit} points"))
+            continue
+        closing, start = found
+        align = float(np.mean(toward @ d[:2])) if len(toward) else 0.0
+        score = -align - 0.02 * n_swept
+        raw.append(PushPlan(c.copy(), d, cfg.distance_m, start,
+                            start + d * (cfg.clearance_m + cfg.distance_m), hand, n_swept, score,
+                            closing_W=closing))
+    raw.sort(key=lambda r: -r.score)
+    out = []
+    for tries, plan in enumerate(raw):
+        if out or tries >= cfg.max_ik_tries:
+            break
+        if _solve_path(plan, ik, q_seed, scene, table_z, cfg, rejected):
+            out.append(plan)
+    return out
+
+
+def lowest_finger_z(ik: HsrIk, q) -> float:
+    """The lowest point of the gripper's boxes in W at q (the hand at q's angle)."""
+    X_WG = ik.X_WG(q)
+    return min(float((X_WG @ X_GB).multiply((_CORNERS * half).T)[2].min())
+               for X_GB, half in ik.kin.gripper_boxes_G())
+
+
+def _solve_path(plan: PushPlan, ik: HsrIk, q_seed, scene, table_z: float, cfg: PushConfig,
+                rejected) -> bool:
+    """Fills in the plan's joint waypoints (IK, each seeded by the one before); False (and a
+    reason in ``rejected``) when a waypoint is out of reach or the descent hits the scene.
+    The IK may tilt the hand within its tolerance, which lowers a finger's corner: a low
+    waypoint whose fingers come within ``tip_above_table_m`` / 2 of the table is raised by
+    the difference and solved again."""
+    d, closing = plan.direction_W, plan.closing_W
+    point_G = pad_center_G(ik.kin, plan.hand_rad)
+    deg = f"{math.degrees(math.atan2(d[1], d[0])):.0f} deg"
+    seed = np.array(q_seed, float)
+    seed[HAND] = plan.hand_rad
+
+    def solve(p, tol=0.003):
+        nonlocal seed
+        r = ik.solve_grasp(p, expected_approach(p, ik.X_WB()), closing, q_seed=seed, point_G=point_G,
+                           position_tol_m=tol, angle_tol_rad=0.45, closing_tol_rad=0.25)
+        if r is None:
+            return None
+        q = r.q.copy()
+        q[HAND] = plan.hand_rad
+        seed = q
+        return q
+
+    travel = float(np.linalg.norm(plan.end_W - plan.start_W))
+    n = max(1, int(math.ceil(travel / cfg.step_m)))
+    points = [plan.start_W + [0, 0, cfg.above_m], plan.start_W] + [
+        plan.start_W + d * travel * (i / n) for i in range(1, n + 1)]
+    points += [plan.end_W + [0, 0, cfg.retreat_m], plan.end_W + [0, 0, cfg.above_m]]
+    qs = []
+    for k, p in enumerate(points):
+        low = p[2] <= plan.start_W[2] + 0.005
+        q = solve(p, tol=0.002 if low else 0.004)
+        if q is not None and low:
+            short = table_z + cfg.tip_above_table_m - lowest_finger_z(ik, q)
+            if short > 0.5 * cfg.tip_above_table_m:
+                seed = qs[-1] if qs else seed
+                points[k] = p = p + [0.0, 0.0, short]
+                q = solve(p, tol=0.002)
+        if q is None:
+            rejected.append((deg, f"no IK at {[round(float(v), 3) for v in p]}"))
+            return False
+        # Low over the table the arm must move smoothly from one waypoint to the next: a
+        # jump (the IK switching to another arm configuration at a joint limit) would swing
+        # the hand through the scene.
+        if 1 <= k < len(points) - 1 and qs and np.max(np.abs(q - qs[-1])[:5]) > cfg.max_step_rad:
+            rejected.append((deg, f"the arm would jump {np.max(np.abs(q - qs[-1])[:5]):.2f} rad "
+                                  f"between waypoints at {[round(float(v), 3) for v in p]}"))
+            return False
+        qs.append(q)
+    for f in np.linspace(0.0, 1.0, 5):
+        n_hit = _collisions(ik, qs[1] + f * (qs[0] - qs[1]), scene, cfg.collision_margin_m)
+        if n_hit > cfg.max_collision_points:
+            rejected.append((deg, f"the fingers coming down (as the IK has them) would hit "
+                                  f"{n_hit} points {f * cfg.above_m * 100:.0f} cm up"))
+            return False
+    plan.start_W, plan.end_W = points[1].copy(), points[1 + n].copy()    # as raised
+    plan.q_above, plan.q_start = qs[0], qs[1]
+    plan.q_path = tuple(qs[2:2 + n])
+    plan.q_retreat, plan.q_lift = qs[-2], qs[-1]
+    return True

@@ -1,0 +1,146 @@
+"""Pushes (``pile.push``) on hand-made scenes: the swept footprint and the table test by hand,
+a push that goes away from the neighbours with the fingers coming down clear of them, along
+the only free way between two neighbours, another way once one was tried, and none for an
+object out of reach or at the table's edge."""
+
+import math
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform
+
+from kiip_drake.motion import HsrIk
+from kiip_drake.pile.config import PileConfig
+from kiip_drake.pile.grasp import _collisions
+from kiip_drake.pile.grasp_config import pad_center_G
+from kiip_drake.pile.perception import SceneView, Segment
+from kiip_drake.pile.push import PushConfig, on_table, push_candidates, swept_hits
+from kiip_drake.robot import HsrKinematics
+from kiip_drake.task.motion_plan import perceive_pose
+
+PILE = PileConfig()
+TZ = PILE.table_height_m
+
+
+def box_points(cx, cy, hx, hy, h, step=0.003):
+    """The visible surface of an upright box on the table: its top and four sides."""
+    xs = np.arange(-hx, hx + 1e-9, step)
+    ys = np.arange(-hy, hy + 1e-9, step)
+    zs = np.arange(0.006, h + 1e-9, step)
+    top = [[cx + x, cy + y, TZ + h] for x in xs for y in ys]
+    sides = ([[cx + x, cy + y, TZ + z] for x in xs for y in (-hy, hy) for z in zs]
+             + [[cx + x, cy + y, TZ + z] for y in ys for x in (-hx, hx) for z in zs])
+    return np.array(top + sides)
+
+
+TABLE = np.array([[x, y, TZ] for x in np.arange(0.25, 0.66, 0.005)
+                  for y in np.arange(-0.15, 0.28, 0.005)])
+
+
+def scene(target, *neighbours):
+    objs = np.vstack([target, *neighbours]) if neighbours else target
+    mask = np.zeros(len(objs), bool)
+    mask[:len(target)] = True
+    view = SceneView(np.vstack([TABLE, objs]), objs, np.zeros_like(objs),
+                     np.zeros(len(objs), int), TZ, RigidTransform())
+    return Segment(target, np.zeros_like(target), 0, float(target[:, 2].max()), mask), view
+
+
+@pytest.fixture(scope="module")
+def ik():
+    return HsrIk(HsrKinematics())
+
+
+@pytest.fixture(scope="module")
+def q0(ik):
+    return perceive_pose(ik, PILE)
+
+
+def test_swept_footprint_counts_only_what_lies_ahead_by_hand():
+    seg = np.array([[0.0, 0.0]])
+    others = np.array([[0.02, 0.0], [0.0, 0.02], [-0.02, 0.0], [0.06, 0.0], [0.049, 0.004]])
+    # Along +x, 5 cm, 5 mm voxels grown by one: (0.02, 0) and (0.049, 0.004) lie ahead;
+    # (0, 0.02) is beside, (-0.02, 0) behind, (0.06, 0) beyond the push.
+    assert swept_hits(seg, others, np.array([1.0, 0.0, 0.0]), 0.05, 0.005) == 2
+    assert swept_hits(seg, others, np.array([0.0, 1.0, 0.0]), 0.05, 0.005) == 1
+    assert swept_hits(seg, others[:0], np.array([1.0, 0.0, 0.0]), 0.05, 0.005) == 0
+
+
+def test_on_table_refuses_the_edge_and_the_bins():
+    c = np.asarray(PILE.table_center_m)
+    assert on_table(np.array([c]), PILE, 0.03)
+    edge = c + [PILE.table_size_m[0] / 2 - 0.01, 0.0]
+    assert not on_table(np.array([c, edge]), PILE, 0.03)
+    b = PILE.bins[0]
+    assert not on_table(np.array([b.center_m]), PILE, 0.0)
+
+
+def check_plan(plan, ik, seg, view, cfg=PushConfig()):
+    """The plan's waypoints put the pads where it says, low over the table, clear of the
+    scene where the fingers come down; the push covers the clearance and the distance."""
+    point_G = pad_center_G(ik.kin, plan.hand_rad)
+    p_start = ik.X_WG(plan.q_start).multiply(point_G)
+    p_end = ik.X_WG(plan.q_path[-1]).multiply(point_G)
+    assert np.linalg.norm(p_start - plan.start_W) < 0.004
+    assert np.linalg.norm(p_end - plan.end_W) < 0.004
+    travel = float((plan.end_W - plan.start_W) @ plan.direction_W)
+    assert travel == pytest.approx(cfg.clearance_m + cfg.distance_m, abs=1e-9)
+    # The fingertips: above the table, below the object's top.
+    pts = []
+    for X_GB, half in ik.kin.gripper_boxes_G():
+        corners = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)])
+        pts.append((ik.X_WG(plan.q_start) @ X_GB).multiply((corners * half).T).T)
+    low = float(np.concatenate(pts)[:, 2].min())
+    assert TZ + 0.003 < low < seg.top_z_m - 0.006
+    assert _collisions(ik, plan.q_start, view.p_W, 0.0) == 0
+    assert _collisions(ik, plan.q_above, view.p_W, 0.0) == 0
+    # Each step along the push is small: no jump of the arm near the table.
+    qs = [plan.q_start, *plan.q_path]
+    assert max(np.max(np.abs(b - a)[:5]) for a, b in zip(qs, qs[1:])) < 0.25
+
+
+def test_a_push_goes_away_from_the_neighbour_and_comes_down_clear_of_it(ik, q0):
+    """A 16 mm tower with a long brick 6.4 cm to its left (+y, edge to edge): the tower is
+    pushed away from the brick, the fingers coming down between them."""
+    seg, view = scene(box_points(0.43, 0.06, 0.008, 0.008, 0.038),
+                      box_points(0.43, 0.14, 0.03, 0.008, 0.019))
+    (plan,) = push_candidates(seg, view, ik, q0, PILE)
+    assert plan.direction_W[1] < -0.8, plan.describe()       # away from the brick
+    assert plan.start_W[1] > 0.06 and plan.swept == 0
+    check_plan(plan, ik, seg, view)
+
+
+def test_a_push_is_not_aimed_into_a_neighbour(ik, q0):
+    """The brick 2 cm to the tower's left: the pushes to the left would run into it."""
+    seg, view = scene(box_points(0.43, 0.06, 0.008, 0.008, 0.038),
+                      box_points(0.43, 0.09, 0.03, 0.008, 0.019))
+    rejected = []
+    plans = push_candidates(seg, view, ik, q0, PILE, rejected=rejected)
+    assert all(p.direction_W[1] < 0.5 for p in plans)
+    assert {d for d, r in rejected if "points of other objects in the way" in r} >= {
+        "60 deg", "90 deg", "120 deg"}
+
+
+def test_the_only_free_way_between_two_neighbours_is_taken(ik, q0):
+    """Bricks 4.5 cm ahead of and behind the tower (x): pushing along x would run into
+    them; a push across (y) is what is left."""
+    seg, view = scene(box_points(0.43, 0.06, 0.008, 0.008, 0.038),
+                      box_points(0.475, 0.06, 0.008, 0.03, 0.019),
+                      box_points(0.385, 0.06, 0.008, 0.03, 0.019))
+    (plan,) = push_candidates(seg, view, ik, q0, PILE)
+    assert abs(plan.direction_W[1]) > 0.8, plan.describe()
+    check_plan(plan, ik, seg, view)
+    # Pushed that way once already: the next push goes another way (30 deg off at least).
+    again = push_candidates(seg, view, ik, q0, PILE, tried=[plan.direction_W])
+    for p in again:
+        assert p.direction_W @ plan.direction_W < math.cos(math.radians(30))
+
+
+def test_no_push_for_an_object_out_of_reach_or_at_the_edge(ik, q0):
+    rejected = []
+    seg, view = scene(box_points(0.66, -0.18, 0.008, 0.008, 0.038))
+    assert push_candidates(seg, view, ik, q0, PILE, rejected=rejected) == []
+    reasons = {r.split(" at ")[0] for _, r in rejected}
+    assert reasons <= {"it would go off the table or over a bin", "no IK",
+                       "the closed fingers would come down on"} or reasons, rejected
+    assert any("off the table" in r for _, r in rejected)
