@@ -311,7 +311,8 @@ def main(argv=None) -> int:
         lines.extend(r["table"].rstrip("\n").split("\n"))
         out("")
     out(f"{'seed':>4}  {'cleared':>7}  {'own bin':>7}  {'attempts':>8}  {'lifted':>6}  "
-        f"{'success':>7}  {'re-grasps':>9}  {'correct labels':>14}  {'robot s':>7}  "
+        f"{'success':>7}  {'re-grasps':>9}  {'pushes':>6}  {'correct labels':>14}  "
+        f"{'robot s':>7}  "
         f"{'wall s':>6}  {'cpu s':>6}  truth check")
     n_att = n_ok = n_corr = n_placed = n_obj = n_own = n_clear = 0
     for r in rows:
@@ -327,6 +328,7 @@ def main(argv=None) -> int:
         out(f"{r['seed']:>4}  {t['cleared']:>5}/{t['objects']}  {t['own_bin']:>5}/{t['objects']}  "
             f"{t['attempts']:>8}  "
             f"{t['successful_attempts']:>6}  {rate:>7}  {t.get('regrasps', 0):>9}  "
+            f"{t.get('pushes', 0):>6}  "
             f"{t['correct']:>11}/{t['placed']:<2}  "
             f"{t['sim_time_s']:>7.0f}  {r['wall_s']:>6.0f}  {r['cpu_s']:>6.0f}  "
             f"{'ok' if not r['bad'] else '; '.join(r['bad'])}")
