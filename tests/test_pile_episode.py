@@ -105,3 +105,21 @@ def location_from_truth(pile, xyz):
         return "table"
     return "floor" if z < pile["table_height_m"] - 0.05 else "?"
 
+
+
+def test_a_grip_that_slips_while_lifting_is_gripped_again_and_holds():
+    """Pile seed 2's first pick (a pyramid) closes 0.12 rad further as it is lifted: in the
+    pile benchmark before the re-grip it fell out during its scan. The robot sets it back
+    down and grips it again; the second grip holds (no slip while lifting), it is scanned
+    and binned. One pick only (max_total_attempts 1)."""
+    sc = lego_scenario(5, max_total_attempts=1)
+    result = run_episode(sc, seed=2, classify=by_label, protocol=SHORT, log=None)
+    doc = check_against_truth(result)
+    (a,) = result.attempts
+    assert a.regrip.startswith("the fingers closed") and a.success, a
+    assert a.held_truth == a.target_truth >= 0
+    assert a.hand_after_close_rad - a.hand_after_lift_rad < 0.04          # the second grip
+    assert any("setting it back down to grip it again" in e for e in result.events)
+    assert not any("dropped during the scan" in e for e in result.events)
+    o = doc["objects"][a.held_truth]
+    assert o["outcome"] == "placed" and o["final_location"] == "bin:lego/tower", o

@@ -46,6 +46,12 @@ def test_an_out_of_reach_target_leads_to_a_base_move():
                              max_attempts_per_object=3) == "give_up"
 
 
+def test_fingers_closing_further_while_lifting_is_a_slip():
+    assert dec.slipping(0.186, 0.064).startswith("the fingers closed 0.122 rad further")
+    assert dec.slipping(0.30, 0.30 - dec.SLIP_RAD + 1e-3) == ""
+    assert dec.slipping(0.30, 0.31) == ""            # opened a little: no slip
+
+
 def test_a_crowded_object_is_pushed_before_the_base_moves_or_the_robot_gives_up():
     goal = ("right", np.array([0.5, -0.3, 1.57]))
     kw = dict(base_home=True, base_goal=goal, failures_here=0, max_attempts_per_object=3)

@@ -380,3 +380,42 @@ def test_the_last_failed_attempt_at_a_place_makes_the_next_choice_there_a_push(p
     s = fail(pushes=PileConfig().max_pushes)
     assert not s.mem.regions[0].push_due
     assert "give_up_here" in [getattr(a, "name", "") for a in s.queue]
+
+
+def test_a_grip_that_slips_while_lifting_is_set_down_and_gripped_again_once(planner):
+    """The fingers closed 0.12 rad further while lifting (decisions.slipping): the object
+    goes back down, the hand opens and closes again (the grasp action), and the same
+    attempt goes on from there; a second slip after the re-grip is accepted."""
+    import dataclasses as dc
+
+    g = dc.replace(grasp(planner.q_perceive_home), hand_close_rad=-0.5)
+    th = dec.hand_thresholds(closed_rad=-0.9, angle_for_width=planner.kin.hand_motor_for_width,
+                             width_m=g.width_m, max_width_m=planner.max_w)
+
+    def lifted(regrip=""):
+        ctx = fixed_context(planner, hand_rad=0.064)
+        s = set_state(planner, ctx, queue=(Then("lifted"),))
+        s.mem.attempts.append(AttemptRecord(1, (0.4, 0.05, 0.42), "g",
+                                            hand_after_close_rad=0.186, regrip=regrip))
+        s.mem.regions.append(Region(np.array([0.4, 0.05])))
+        s.cur = dict(grasp=g, attempt=1, region=0, thresholds=th, seg=None, from_home=True,
+                     regrasp_of=None, scans_here=0)
+        s.mem.home_look = dict(objects_W=np.zeros((0, 3)), look=1, table_xy=np.zeros((0, 2)))
+        s.cur["seg"] = type("Seg", (), dict(p_W=np.zeros((1, 3))))()
+        ctx.get_mutable_abstract_state(0).set_value(s)
+        Simulator(planner, ctx).AdvanceTo(0.02)
+        return planner._get(ctx)
+
+    s = lifted()
+    a = s.mem.attempts[0]
+    assert a.regrip.startswith("the fingers closed 0.122 rad further") and not a.checked
+    assert s.mode == "regrip" and not s.mem.items
+    steps = [type(x).__name__ for x in s.queue]
+    assert steps == ["PlayArm", "OpenHand", "Wait", "CloseHand", "Then"], steps
+    assert s.queue[-1].name == "closed"
+    # The arm goes back down 90% of the way to the grasp: the pads ~1.2 cm above it.
+    low = s.queue[0].waypoints[0]
+    assert np.allclose(low[:7], (g.q_lift + 0.9 * (g.q_grasp - g.q_lift))[:7])
+    s = lifted(regrip="once already")
+    assert s.mem.attempts[0].checked and s.mem.attempts[0].success
+    assert [it.attempt for it in s.mem.items] == [1]

@@ -28,6 +28,8 @@ MIN_NEW_BIN_VOXELS = 6
 OTHER_BIN_EVIDENCE = 2.0
 # The fingers holding nothing for this long during a scan: the object slipped out, s.
 DROP_CONFIRM_S = 0.2
+# The fingers closing further than this while lifting: the object moved in the hand, rad.
+SLIP_RAD = 0.04
 
 
 @dc.dataclass(frozen=True)
@@ -67,6 +69,20 @@ def after_lift(hand_rad: float, t: HandThresholds) -> tuple[bool, str]:
         return False, f"slipped out while lifting: fingers at {hand_rad:.3f} rad (< " \
                       f"{t.empty_rad:.3f})"
     return True, "lifted"
+
+
+def slipping(close_rad: float, lift_rad: float) -> str:
+    """Why the grip looks like slipping ("" when it does not): the fingers closed more than
+    SLIP_RAD further while lifting, so the object moved between the pads (turned, or slid to
+    a narrower part) as its weight came on them. Measured on the pile benchmark's episodes
+    (164 lifts, 11 of them dropped later during the scan): 23 lifts closed further than
+    0.04 rad, and 7 of the 11 drops were among them (30% of those, against 3% of the
+    others)."""
+    moved = close_rad - lift_rad
+    if moved > SLIP_RAD:
+        return (f"the fingers closed {moved:.3f} rad further while lifting ({close_rad:.3f} -> "
+                f"{lift_rad:.3f}): the object moved between them")
+    return ""
 
 
 def after_failed_attempt(failures_here: int, max_attempts_per_object: int) -> str:

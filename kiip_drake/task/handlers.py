@@ -2,8 +2,8 @@
 and putting the next plan steps in front of the plan. A mixin of ``planner.TaskPlanner``; each
 handler reads only the planner's state ``s`` and the measured values ``m``.
 
-Modes (``s.mode``): look, segment, choose_grasp, push, approach, close, lift, scan, classify, carry,
-drop, verify, recover, move_base, look_floor, done, fault.
+Modes (``s.mode``): look, segment, choose_grasp, push, approach, close, lift, regrip, scan,
+classify, carry, drop, verify, recover, move_base, look_floor, done, fault.
 """
 
 from __future__ import annotations
@@ -38,6 +38,9 @@ MAX_BASE_SHIFT_M = 0.3
 REGRASP_NEAR_M = 0.05
 # Free set-down spots tried with the IK, nearest the wrist plane first.
 MAX_SET_DOWN_SPOTS_TRIED = 12
+# A re-grip lowers the object back this fraction of the way from the lift to the grasp (the
+# pads ~1.2 cm above where they closed: it drops that far at most when let go).
+REGRIP_LOWER = 0.9
 # Table points (m above the fitted table top, at most) that show a spot is bare and in view.
 TABLE_POINT_TOL_M = 0.004
 
@@ -271,6 +274,19 @@ class LoopHandlers:
         s.mem.update_attempt(k, hand_after_lift_rad=h)
         if not ok:
             self._push(s, Then("attempt_failed", (reason,)))
+            return
+        slip = dec.slipping(s.mem.attempt(k).hand_after_close_rad, h)
+        if slip and not s.mem.attempt(k).regrip:
+            # Hold on: set it back down where it was picked, let go and grip it again, once,
+            # before the scan's turns can shake it out.
+            g = s.cur["grasp"]
+            s.mem.update_attempt(k, regrip=slip)
+            self._event(s, m, f"attempt {k}: {slip}; setting it back down to grip it again")
+            s.mode = "regrip"
+            low = g.q_lift + REGRIP_LOWER * (g.q_grasp - g.q_lift)
+            self._push(s, PlayArm((with_hand(low, g.hand_close_rad),)),
+                       OpenHand(g.hand_open_rad), Wait(0.3), CloseHand(GRASP_EFFORT_NM),
+                       Then("closed"))
             return
         s.mem.update_attempt(k, success=True, reason=reason, checked=True)
         self._event(s, m, f"attempt {k}: lifted; hand {s.mem.attempt(k).hand_after_close_rad:.3f}"

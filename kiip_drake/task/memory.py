@@ -25,6 +25,9 @@ class AttemptRecord:
     hand_after_lift_rad: float = 0.0
     checked: bool = False       # the outcome after the lift (or the failure) is known
     purpose: str = ""           # e.g. "re-grasp of attempt 3 (unsure: ...)"; "" for a pick
+    # Why the object was set back down and gripped again right after the first lift (the
+    # grip looked like slipping, decisions.slipping), "" when it was not.
+    regrip: str = ""
 
 
 @dc.dataclass(frozen=True)

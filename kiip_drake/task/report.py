@@ -33,6 +33,7 @@ class Attempt:
     hand_after_close_rad: float
     hand_after_lift_rad: float
     purpose: str = ""          # the robot's reason for the attempt beyond a pick (a re-grasp)
+    regrip: str = ""           # why it gripped again after the first lift (a slip), or ""
 
 
 @dc.dataclass
@@ -175,7 +176,8 @@ def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[
         target = truth.attempt_target.get(a.index, -1)
         held = truth.attempt_held.get(a.index, -1)
         attempts.append(Attempt(a.index, target, held, a.success, a.reason, a.grasp,
-                                a.hand_after_close_rad, a.hand_after_lift_rad, a.purpose))
+                                a.hand_after_close_rad, a.hand_after_lift_rad, a.purpose,
+                                a.regrip))
         if target >= 0:
             records[target].attempts += 1
     for g in memory.given_up:
