@@ -1,8 +1,9 @@
-"""The pick-observe-classify episode on small piles with a short scan protocol: a forced grasp
-miss is detected and retried, an object dropped during the scan is detected, an unsure object is
-re-grasped, and the JSON report agrees with the simulator's ground truth (disturbances:
-test_pile_episode_disturbances.py; ``kiip run --json`` against the truth: test_visual_episode.py,
-on the run its replay comes from). (The 10-seed, 5-object check is ``python -m benchmarks.pile``.)"""
+"""The pick-observe-classify episode on small piles with a short scan protocol: an object with no
+grasp is pushed, a forced grasp miss is detected and retried, an object dropped during the scan
+is detected, an unsure object is re-grasped, and the JSON
+report agrees with the simulator's ground truth (disturbances: test_pile_episode_disturbances.py;
+``kiip run --json`` against the truth: test_visual_episode.py, on the run its replay comes
+from). (The 10-seed, 5-object check is ``python -m benchmarks.pile``.)"""
 
 import json
 
@@ -26,13 +27,30 @@ def check_against_truth(result):
     return doc
 
 
-def test_forced_miss_is_retried_and_a_drop_during_the_scan_is_detected():
+def test_a_push_a_forced_miss_and_a_drop_during_the_scan_are_each_handled():
+    """One object, three disturbances in a row. The first look's grasp choice finds every
+    candidate in collision, as in a nest (FaultInjection.no_grasp_looks): the robot pushes
+    the object with its closed fingers instead of giving up (truth: it moved about the push's
+    5 cm and stayed on the table), and looks again. The first attempt where it went closes on
+    nothing (a forced miss) and is retried; the object slips out during the scan (an injected
+    drop) and is picked again."""
     sc = lego_scenario(1)
-    faults = FaultInjection(miss_attempts=(1,), drop_scans={1: 2})
+    faults = FaultInjection(miss_attempts=(1,), drop_scans={1: 2}, no_grasp_looks=(1,))
     result = run_episode(sc, seed=3, classify=by_label, protocol=SHORT, faults=faults,
                          log=None)
     doc = check_against_truth(result)
+    (push,) = doc["pushes"]
+    assert push["object"] == 0 and push["attempts_before"] == 0
+    assert 0.03 <= push["moved_m"] <= 0.08, push
+    assert push["why"].startswith("no collision-free grasp")
+    assert any("push 1: push the object" in e for e in result.events)
+    assert doc["objects"][0]["pushes"] == 1 and doc["totals"]["pushes"] == 1
+    assert doc["objects"][0]["final_location"].startswith("bin:") or \
+        doc["objects"][0]["final_location"] == "table"            # never off the table
     a = result.attempts
+    # The attempts were made where the push left it, not where it was.
+    xy = np.array(a[1].grasp.split("[")[1].split("]")[0].split(", ")[:2], float)
+    assert np.linalg.norm(xy - push["object_xy"]) > 0.02
     assert not a[0].success and a[0].reason.startswith("missed"), a[0]
     assert a[0].held_truth == -1                       # truth: the fingers closed on nothing
     assert a[1].success and a[1].held_truth == 0       # retried with the next grasp: lifted
@@ -106,20 +124,3 @@ def location_from_truth(pile, xyz):
     return "floor" if z < pile["table_height_m"] - 0.05 else "?"
 
 
-
-def test_a_grip_that_slips_while_lifting_is_gripped_again_and_holds():
-    """Pile seed 2's first pick (a pyramid) closes 0.12 rad further as it is lifted: in the
-    pile benchmark before the re-grip it fell out during its scan. The robot sets it back
-    down and grips it again; the second grip holds (no slip while lifting), it is scanned
-    and binned. One pick only (max_total_attempts 1)."""
-    sc = lego_scenario(5, max_total_attempts=1)
-    result = run_episode(sc, seed=2, classify=by_label, protocol=SHORT, log=None)
-    doc = check_against_truth(result)
-    (a,) = result.attempts
-    assert a.regrip.startswith("the fingers closed") and a.success, a
-    assert a.held_truth == a.target_truth >= 0
-    assert a.hand_after_close_rad - a.hand_after_lift_rad < 0.04          # the second grip
-    assert any("setting it back down to grip it again" in e for e in result.events)
-    assert not any("dropped during the scan" in e for e in result.events)
-    o = doc["objects"][a.held_truth]
-    assert o["outcome"] == "placed" and o["final_location"] == "bin:lego/tower", o

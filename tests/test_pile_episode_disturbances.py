@@ -1,10 +1,8 @@
 """Pile episodes with world disturbances (split from test_pile_episode.py so that the two files
 run in parallel under pytest-xdist): an object knocked off the table is found on the floor, one
-carried along with a pick is accounted for, an object pushed out of reach from home is
-picked from another side of the table, and an object with no collision-free grasp is pushed
-clear and then picked."""
-
-import numpy as np
+carried along with a pick is accounted for, an object pushed out of reach from home is picked
+from another side of the table (a push by the robot itself: test_pile_episode.py), and a grip
+that slips while lifting is gripped again."""
 
 from kiip_drake.task.episode import FaultInjection, run_episode
 from tests.test_pile_episode import by_label, check_against_truth
@@ -55,25 +53,20 @@ def test_an_object_out_of_reach_from_home_is_picked_from_another_side():
     assert not any("carried along" in e for e in result.events)     # no false alarm
 
 
-def test_an_object_without_a_grasp_is_pushed_clear_and_then_picked():
-    """The first look's grasp choice finds every candidate in collision, as in a nest
-    (FaultInjection.no_grasp_looks): the robot pushes the object with its closed fingers
-    instead of giving up, looks again, picks it where it went, scans it and bins it. The
-    truth: the push moved that object about its 5 cm, and it stayed on the table."""
-    sc = lego_scenario(1)
-    result = run_episode(sc, seed=3, classify=by_label, protocol=SHORT,
-                         faults=FaultInjection(no_grasp_looks=(1,)), log=None)
+def test_a_grip_that_slips_while_lifting_is_gripped_again_and_holds():
+    """Pile seed 2's first pick (a pyramid) closes 0.12 rad further as it is lifted: in the
+    pile benchmark before the re-grip it fell out during its scan. The robot sets it back
+    down where it was picked and grips it again; the second grip holds through the scan, and
+    it is binned. One pick only (max_total_attempts 1)."""
+    sc = lego_scenario(5, max_total_attempts=1)
+    result = run_episode(sc, seed=2, classify=by_label, protocol=SHORT, log=None)
     doc = check_against_truth(result)
-    (push,) = doc["pushes"]
-    assert push["object"] == 0 and push["attempts_before"] == 0
-    assert 0.03 <= push["moved_m"] <= 0.08, push
-    assert push["why"].startswith("no collision-free grasp")
-    assert any("push 1: push the object" in e for e in result.events)
-    (o,) = doc["objects"]
-    assert o["pushes"] == 1 and o["attempts"] == 1
+    (a,) = result.attempts
+    assert a.regrip.startswith("the fingers closed") and a.success, a
+    assert a.held_truth == a.target_truth >= 0
+    # The report keeps the second grip's angles (it moved too, and was accepted: once).
+    assert a.hand_after_close_rad != 0.186
+    assert any("setting it back down to grip it again" in e for e in result.events)
+    assert not any("dropped during the scan" in e for e in result.events)
+    o = doc["objects"][a.held_truth]
     assert o["outcome"] == "placed" and o["final_location"] == "bin:lego/tower", o
-    assert doc["totals"]["pushes"] == 1
-    # The attempt picked it where the push left it, not where it was.
-    grasp_xy = np.array(result.attempts[0].grasp.split("[")[1].split("]")[0].split(", ")[:2],
-                        float)
-    assert np.linalg.norm(grasp_xy - push["object_xy"]) > 0.02

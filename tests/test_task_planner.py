@@ -413,9 +413,8 @@ def test_a_grip_that_slips_while_lifting_is_set_down_and_gripped_again_once(plan
     steps = [type(x).__name__ for x in s.queue]
     assert steps == ["PlayArm", "OpenHand", "Wait", "CloseHand", "Then"], steps
     assert s.queue[-1].name == "closed"
-    # The arm goes back down 90% of the way to the grasp: the pads ~1.2 cm above it.
-    low = s.queue[0].waypoints[0]
-    assert np.allclose(low[:7], (g.q_lift + 0.9 * (g.q_grasp - g.q_lift))[:7])
+    # The arm goes back down to where the pads closed.
+    assert np.allclose(s.queue[0].waypoints[0][:7], g.q_grasp[:7])
     s = lifted(regrip="once already")
     assert s.mem.attempts[0].checked and s.mem.attempts[0].success
     assert [it.attempt for it in s.mem.items] == [1]

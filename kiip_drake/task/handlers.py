@@ -38,9 +38,6 @@ MAX_BASE_SHIFT_M = 0.3
 REGRASP_NEAR_M = 0.05
 # Free set-down spots tried with the IK, nearest the wrist plane first.
 MAX_SET_DOWN_SPOTS_TRIED = 12
-# A re-grip lowers the object back this fraction of the way from the lift to the grasp (the
-# pads ~1.2 cm above where they closed: it drops that far at most when let go).
-REGRIP_LOWER = 0.9
 # Table points (m above the fitted table top, at most) that show a spot is bare and in view.
 TABLE_POINT_TOL_M = 0.004
 
@@ -283,8 +280,9 @@ class LoopHandlers:
             s.mem.update_attempt(k, regrip=slip)
             self._event(s, m, f"attempt {k}: {slip}; setting it back down to grip it again")
             s.mode = "regrip"
-            low = g.q_lift + REGRIP_LOWER * (g.q_grasp - g.q_lift)
-            self._push(s, PlayArm((with_hand(low, g.hand_close_rad),)),
+            # Down to where the pads closed: the object is back on the table as it was held
+            # (let go higher, it would fall and turn).
+            self._push(s, PlayArm((with_hand(g.q_grasp, g.hand_close_rad),)),
                        OpenHand(g.hand_open_rad), Wait(0.3), CloseHand(GRASP_EFFORT_NM),
                        Then("closed"))
             return
