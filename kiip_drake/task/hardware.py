@@ -316,6 +316,7 @@ class RobotRun:
         bins = ", ".join(f"{k} {v}" for k, v in sorted(t["in_bins"].items())) or "none"
         print(f"\ntotals: {t['placed']} objects in bins ({bins}); grasp attempts "
               f"{t['attempts']} of which {t['successful_attempts']} lifted an object; "
+              f"{len(self.result.pushes)} push(es); "
               f"{t['sim_time_s']:.0f} s robot time in {t['wall_time_s']:.0f} s wall; "
               f"{'FAULT: ' + self.fault if self.fault else self.stopped}", file=out)
 
