@@ -19,7 +19,7 @@ from kiip_drake.station.sim import camera_info_of, head_camera_config
 from kiip_drake.systems.joint_state import make_state
 from kiip_drake.task import decisions as dec
 from kiip_drake.task.actions import AwaitScan, MoveBase, Then
-from kiip_drake.task.memory import AttemptRecord, Item, Region
+from kiip_drake.task.memory import AttemptRecord, Item, PushRecord, Region
 from kiip_drake.task.planner import PLANNER, SEQUENCER, TaskPlanner
 
 SHORT = KiipProtocol(roll_count=3, pitch_poses_deg=[[0.0, 40.0]])
@@ -287,16 +287,16 @@ def _push_scene():
                  box_points(0.43, 0.14, 0.03, 0.008, 0.019))
 
 
-def _choose(planner, *, home_looks=1, region=None, pushes=0):
+def _choose(planner, *, home_looks=1, region=None, pushes=0, pushed=()):
     ctx = fixed_context(planner, hand_rad=1.0)
     seg, view = _push_scene()
     s = set_state(planner, ctx, queue=(Then("choose_grasp"),), home_looks=home_looks)
     s.cur = dict(seg=seg, view=view, from_home=True, regrasp_of=None)
     if region is not None:
         s.mem.regions.append(region)
-    from kiip_drake.task.memory import PushRecord
     s.mem.pushes.extend(PushRecord(k + 1, (0.3, 0.0), (1.0, 0.0, 0.0), 0.05, "x", 0)
                         for k in range(pushes))
+    s.mem.pushes.extend(pushed)
     ctx.get_mutable_abstract_state(0).set_value(s)
     Simulator(planner, ctx).AdvanceTo(0.02)
     return planner._get(ctx)
@@ -326,6 +326,13 @@ def test_an_object_with_no_grasp_for_its_neighbours_is_pushed_then_looked_at(nes
     assert len(s.queue[-4].waypoints) >= 8          # down, along the push, up
     # No pushes left (PileConfig.max_pushes): the base moves or the robot looks again, as
     # before pushes existed.
+    # The same object again (where the push should have left it), still without a grasp:
+    # not hemmed in after all, so the base moves (or the robot looks again), no second push.
+    pushed = PushRecord(1, (0.43, 0.11), (0.0, -1.0, 0.0), 0.05, "x", 0)
+    s = _choose(nest_planner, pushed=[pushed])
+    assert len(s.mem.pushes) == 1
+    assert any("driving to the table's" in e or "no reachable collision-free grasp" in e
+               for e in s.mem.events), s.mem.events
     n = PileConfig().max_pushes
     s = _choose(nest_planner, pushes=n)
     assert len(s.mem.pushes) == n and not any(f"push {n + 1}:" in e for e in s.mem.events)
@@ -356,8 +363,6 @@ def test_the_last_failed_attempt_at_a_place_makes_the_next_choice_there_a_push(p
     """The third failure at a place (max_attempts_per_object): with pushes left the region
     is marked for a push and nothing is given up yet; with none left, the give-up follows
     as before."""
-    from kiip_drake.task.memory import PushRecord
-
     g = grasp(planner.q_perceive_home)
     th = dec.hand_thresholds(closed_rad=-0.9, angle_for_width=planner.kin.hand_motor_for_width,
                              width_m=g.width_m, max_width_m=planner.max_w)

@@ -38,6 +38,8 @@ MAX_BASE_SHIFT_M = 0.3
 REGRASP_NEAR_M = 0.05
 # Free set-down spots tried with the IK, nearest the wrist plane first.
 MAX_SET_DOWN_SPOTS_TRIED = 12
+# An object this near a push's start or end is the one that was pushed, m.
+PUSHED_NEAR_M = 0.03
 # Table points (m above the fitted table top, at most) that show a spot is bare and in view.
 TABLE_POINT_TOL_M = 0.004
 
@@ -161,8 +163,10 @@ class LoopHandlers:
         why = "; ".join(sorted({r for _, r in rejected}))[:300] or "no candidate axis"
         kw = dict(base_home=self.base_home, base_goal=goal, failures_here=region.failures,
                   max_attempts_per_object=self.pile.max_attempts_per_object)
-        what = dec.when_no_grasp(**kw, crowded=dec.crowded(r for _, r in rejected),
-                                 can_push=self._pushes_left(s))
+        # An object pushed already and still without a grasp is not hemmed in by neighbours
+        # (the push found its way clear): the base moves for it first, as before pushes.
+        crowded = dec.crowded(r for _, r in rejected) and not self._pushed_before(s, seg)
+        what = dec.when_no_grasp(**kw, crowded=crowded, can_push=self._pushes_left(s))
         if what == "push":
             if self._try_push(s, m, seg, view, k, f"no collision-free grasp: {why}"):
                 return
@@ -188,6 +192,18 @@ class LoopHandlers:
     # --- pushing ----------------------------------------------------------------------------
     def _pushes_left(self, s) -> bool:
         return len(s.mem.pushes) < self.pile.max_pushes
+
+    @staticmethod
+    def _pushed_before(s, seg) -> bool:
+        """Whether ``seg``'s object is one pushed before: its centre within PUSHED_NEAR_M of
+        where a push started or of where it should have left the object."""
+        c = seg.p_W[:, :2].mean(axis=0)
+        for p in s.mem.pushes:
+            start = np.asarray(p.object_xy, float)
+            end = start + p.distance_m * np.asarray(p.direction_W, float)[:2]
+            if min(np.linalg.norm(c - start), np.linalg.norm(c - end)) < PUSHED_NEAR_M:
+                return True
+        return False
 
     def _try_push(self, s, m, seg, view, k, why) -> bool:
         """Plans a push of ``seg``'s object (``pile.push``) and puts its steps, then a look, in
