@@ -64,8 +64,9 @@ def test_a_grip_that_slips_while_lifting_is_gripped_again_and_holds():
     (a,) = result.attempts
     assert a.regrip.startswith("the fingers closed") and a.success, a
     assert a.held_truth == a.target_truth >= 0
-    # The report keeps the second grip's angles (it moved too, and was accepted: once).
-    assert a.hand_after_close_rad != 0.186
+    # The report keeps the second grip's angles (the first close's are in the reason).
+    first = float(a.regrip.split("(")[1].split(" ->")[0])
+    assert abs(a.hand_after_close_rad - first) > 1e-3, a
     assert any("setting it back down to grip it again" in e for e in result.events)
     assert not any("dropped during the scan" in e for e in result.events)
     o = doc["objects"][a.held_truth]

@@ -1,7 +1,8 @@
 """Pushes (``pile.push``) on hand-made scenes: the swept footprint and the table test by hand,
 a push that goes away from the neighbours with the fingers coming down clear of them, along
-the only free way between two neighbours, another way once one was tried, and none for an
-object out of reach or at the table's edge."""
+the only free way between two neighbours, another way once one was tried, fingers that do not
+sweep into objects beside the path, a push over the block an object lies on; none for an
+object at the table's edge, out of reach, or too flat for the fingers."""
 
 import math
 
@@ -136,11 +137,54 @@ def test_the_only_free_way_between_two_neighbours_is_taken(ik, q0):
         assert p.direction_W @ plan.direction_W < math.cos(math.radians(30))
 
 
-def test_no_push_for_an_object_out_of_reach_or_at_the_edge(ik, q0):
+def test_no_push_for_an_object_at_the_edge_or_out_of_reach(ik, q0):
     rejected = []
-    seg, view = scene(box_points(0.66, -0.18, 0.008, 0.008, 0.038))
+    seg, view = scene(box_points(0.66, -0.18, 0.008, 0.008, 0.038))     # the right corner
     assert push_candidates(seg, view, ik, q0, PILE, rejected=rejected) == []
-    reasons = {r.split(" at ")[0] for _, r in rejected}
-    assert reasons <= {"it would go off the table or over a bin", "no IK",
-                       "the closed fingers would come down on"} or reasons, rejected
-    assert any("off the table" in r for _, r in rejected)
+    assert any(r == "it would go off the table or over a bin" for _, r in rejected)
+    assert all(r == "it would go off the table or over a bin" or r.startswith("no IK")
+               for _, r in rejected), rejected
+    far = PileConfig(table_center_m=[0.75, 0.06], table_size_m=[0.9, 0.52])
+    rejected = []
+    seg, view = scene(box_points(0.95, 0.06, 0.008, 0.008, 0.038))      # 0.95 m ahead
+    assert push_candidates(seg, view, ik, q0, far, rejected=rejected) == []
+    assert rejected and all(r.startswith("no IK") for _, r in rejected), rejected
+
+
+def test_an_object_too_flat_for_the_fingers_is_not_pushed(ik, q0):
+    """A 5 mm plate: the fingertips (6 mm over the table) would pass over it."""
+    rejected = []
+    seg, view = scene(box_points(0.43, 0.06, 0.016, 0.016, 0.005, step=0.002))
+    assert push_candidates(seg, view, ik, q0, PILE, rejected=rejected) == []
+    assert rejected == [("every direction", "too flat to push: its top is 5 mm over the table")]
+
+
+def test_the_fingers_do_not_sweep_into_objects_beside_the_path(ik, q0):
+    """Bricks beside the tower's path along x (their edges 2.4 cm either side of its
+    centre): the fingers' 66 mm broad side would run into them, their 40 mm narrow side
+    fits between."""
+    seg, view = scene(box_points(0.43, 0.06, 0.008, 0.008, 0.038),
+                      box_points(0.40, 0.098, 0.03, 0.006, 0.019),
+                      box_points(0.40, 0.022, 0.03, 0.006, 0.019))
+    (plan,) = push_candidates(seg, view, ik, q0, PILE)
+    others = view.objects_W[~seg.mask]
+    for q in (plan.q_start, *plan.q_path):
+        assert _collisions(ik, q, others, 0.0) == 0, plan.describe()
+    # Along x, between the bricks: with the fingers' narrow side (closing axis along the
+    # push, 40 mm across).
+    assert abs(plan.direction_W[0]) > 0.95 and abs(plan.closing_W @ plan.direction_W) > 0.95
+
+
+def test_an_object_lying_on_another_is_pushed_above_it(ik, q0):
+    """A tower on a 3 cm block (wider than it): the fingertips go over the block's top, not
+    down to the table, where they would shove the block."""
+    block = box_points(0.43, 0.06, 0.03, 0.03, 0.03)
+    top = box_points(0.43, 0.06, 0.008, 0.008, 0.038)
+    top[:, 2] += 0.03
+    seg, view = scene(top[top[:, 2] > TZ + 0.036], block)
+    (plan,) = push_candidates(seg, view, ik, q0, PILE)
+    low = min(float(np.min(p[:, 2])) for p in [
+        (ik.X_WG(plan.q_start) @ X).multiply((np.array(
+            [[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)]) * h).T).T
+        for X, h in ik.kin.gripper_boxes_G()])
+    assert low > TZ + 0.03, (low, plan.describe())

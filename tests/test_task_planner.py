@@ -324,8 +324,6 @@ def test_an_object_with_no_grasp_for_its_neighbours_is_pushed_then_looked_at(nes
                           ("Then", "look")], steps
     assert s.mode == "push" and s.mem.regions[0].pushed and not s.mem.given_up
     assert len(s.queue[-4].waypoints) >= 8          # down, along the push, up
-    # No pushes left (PileConfig.max_pushes): the base moves or the robot looks again, as
-    # before pushes existed.
     # The same object again (where the push should have left it), still without a grasp:
     # not hemmed in after all, so the base moves (or the robot looks again), no second push.
     pushed = PushRecord(1, (0.43, 0.11), (0.0, -1.0, 0.0), 0.05, "x", 0)
@@ -333,6 +331,8 @@ def test_an_object_with_no_grasp_for_its_neighbours_is_pushed_then_looked_at(nes
     assert len(s.mem.pushes) == 1
     assert any("driving to the table's" in e or "no reachable collision-free grasp" in e
                for e in s.mem.events), s.mem.events
+    # No pushes left (PileConfig.max_pushes): the base moves or the robot looks again, as
+    # before pushes existed.
     n = PileConfig().max_pushes
     s = _choose(nest_planner, pushes=n)
     assert len(s.mem.pushes) == n and not any(f"push {n + 1}:" in e for e in s.mem.events)

@@ -3,12 +3,16 @@ cannot be grasped"): the closed fingers come down beside the object, low over th
 rests on, and move it a few centimetres across the table, away from what hems it in; then the
 robot looks again.
 
-A push moves the closed hand along x_G (the fingers' broad side, 66 mm across both fingers
-along y_G), so the closing axis y_G is horizontal and across the push. Directions are ranked by
+A push moves the closed hand with the fingers' broad side first (66 mm across both fingers
+along y_G: the push along x_G, the closing axis across it) or else their narrow side (40 mm
+along x_G: the push along y_G); the closing axis stays horizontal. The fingertips go as low as
+the scene lets them (6 mm over the table, or over what the object lies on), and the fingers'
+face at the object's height must be where the plan has it once the IK has tilted the hand. Directions are ranked by
 what they sweep into: the object's footprint moved along the push must not run into other
 objects' points, off the table or over a bin; among those, pushes away from the neighbours
 come first. The fingers' start must be clear of the whole scene (they come straight down
-there), and the IK must reach the start, every 1 cm of the path, and the retreat.
+there), the fingers must not run into another object along the path, and the IK must reach
+the start, every 1 cm of the path, and the retreat without a jump of the arm.
 
 Everything here is computed from the robot's view (``perception.SceneView``) and its own
 kinematics: no ground truth.
@@ -30,6 +34,12 @@ from kiip_drake.pile.perception import SceneView, Segment
 
 # The fingers' gap while pushing, m: closed, without squeezing each other.
 PUSH_GAP_M = 0.002
+# An object whose lowest seen point is more than this over the table, with at least
+# MIN_UNDER_POINTS of other objects' points seen below it in its footprint, lies on something.
+LYING_ON_M = 0.008
+MIN_UNDER_POINTS = 10
+# The fingers' face (as the IK has the hand) at most this far from where the plan has it, m.
+FRONT_TOL_M = 0.006
 _GROW = np.array([[a, b] for a in (-1, 0, 1) for b in (-1, 0, 1)], float)
 
 
@@ -44,7 +54,7 @@ class PushConfig:
     # far over the object's lowest seen point (it may lie on something).
     tip_above_table_m: float = 0.006
     tip_above_support_m: float = 0.006
-    min_contact_m: float = 0.008      # fingertips at least this far below the object's top
+    min_contact_m: float = 0.004      # fingertips at least this far below the object's top
     step_m: float = 0.01              # IK waypoints along the push
     retreat_m: float = 0.02           # straight up from the end first
     max_step_rad: float = 0.25        # largest joint change between waypoints near the table
@@ -74,6 +84,7 @@ class PushPlan:
     swept: int
     score: float
     closing_W: np.ndarray = None       # the hand's y_G: across the push or along it
+    front_m: float = 0.0               # the fingers' face ahead of the pads' centre along d
     q_above: np.ndarray = None
     q_start: np.ndarray = None
     q_path: tuple = ()
@@ -127,7 +138,8 @@ def on_table(xy: np.ndarray, pile: PileConfig, margin_m: float) -> bool:
 def push_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, pile: PileConfig, *,
                     config: PushConfig | None = None, tried=(),
                     rejected: list | None = None) -> list[PushPlan]:
-    """Reachable pushes of the segment's object, best first (empty when none). ``tried``:
+    """The best reachable push of the segment's object, as a list of one (empty when none;
+    directions are tried best first, up to ``max_ik_tries`` of them). ``tried``:
     directions (unit, W) already pushed at this place (not again within 30 deg);
     ``rejected`` collects (direction in degrees, reason) of the directions turned down."""
     cfg = config or PushConfig()
@@ -143,8 +155,24 @@ def push_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, pile: Pile
     support = max(table_z, float(np.percentile(z, 2)))
     z_high = max(min(support + cfg.tip_above_support_m, seg.top_z_m - cfg.min_contact_m),
                  table_z + cfg.tip_above_table_m)
-    heights = sorted({min(table_z + cfg.tip_above_table_m, z_high), z_high})
     seg_xy = seg.p_W[:, :2]
+    own = np.unique(np.concatenate([_xy_keys(seg_xy + g, cfg.footprint_voxel_m)
+                                    for g in _GROW * cfg.footprint_voxel_m]))
+    # On the table (no other object's points seen under or at the edge of its footprint,
+    # below its lowest seen point: the camera, from above, may see only its top): as low as
+    # the table lets the fingers go, else over the lowest seen point; lying on something:
+    # over that only (lower, the fingers would shove what it lies on).
+    rest = view.objects_W if seg.mask is None else view.objects_W[~seg.mask]
+    under = rest[(rest[:, 2] < support - 0.003)
+                 & np.isin(_xy_keys(rest[:, :2], cfg.footprint_voxel_m), own)]
+    on_the_table = support <= table_z + LYING_ON_M or len(under) < MIN_UNDER_POINTS
+    heights = sorted({min(table_z + cfg.tip_above_table_m, z_high), z_high}) if on_the_table \
+        else [z_high]
+    heights = [h for h in heights if seg.top_z_m - h >= cfg.min_contact_m]
+    if not heights:
+        rejected.append(("every direction", f"too flat to push: its top is "
+                         f"{(seg.top_z_m - table_z) * 1000:.0f} mm over the table"))
+        return []
     c = seg_xy.mean(axis=0)
     others = view.objects_W if seg.mask is None else view.objects_W[~seg.mask]
     # What the pushed object would run into: other objects' points higher than the fingertips
@@ -152,10 +180,11 @@ def push_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, pile: Pile
     # object's own footprint (its parts the segment left out, or what it lies on).
     others = others[(np.linalg.norm(others[:, :2] - c, axis=1) < 0.2)
                     & (others[:, 2] > z_high)]
-    own = np.unique(np.concatenate([_xy_keys(seg_xy + g, cfg.footprint_voxel_m)
-                                    for g in _GROW * cfg.footprint_voxel_m]))
     others = others[~np.isin(_xy_keys(others[:, :2], cfg.footprint_voxel_m), own)]
     scene = view.p_W[np.linalg.norm(view.p_W[:, :2] - c, axis=1) < 0.2]
+    # What the fingers themselves must not run into along the push: every other object.
+    obstacles = view.objects_W if seg.mask is None else view.objects_W[~seg.mask]
+    obstacles = obstacles[np.linalg.norm(obstacles[:, :2] - c, axis=1) < 0.2]
     near = others[np.linalg.norm(others[:, :2] - c, axis=1) < 0.1]
     toward = (near[:, :2] - c) / np.maximum(np.linalg.norm(near[:, :2] - c, axis=1),
                                             1e-6)[:, None]
@@ -185,8 +214,10 @@ def push_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, pile: Pile
             # far the fingers' front face is ahead of it along d.
             p = np.array([c[0], c[1], z_tip + tip_G - point_G[2]])
             pts = _ideal_X_WG(p, closing, point_G, ik.X_WB()).multiply(box_pts_G.T).T
-            p[2] += z_tip - float(pts[:, 2].min())
-            front = float(np.max((pts - p) @ d))   # d is horizontal: the shift in z is moot
+            shift = z_tip - float(pts[:, 2].min())
+            p[2] += shift
+            pts[:, 2] += shift
+            front = _front(pts, p, d, seg.top_z_m)
             start = p + d * (e_lo - cfg.clearance_m - front)
             n_hit = max(_box_hits(boxes, _ideal_X_WG(start + [0, 0, h], closing, point_G,
                                                      ik.X_WB()), scene, cfg.collision_margin_m)
@@ -202,13 +233,14 @@ def push_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, pile: Pile
         score = -align - 0.02 * n_swept
         raw.append(PushPlan(c.copy(), d, cfg.distance_m, start,
                             start + d * (cfg.clearance_m + cfg.distance_m), hand, n_swept, score,
-                            closing_W=closing))
+                            closing_W=closing, front_m=front))
     raw.sort(key=lambda r: -r.score)
     out = []
     for tries, plan in enumerate(raw):
         if out or tries >= cfg.max_ik_tries:
             break
-        if _solve_path(plan, ik, q_seed, scene, table_z, cfg, rejected):
+        if _solve_path(plan, ik, q_seed, scene, obstacles, table_z, seg.top_z_m, cfg,
+                       rejected):
             out.append(plan)
     return out
 
@@ -220,13 +252,29 @@ def lowest_finger_z(ik: HsrIk, q) -> float:
                for X_GB, half in ik.kin.gripper_boxes_G())
 
 
-def _solve_path(plan: PushPlan, ik: HsrIk, q_seed, scene, table_z: float, cfg: PushConfig,
-                rejected) -> bool:
+def _front(pts_W, p_W, d, top_z: float) -> float:
+    """How far ahead of ``p_W`` along d the gripper's points ``pts_W`` reach at the object's
+    height (at most 5 mm over its top): the face that meets it."""
+    band = pts_W[:, 2] <= top_z + 0.005
+    return float(np.max((pts_W[band if band.any() else slice(None)] - p_W) @ d))
+
+
+def _gripper_points(ik: HsrIk, q) -> np.ndarray:
+    X_WG = ik.X_WG(q)
+    return np.concatenate([(X_WG @ X_GB).multiply((_CORNERS * half).T).T
+                           for X_GB, half in ik.kin.gripper_boxes_G()])
+
+
+def _solve_path(plan: PushPlan, ik: HsrIk, q_seed, scene, obstacles, table_z: float,
+                top_z: float, cfg: PushConfig, rejected) -> bool:
     """Fills in the plan's joint waypoints (IK, each seeded by the one before); False (and a
     reason in ``rejected``) when a waypoint is out of reach or the descent hits the scene.
     The IK may tilt the hand within its tolerance, which lowers a finger's corner: a low
     waypoint whose fingers come within ``tip_above_table_m`` / 2 of the table is raised by
-    the difference and solved again."""
+    the difference and solved again, and the fingers' face at the object's height must stay
+    within FRONT_TOL_M of where the plan has it (else the push would start too near or too far,
+    or meet the object high). Along the push the fingers must not run into ``obstacles`` (the
+    other objects' points)."""
     d, closing = plan.direction_W, plan.closing_W
     point_G = pad_center_G(ik.kin, plan.hand_rad)
     deg = f"{math.degrees(math.atan2(d[1], d[0])):.0f} deg"
@@ -235,8 +283,9 @@ def _solve_path(plan: PushPlan, ik: HsrIk, q_seed, scene, table_z: float, cfg: P
 
     def solve(p, tol=0.003):
         nonlocal seed
-        r = ik.solve_grasp(p, expected_approach(p, ik.X_WB()), closing, q_seed=seed, point_G=point_G,
-                           position_tol_m=tol, angle_tol_rad=0.45, closing_tol_rad=0.25)
+        r = ik.solve_grasp(p, expected_approach(p, ik.X_WB()), closing, q_seed=seed,
+                           point_G=point_G, position_tol_m=tol, angle_tol_rad=0.3,
+                           closing_tol_rad=0.25)
         if r is None:
             return None
         q = r.q.copy()
@@ -275,6 +324,17 @@ def _solve_path(plan: PushPlan, ik: HsrIk, q_seed, scene, table_z: float, cfg: P
         if n_hit > cfg.max_collision_points:
             rejected.append((deg, f"the fingers coming down (as the IK has them) would hit "
                                   f"{n_hit} points {f * cfg.above_m * 100:.0f} cm up"))
+            return False
+    front = _front(_gripper_points(ik, qs[1]), points[1], d, top_z)
+    if abs(front - plan.front_m) > FRONT_TOL_M:
+        rejected.append((deg, f"the IK tilts the hand: its face at the object's height is "
+                              f"{(front - plan.front_m) * 1000:+.0f} mm off the plan"))
+        return False
+    for q in qs[1:2 + n]:
+        n_hit = _collisions(ik, q, obstacles, cfg.collision_margin_m)
+        if n_hit > cfg.max_collision_points:
+            rejected.append((deg, f"the fingers would run into {n_hit} points of other "
+                                  "objects along the push"))
             return False
     plan.start_W, plan.end_W = points[1].copy(), points[1 + n].copy()    # as raised
     plan.q_above, plan.q_start = qs[0], qs[1]

@@ -108,8 +108,9 @@ def when_no_grasp(*, base_home: bool, base_goal, failures_here: int,
 
 def crowded(reasons) -> bool:
     """Whether grasp candidates turned down for these reasons (``pile.grasp``'s rejection
-    reasons) were turned down mostly because the open hand would hit the scene (neighbours
-    hem the object in: a push can help), rather than for reach or for the object's width."""
+    reasons) were turned down because the open hand would hit the scene (neighbours hem the
+    object in: a push can help) at least as often as for reach (no IK); width rejections do
+    not count either way."""
     reasons = list(reasons)
     hits = [("hit" in r) or ("cannot see" in r) for r in reasons]
     reach = sum("IK" in r and not h for r, h in zip(reasons, hits))

@@ -142,7 +142,8 @@ class LoopHandlers:
         region = s.mem.regions[k]
         if region.push_due:
             # The grasp attempts here ran out: a push instead of giving up, if there is one.
-            if not self._try_push(s, m, seg, view, k, f"{region.failures} failed attempts"):
+            if not (self._pushes_left(s) and self._try_push(
+                    s, m, seg, view, k, f"{region.failures} failed attempts")):
                 self._give_up(s, m, seg, f"{region.failures} failed attempts, and no push")
                 self._push(s, Then("look"))
             return

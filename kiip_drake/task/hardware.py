@@ -261,7 +261,7 @@ def robot_records(memory) -> tuple[list, list]:
         records.append(ObjectRecord(len(records), f"carried{k + 1}", "", bin=c.bin or "",
                                     outcome="carried" if c.bin else "misplaced"))
     attempts = [Attempt(a.index, -1, -1, a.success, a.reason, a.grasp,
-                        a.hand_after_close_rad, a.hand_after_lift_rad, a.purpose)
+                        a.hand_after_close_rad, a.hand_after_lift_rad, a.purpose, a.regrip)
                 for a in memory.attempts]
     return records, attempts
 
@@ -289,7 +289,7 @@ class RobotRun:
                 in_bins[o.bin] = in_bins.get(o.bin, 0) + 1
         ok = sum(a.success for a in r.attempts)
         return dict(objects=len(r.objects), in_bins=in_bins, placed=sum(in_bins.values()),
-                    attempts=len(r.attempts), successful_attempts=ok,
+                    attempts=len(r.attempts), successful_attempts=ok, pushes=len(r.pushes),
                     grasp_success_rate=(ok / len(r.attempts)) if r.attempts else math.nan,
                     sim_time_s=r.sim_time_s, wall_time_s=r.wall_time_s)
 
@@ -316,7 +316,7 @@ class RobotRun:
         bins = ", ".join(f"{k} {v}" for k, v in sorted(t["in_bins"].items())) or "none"
         print(f"\ntotals: {t['placed']} objects in bins ({bins}); grasp attempts "
               f"{t['attempts']} of which {t['successful_attempts']} lifted an object; "
-              f"{len(self.result.pushes)} push(es); "
+              f"{t['pushes']} push(es); "
               f"{t['sim_time_s']:.0f} s robot time in {t['wall_time_s']:.0f} s wall; "
               f"{'FAULT: ' + self.fault if self.fault else self.stopped}", file=out)
 

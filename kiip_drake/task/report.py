@@ -240,11 +240,14 @@ def push_reports(memory, truth=None, records=()) -> list[dict]:
         if truth is not None:
             i = truth.push_target.get(p.index, -1)
             before, after = truth.push_before.get(p.index), truth.push_after.get(p.index)
-            moved = (np.full(len(before), np.nan) if before is None or after is None
+            known = after if before is None else before
+            moved = (np.full(0 if known is None else len(known), np.nan)
+                     if before is None or after is None
                      else np.linalg.norm(np.asarray(after) - np.asarray(before), axis=1))
-            d.update(object=int(i), moved_m=float(moved[i]) if i >= 0 else float("nan"),
+            d.update(object=int(i),
+                     moved_m=float(moved[i]) if 0 <= i < len(moved) else float("nan"),
                      others_moved_m=float(np.max(np.delete(moved, i), initial=0.0))
-                     if i >= 0 else float("nan"))
+                     if 0 <= i < len(moved) else float("nan"))
             if 0 <= i < len(records):
                 records[i].pushes += 1
         out.append(d)
