@@ -145,10 +145,20 @@ def test_the_live_page_after_the_episode_shows_the_robot_and_the_last_grid(episo
         for path in hidden + answer:
             meshcat.SetProperty(path, "visible", True)
 
-    for key, hidden in (("full", []), ("no_robot", robot), ("no_grid", grid),
-                        ("background", ["/drake", "/kiip"])):
-        take(key, hidden)
-    check_robot_and_grid(**shots)
+    # Once more if the pixels do not add up: CI at 86ff83a (no viewer change since a green
+    # run of the same test) got a settled "background" shot that still showed most of the
+    # robot (63% of its pixels unchanged), a page load that missed the hiding. A scene that is
+    # really wrong fails both rounds.
+    for round_ in range(2):
+        for key, hidden in (("full", []), ("no_robot", robot), ("no_grid", grid),
+                            ("background", ["/drake", "/kiip"])):
+            take(key, hidden)
+        try:
+            check_robot_and_grid(**shots)
+            break
+        except AssertionError:
+            if round_:
+                raise
 
 
 def test_kiip_run_json_outcomes_match_the_ground_truth(episode):
