@@ -174,17 +174,14 @@ def push_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, pile: Pile
                          f"{(seg.top_z_m - table_z) * 1000:.0f} mm over the table"))
         return []
     c = seg_xy.mean(axis=0)
-    others = view.objects_W if seg.mask is None else view.objects_W[~seg.mask]
     # What the pushed object would run into: other objects' points higher than the fingertips
     # at their highest (the one it lies on, below them, is not in the way), and not over the
     # object's own footprint (its parts the segment left out, or what it lies on).
-    others = others[(np.linalg.norm(others[:, :2] - c, axis=1) < 0.2)
-                    & (others[:, 2] > z_high)]
+    others = rest[(np.linalg.norm(rest[:, :2] - c, axis=1) < 0.2) & (rest[:, 2] > z_high)]
     others = others[~np.isin(_xy_keys(others[:, :2], cfg.footprint_voxel_m), own)]
     scene = view.p_W[np.linalg.norm(view.p_W[:, :2] - c, axis=1) < 0.2]
     # What the fingers themselves must not run into along the push: every other object.
-    obstacles = view.objects_W if seg.mask is None else view.objects_W[~seg.mask]
-    obstacles = obstacles[np.linalg.norm(obstacles[:, :2] - c, axis=1) < 0.2]
+    obstacles = rest[np.linalg.norm(rest[:, :2] - c, axis=1) < 0.2]
     near = others[np.linalg.norm(others[:, :2] - c, axis=1) < 0.1]
     toward = (near[:, :2] - c) / np.maximum(np.linalg.norm(near[:, :2] - c, axis=1),
                                             1e-6)[:, None]
@@ -247,9 +244,7 @@ def push_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, pile: Pile
 
 def lowest_finger_z(ik: HsrIk, q) -> float:
     """The lowest point of the gripper's boxes in W at q (the hand at q's angle)."""
-    X_WG = ik.X_WG(q)
-    return min(float((X_WG @ X_GB).multiply((_CORNERS * half).T)[2].min())
-               for X_GB, half in ik.kin.gripper_boxes_G())
+    return float(_gripper_points(ik, q)[:, 2].min())
 
 
 def _front(pts_W, p_W, d, top_z: float) -> float:
