@@ -162,6 +162,11 @@ def test_a_placement_on_little_evidence_is_uncertain():
     # bounced out onto the floor.
     assert dec.placement_uncertain({"a": 2, "b": 7}, "a", dec.placement_seen({"a": 2, "b": 7},
                                                                                "a"))
+    # Seed 45 at 63fbba0: 6 new voxels (MIN_NEW_BIN_VOXELS, seen as placed), the pyramid
+    # on the floor.
+    assert dec.placement_seen({"a": 6, "b": 0}, "a") == "a"
+    assert dec.placement_uncertain({"a": 6, "b": 0}, "a", "a")
+    assert dec.placement_uncertain({"a": 19, "b": 0}, "a", "a")
     assert not dec.placement_uncertain({"a": 20, "b": 0}, "a", "a")
     assert not dec.placement_uncertain({"a": 0, "b": 30}, "a", "b")    # seen elsewhere
     assert not dec.placement_uncertain({"a": 0, "b": 0}, "a", None)    # failed: floor anyway

@@ -265,6 +265,59 @@ def test_an_unsure_answer_sets_the_object_down_on_a_free_spot_to_regrasp_it(plan
     assert s.mem.items[0].why == ""
 
 
+def test_two_objects_still_together_after_the_regrasp_go_to_discard_and_are_both_reported(
+        planner, monkeypatch):
+    """Set down as "more than one object" and picked up again, and the grid still spans more
+    than one LEGO structure can: no second re-grasp (max 1); both go to the discard bin, and
+    the look after the drop reports a second object carried along there, from where they were
+    set down (pile seed 49 at 63fbba0 put a cross and a bridge in one class bin unseen)."""
+    from pydrake.math import RigidTransform
+
+    import kiip_drake.task.handlers as handlers
+    from kiip_drake.pile.config import DISCARD
+    from kiip_drake.task.memory import SetDown
+
+    import dataclasses as dc
+
+    g = dc.replace(grasp(planner.q_perceive_home), hand_close_rad=0.2,
+                   point_G=np.array([0.0, 0.0, 0.08]))
+    big = np.zeros((30, 30, 30), np.uint8)
+    big[2:28, 10:14, 3:25] = 1                   # 114 mm
+    spot = np.array([0.32, 0.08, 0.4])
+    first = SetDown(spot, 2, "more than one object in the hand? the grid spans 92 mm, more "
+                    "than 85 mm", None)
+    ctx = fixed_context(planner)
+    planner.label_input.FixValue(ctx, "lego/ell")
+    planner.confidence_input.FixValue(ctx, [0.96])
+    s = set_state(planner, ctx, queue=(Then("classify"),), q_perceive=planner.q_perceive_home)
+    s.cur = dict(grasp=g, attempt=3, scan=dict(occupancy=big), X_WG=RigidTransform(),
+                 picked_W=[np.zeros((0, 3))], regrasp_of=first,
+                 before_pick=dict(look=4, objects_W=np.zeros((0, 3))))
+    s.mem.items.append(Item(attempt=3, regrasp_of=2))
+    ctx.get_mutable_abstract_state(0).set_value(s)
+    Simulator(planner, ctx).AdvanceTo(0.02)
+    s = planner._get(ctx)
+    assert s.mode != "fault", s.mem.events[-1]
+    assert any("still more than one object in the hand? the grid spans 114 mm" in e
+               and "-> bin 'discard'" in e for e in s.mem.events), s.mem.events
+    item = s.mem.items[0]
+    assert item.predicted == "lego/ell" and item.why.endswith("after 1 re-grasp(s)")
+    assert s.cur["bin"] == DISCARD and np.allclose(s.cur["also_held"], spot)
+    # The look at the bins after the drop: new voxels in the discard bin.
+    monkeypatch.setattr(handlers.LoopHandlers, "_see_bins",
+                        lambda self, s, cloud: {b.label: (40 if b.label == DISCARD else 0)
+                                                for b in self.pile.bins})
+    s.cur["placed"] = True
+    s.queue, s.motion = (Then("verified"),), None
+    s.last_look = dict(cloud=np.zeros((0, 3)))
+    ctx.get_mutable_abstract_state(0).set_value(s)
+    Simulator(planner, ctx).AdvanceTo(0.04)
+    mem = planner.memory(ctx)
+    assert mem.items[0].outcome == "placed" and mem.items[0].bin == DISCARD
+    (c,) = mem.carried
+    assert np.allclose(c.p_W, spot) and c.attempt == 3 and c.look == 4 and c.bin == DISCARD
+
+
 def test_a_set_down_object_is_remembered_for_the_next_pick(planner):
     ctx = fixed_context(planner)
     s = set_state(planner, ctx, queue=(Then("set_down_done", (

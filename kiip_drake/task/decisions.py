@@ -24,6 +24,11 @@ MIN_HELD_WIDTH_M = 0.005
 BLOCKED_MARGIN_M = 0.012
 # A drop is seen to land in a bin when the bin shows at least this many new 5 mm voxels.
 MIN_NEW_BIN_VOXELS = 6
+# ... and counts as placed without a look at the floor with at least this many: fewer leave
+# room for an object that bounced out with a few voxels of it seen on the rim (pile seed 45 at
+# 63fbba0: 6 voxels, the pyramid on the floor). In the pile benchmark's reports (375 placement
+# checks, ``python -m benchmarks.evidence``) no placement showed between 7 and 29 new voxels.
+CONFIDENT_BIN_VOXELS = 20
 # A drop aimed at one bin is reported in another only with this many times the evidence.
 OTHER_BIN_EVIDENCE = 2.0
 # The fingers holding nothing for this long during a scan: the object slipped out, s.
@@ -264,10 +269,9 @@ def placement_seen(new_voxels_by_bin: dict, aimed: str) -> str | None:
 
 def placement_uncertain(new_voxels_by_bin: dict, aimed: str, seen: str | None) -> bool:
     """Whether a placement that ``placement_seen`` put in the aimed bin rests on too little
-    evidence to be sure: fewer than MIN_NEW_BIN_VOXELS new voxels there (accepted only
-    because nothing clearly landed elsewhere). The object may have bounced out: the robot
-    looks at the floor before it counts the object as placed."""
-    return seen == aimed and new_voxels_by_bin.get(aimed, 0) < MIN_NEW_BIN_VOXELS
+    evidence to be sure: fewer than CONFIDENT_BIN_VOXELS new voxels there. The object may have
+    bounced out: the robot looks at the floor before it counts the object as placed."""
+    return seen == aimed and new_voxels_by_bin.get(aimed, 0) < CONFIDENT_BIN_VOXELS
 
 
 def base_arrived(odometry_xyt, goal_xyt, *, position_tol_m: float = 0.02,

@@ -14,6 +14,7 @@ import numpy as np
 
 from kiip_drake.motion import HAND, MotionError
 from kiip_drake.pile import reach
+from kiip_drake.pile.config import DISCARD
 from kiip_drake.pile.grasp import WRIST_PLANE_Y_M, expected_approach, grasp_candidates
 from kiip_drake.pile.push import push_candidates
 from kiip_drake.pile.perception import (bin_voxels, new_voxels, perceive, topmost_segment,
@@ -431,11 +432,21 @@ class LoopHandlers:
         grid = s.cur["scan"]["occupancy"]
         s.cur["picked_W"].append(occupied_points_W(self.protocol, grid, s.cur["X_WG"]))
         done = again.regrasps if again else 0
-        regrasp_why = dec.more_than_one_reason(
-            dec.grid_extent_m(grid, self.protocol.voxel_size_m),
-            self.pile.max_object_extent_m) if done < self.pile.max_regrasps_per_object else ""
+        two = dec.more_than_one_reason(dec.grid_extent_m(grid, self.protocol.voxel_size_m),
+                                       self.pile.max_object_extent_m)
+        regrasp_why = two if done < self.pile.max_regrasps_per_object else ""
         if regrasp_why:
             s.cur["answer"] = None          # not the answer of one object
+        elif two and again is not None and again.why.startswith("more than one object"):
+            # Set down and picked up again, and still two (pile seed 49 at 63fbba0: a cross
+            # and a bridge came up together twice and went into one bin, the bridge unseen):
+            # the discard bin, with the second object reported as carried along there.
+            s.mem.update_item(s.cur["attempt"], predicted=label, confidence=conf,
+                              unknown=unknown, grid=grid)
+            s.cur["also_held"] = again.p_W
+            self._to_bin(s, m, label, conf, unknown, f"still {two} after {done} re-grasp(s), "
+                         "both to the discard bin: ", discard=f"{two}, after {done} re-grasp(s)")
+            return
         else:
             regrasp_why = dec.regrasp_reason(
                 label, conf, unknown, below_confidence=self.pile.regrasp_below_confidence,
@@ -449,11 +460,14 @@ class LoopHandlers:
                           grid=grid)
         self._to_bin(s, m, label, conf, unknown, "")
 
-    def _to_bin(self, s, m, label, conf, unknown, before):
-        """The bin the answer sends the held object to (``decisions.choose_bin``), recorded
-        with its reason, then the carry there. ``before``: what the event says first."""
+    def _to_bin(self, s, m, label, conf, unknown, before, discard=""):
+        """The bin the answer sends the held object to (``decisions.choose_bin``; the discard
+        bin whatever the answer when ``discard`` says why), recorded with its reason, then the
+        carry there. ``before``: what the event says first."""
         use, why = dec.choose_bin(label, conf, unknown, min_confidence=self.pile.min_confidence,
                                   bin_labels=[b.label for b in self.pile.bins])
+        if discard:
+            use, why = DISCARD, discard
         self._event(s, m, f"{before}classified as {label!r} (confidence {conf:.2f}"
                     f"{', unknown' if unknown else ''}) -> bin {use!r}")
         s.mem.update_item(s.cur["attempt"], why=why)
@@ -554,6 +568,9 @@ class LoopHandlers:
         if s.cur.get("before_pick"):
             s.pending_account = dict(before=s.cur["before_pick"], attempt=k, where=where,
                                      picked_W=np.concatenate(s.cur["picked_W"]))
+            if s.cur.get("also_held") is not None:
+                s.mem.carried.append(CarriedReport(np.asarray(s.cur["also_held"], float), 0, k,
+                                                   s.cur["before_pick"]["look"], where or ""))
         scanned = s.cur.get("answer") is not None
         outcome = ("placed" if scanned else "unscanned") if where else (
             "misplaced" if s.cur["placed"] else "dropped")
