@@ -231,3 +231,48 @@ def test_the_scan_views_stop_rules_count_by_hand():
     assert full.split()[3:] == ["100%", "4.0", "0.0"]
     rule = next(ln for ln in lines if ln.startswith("k_min 4, c 0.90"))
     assert rule.split()[4:] == ["100%", "4.0", "0.0"]
+
+
+def _episode(seed, confidence, voxels, close_lift, dropped):
+    """One hand-made episode report: one object (a tower), one lift, one placement check."""
+    events = [f"[t=   1.00 s] attempt 1: grasp pad centre [0.4, 0.1, 0.4] m",
+              f"[t=   2.00 s] attempt 1: lifted; hand {close_lift[0]} rad after closing"]
+    if dropped:
+        events.append("[t=   3.00 s] object dropped during the scan (hand at 0.002 rad, 0 views)")
+    events.append(f"[t=   4.00 s] placement checked: {voxels} new voxels seen in bin "
+                  "'lego/tower'")
+    where = "bin:lego/tower" if voxels >= 30 else "floor"
+    return dict(seed=seed, events=events,
+                objects=[dict(name="obj0", true_label="lego/tower", predicted="lego/tower"
+                              if confidence > 0.9 else "lego/ell", confidence=confidence,
+                              final_location=where)],
+                attempts=[dict(index=1, held_truth=0, success=True, grasp=f"g{seed}",
+                               hand_after_close_rad=close_lift[0],
+                               hand_after_lift_rad=close_lift[1], regrip="")])
+
+
+def test_the_evidence_tables_count_by_hand_and_count_a_repeated_episode_once(tmp_path, capsys):
+    import gzip
+    import json
+
+    from benchmarks import evidence
+
+    a = _episode(1, 0.97, 80, (0.20, 0.185), False)
+    b = _episode(2, 0.85, 6, (0.30, 0.20), True)         # unsure, wrong, slipped, bounced out
+    (tmp_path / "one.json").write_text(json.dumps([a, b]))
+    (tmp_path / "two.json.gz").write_bytes(gzip.compress(json.dumps([a]).encode()))   # again
+    out = tmp_path / "evidence.txt"
+    assert evidence.main([str(tmp_path / "one.json"), str(tmp_path / "two.json.gz"),
+                          "--out", str(out)]) == 0
+    text = out.read_text()
+    assert "over 3 episode reports" in text
+    rows = {line[:20].strip(): line[20:].split() for line in text.splitlines()
+            if line.startswith("  ")}
+    assert rows["[0.80, 0.90)"] == ["1", "0"] and rows["[0.95, 0.99)"] == ["1", "1"]
+    assert rows["6-19"] == ["1", "0"] and rows[">= 60"] == ["1", "1"]
+    assert rows["< 0.01 rad"] == ["0", "0"] and rows["0.01-0.02 rad"] == ["1", "0"]
+    assert rows[">= 0.08 rad"] == ["1", "1"]
+    (tmp_path / "bad.json").write_text('{"seed": 1}')
+    with pytest.raises(SystemExit):
+        evidence.main([str(tmp_path / "bad.json"), "--out", "-"])
+    assert "expected a list of episode reports" in capsys.readouterr().err

@@ -1,0 +1,189 @@
+"""The evidence behind the pile planner's thresholds, read from pile benchmark reports.
+
+    python -m benchmarks.evidence benchmarks/results/reports/*.json.gz
+    python -m benchmarks.evidence /tmp/run.json --out -
+
+Reads episode reports (``python -m benchmarks.pile --json``'s files: a list of
+``EpisodeResult.to_json()`` documents, plain or gzipped) and prints four tables, each joining the
+robot's measurements with the simulator's truth in the same reports:
+
+- **answers**: the classifier's final answer per object by confidence band, and how many were
+  right (``regrasp_below_confidence`` in scenarios/lego_clutter.yaml);
+- **re-grasps**: the first scan's answer and the second's, each right or not;
+- **placement checks**: the new voxels the look after a drop saw in the aimed bin, and whether
+  the object really lay in that bin at the end (``decisions.CONFIDENT_BIN_VOXELS``);
+- **lift slips**: how much further the fingers closed while lifting, and whether the object
+  then fell out during its scan (``decisions.SLIP_RAD``; first lifts only, not re-grips).
+
+Reports of one seed made at different commits repeat the same physical events (the same pick
+at the same time, to the millisecond); each is counted once: an answer by (seed, object,
+label, confidence), a placement check by (seed, event), a lift by (seed, grasp, hand angles).
+The report goes to stdout and ``--out`` (default benchmarks/results/evidence.txt).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import json
+import re
+from pathlib import Path
+
+from benchmarks._report import write_report
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "benchmarks" / "results" / "evidence.txt"
+
+CONFIDENCE_BANDS = (0.0, 0.5, 0.8, 0.9, 0.95, 0.99, 1.0001)
+VOXEL_BANDS = (0, 6, 20, 30, 60, 10 ** 9)
+SLIP_BANDS = (-1.0, 0.01, 0.02, 0.04, 0.08, 10.0)
+
+_LIFTED = re.compile(r"attempt (\d+): lifted")
+_ATTEMPT = re.compile(r"attempt (\d+): grasp ")
+_PLACED = re.compile(r"placement checked: (\d+) new voxels seen in bin '([^']+)'")
+_REGRASP = re.compile(r"re-grasp of attempt (\d+): this scan '([^']*)' ([\d.]+)[^,]*, before "
+                      r"(?:'([^']*)' ([\d.]+)|not used)")
+
+
+def load_reports(paths) -> list[dict]:
+    """The episode documents of these files (a list of documents each; .gz: gzipped)."""
+    docs = []
+    for p in map(Path, paths):
+        raw = gzip.decompress(p.read_bytes()) if p.suffix == ".gz" else p.read_bytes()
+        try:
+            d = json.loads(raw)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{p}: not a JSON report ({e})") from None
+        if not isinstance(d, list) or not all(isinstance(e, dict) and "events" in e
+                                              and "objects" in e for e in d):
+            raise ValueError(f"{p}: expected a list of episode reports (benchmarks.pile "
+                             "--json), each with 'events' and 'objects'")
+        docs.extend(d)
+    return docs
+
+
+def _band(x, edges) -> int:
+    for k in range(len(edges) - 1):
+        if edges[k] <= x < edges[k + 1]:
+            return k
+    return len(edges) - 2
+
+
+def _held_label(doc, attempt: int) -> tuple[int, str]:
+    """(object index, true label) the attempt held by the truth; (-1, "") if none."""
+    for a in doc["attempts"]:
+        if a["index"] == attempt and a["held_truth"] >= 0:
+            return a["held_truth"], doc["objects"][a["held_truth"]]["true_label"]
+    return -1, ""
+
+
+def answers(docs) -> dict:
+    """{(seed, name, label, confidence): right} over objects with a label."""
+    out = {}
+    for d in docs:
+        for o in d["objects"]:
+            c = o.get("confidence")
+            if not o.get("predicted") or c is None or c != c:
+                continue
+            out[(d["seed"], o["name"], o["predicted"], round(c, 4))] = \
+                o["predicted"] == o["true_label"]
+    return out
+
+
+def regrasps(docs) -> dict:
+    """{(seed, event): (first right or None when not used, second right)}."""
+    out = {}
+    for d in docs:
+        for e in d["events"]:
+            m = _REGRASP.search(e)
+            if not m:
+                continue
+            _, truth = _held_label(d, int(m.group(1)))
+            if not truth:
+                continue
+            first = None if m.group(4) is None else m.group(4) == truth
+            out[(d["seed"], e)] = (first, m.group(2) == truth)
+    return out
+
+
+def placements(docs) -> dict:
+    """{(seed, event): (new voxels, the object really in that bin at the end)}."""
+    out = {}
+    for d in docs:
+        held = -1
+        for e in d["events"]:
+            if (m := _LIFTED.search(e)):
+                held = int(m.group(1))
+            elif (m := _PLACED.search(e)) and held >= 0:
+                i, _ = _held_label(d, held)
+                if i >= 0:
+                    out[(d["seed"], e)] = (int(m.group(1)), d["objects"][i]["final_location"]
+                                           == f"bin:{m.group(2)}")
+    return out
+
+
+def lifts(docs) -> dict:
+    """{(seed, grasp, close, lift): (closed further while lifting, rad; fell out during the
+    scan)} over first lifts (not re-grips)."""
+    out = {}
+    for d in docs:
+        dropped, current = set(), -1
+        for e in d["events"]:
+            if (m := _ATTEMPT.search(e)):
+                current = int(m.group(1))
+            elif "dropped during the scan" in e and current >= 0:
+                dropped.add(current)
+        for a in d["attempts"]:
+            if not a["success"] or a.get("regrip"):
+                continue
+            c, lf = a["hand_after_close_rad"], a["hand_after_lift_rad"]
+            out[(d["seed"], a["grasp"], round(c, 4), round(lf, 4))] = (c - lf,
+                                                                       a["index"] in dropped)
+    return out
+
+
+def _rows(values, edges, fmt) -> list[str]:
+    """Per band: count, and how many are True."""
+    n, t = [0] * (len(edges) - 1), [0] * (len(edges) - 1)
+    for x, ok in values:
+        k = _band(x, edges)
+        n[k] += 1
+        t[k] += bool(ok)
+    return [f"  {fmt(edges[k], edges[k + 1]):<18}{n[k]:>6}{t[k]:>7}" for k in range(len(n))]
+
+
+def report(docs, sources) -> str:
+    a, r, p, s = answers(docs), regrasps(docs), placements(docs), lifts(docs)
+    lines = [f"benchmarks.evidence over {len(docs)} episode reports ({', '.join(sources)})", ""]
+    lines += [f"answers (final, per object): {len(a)}", f"  {'confidence':<18}{'n':>6}"
+              f"{'right':>7}"]
+    lines += _rows([(c, ok) for (_, _, _, c), ok in a.items()], CONFIDENCE_BANDS,
+                   lambda lo, hi: f"[{lo:.2f}, {min(hi, 1.0):.2f}{']' if hi > 1 else ')'}")
+    first = [f for f, _ in r.values() if f is not None]
+    lines += ["", f"re-grasps: {len(r)}; first scan right {sum(first)} of {len(first)} used, "
+              f"second scan right {sum(x for _, x in r.values())} of {len(r)}"]
+    lines += ["", f"placement checks: {len(p)}", f"  {'new voxels':<18}{'n':>6}{'in bin':>7}"]
+    lines += _rows(p.values(), VOXEL_BANDS,
+                   lambda lo, hi: f"{lo}-{hi - 1}" if hi < 10 ** 9 else f">= {lo}")
+    lines += ["", f"first lifts: {len(s)}", f"  {'closed further':<18}{'n':>6}{'fell':>7}"]
+    lines += _rows(s.values(), SLIP_BANDS,
+                   lambda lo, hi: (f"< {hi:.2f} rad" if lo < -0.5 else f">= {lo:.2f} rad"
+                                   if hi > 5 else f"{lo:.2f}-{hi:.2f} rad"))
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("reports", type=Path, nargs="+", help="benchmarks.pile --json files")
+    p.add_argument("--out", type=Path, default=RESULTS, help="report file ('-': none)")
+    args = p.parse_args(argv)
+    try:
+        docs = load_reports(args.reports)
+    except (OSError, ValueError) as e:
+        p.error(str(e))
+    write_report(report(docs, [x.name for x in args.reports]), args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
