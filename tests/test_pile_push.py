@@ -188,3 +188,25 @@ def test_an_object_lying_on_another_is_pushed_above_it(ik, q0):
             [[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)]) * h).T).T
         for X, h in ik.kin.gripper_boxes_G()])
     assert low > TZ + 0.03, (low, plan.describe())
+
+
+def _lowest_finger(ik, q):
+    corners = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)])
+    return min(float(np.min((ik.X_WG(q) @ X).multiply((corners * h).T).T[:, 2]))
+               for X, h in ik.kin.gripper_boxes_G())
+
+
+def test_an_object_seen_only_from_above_on_another_is_met_below_its_top(ik, q0):
+    """A brick (11 mm: 9.6 mm and its studs) lying on a 2 cm block, seen only from above (its
+    top face; the block's top around it): the fingertips go 8 mm below the brick's top, over
+    the block's top (at 63fbba0 they went 4 mm below, over the studs and the body's edge, and
+    4 of 6 such pushes moved nothing)."""
+    block = box_points(0.43, 0.06, 0.03, 0.03, 0.02)
+    hx, hy = 0.016, 0.008
+    hidden = (np.abs(block[:, 0] - 0.43) < hx) & (np.abs(block[:, 1] - 0.06) < hy)
+    brick = np.array([[0.43 + x, 0.06 + y, TZ + 0.031] for x in np.arange(-hx, hx + 1e-9, 0.003)
+                      for y in np.arange(-hy, hy + 1e-9, 0.003)])
+    seg, view = scene(brick, block[~hidden])
+    (plan,) = push_candidates(seg, view, ik, q0, PILE)
+    low = _lowest_finger(ik, plan.q_start)
+    assert TZ + 0.021 < low < TZ + 0.031 - 0.006, (low - TZ, plan.describe())

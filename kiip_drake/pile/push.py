@@ -54,7 +54,16 @@ class PushConfig:
     # far over the object's lowest seen point (it may lie on something).
     tip_above_table_m: float = 0.006
     tip_above_support_m: float = 0.006
-    min_contact_m: float = 0.004      # fingertips at least this far below the object's top
+    # The fingertips this far below the object's top where the scene lets them (an object
+    # seen only from above shows its top alone: "over its lowest seen point" is then a few mm
+    # under its top, and the fingers passed over the LEGO studs, 1.7 mm, and the body's top
+    # edge: 4 of 6 such pushes in the 10-seed benchmark at 63fbba0 moved nothing) ...
+    contact_m: float = 0.009
+    # ... and no less than this (else too flat to push).
+    min_contact_m: float = 0.006
+    # Over what the object lies on: the fingertips at least this far over its top (the other
+    # objects' points seen just around and under the object's footprint).
+    tip_over_support_m: float = 0.003
     step_m: float = 0.01              # IK waypoints along the push
     retreat_m: float = 0.02           # straight up from the end first
     max_step_rad: float = 0.25        # largest joint change between waypoints near the table
@@ -153,8 +162,6 @@ def push_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, pile: Pile
     table_z = view.table_z_m
     z = seg.p_W[:, 2]
     support = max(table_z, float(np.percentile(z, 2)))
-    z_high = max(min(support + cfg.tip_above_support_m, seg.top_z_m - cfg.min_contact_m),
-                 table_z + cfg.tip_above_table_m)
     seg_xy = seg.p_W[:, :2]
     own = np.unique(np.concatenate([_xy_keys(seg_xy + g, cfg.footprint_voxel_m)
                                     for g in _GROW * cfg.footprint_voxel_m]))
@@ -166,6 +173,13 @@ def push_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, pile: Pile
     under = rest[(rest[:, 2] < support - 0.003)
                  & np.isin(_xy_keys(rest[:, :2], cfg.footprint_voxel_m), own)]
     on_the_table = support <= table_z + LYING_ON_M or len(under) < MIN_UNDER_POINTS
+    # The fingertips: over the lowest seen point, but at least ``contact_m`` below the top,
+    # and clear of the table or of what the object lies on (its top: the points seen under
+    # the footprint).
+    floor = table_z + cfg.tip_above_table_m if on_the_table else max(
+        table_z + cfg.tip_above_table_m,
+        float(np.percentile(under[:, 2], 90)) + cfg.tip_over_support_m)
+    z_high = max(min(support + cfg.tip_above_support_m, seg.top_z_m - cfg.contact_m), floor)
     heights = sorted({min(table_z + cfg.tip_above_table_m, z_high), z_high}) if on_the_table \
         else [z_high]
     heights = [h for h in heights if seg.top_z_m - h >= cfg.min_contact_m]
