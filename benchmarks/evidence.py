@@ -13,7 +13,12 @@ robot's measurements with the simulator's truth in the same reports:
 - **placement checks**: the new voxels the look after a drop saw in the aimed bin, and whether
   the object really lay in that bin at the end (``decisions.CONFIDENT_BIN_VOXELS``);
 - **lift slips**: how much further the fingers closed while lifting, and whether the object
-  then fell out during its scan (``decisions.SLIP_RAD``; first lifts only, not re-grips).
+  then fell out during its scan (``decisions.SLIP_RAD``; first lifts only, not re-grips);
+- **scan creep**: how far the fingers closed during a scan (the largest drop of the hand's
+  angle from its first sample, ``Attempt.scan_hand_rad``, while it still held something), and
+  whether the object fell out during the scan; for those that fell, how far it had closed 1 s
+  before (the warning a slip detector would have had). Reports from before session 14 have
+  no hand samples.
 
 Reports of one seed made at different commits repeat the same physical events (the same pick
 at the same time, to the millisecond); each is counted once: an answer by (seed, object,
@@ -37,6 +42,10 @@ RESULTS = ROOT / "benchmarks" / "results" / "evidence.txt"
 CONFIDENCE_BANDS = (0.0, 0.5, 0.8, 0.9, 0.95, 0.99, 1.0001)
 VOXEL_BANDS = (0, 6, 20, 30, 60, 10 ** 9)
 SLIP_BANDS = (-1.0, 0.01, 0.02, 0.04, 0.08, 10.0)
+CREEP_BANDS = (-1.0, 0.002, 0.005, 0.01, 0.02, 10.0)
+# Hand samples below this are of a hand closed on nothing (fully closed: about -0.8 rad).
+EMPTY_HAND_RAD = -0.5
+SAMPLES_PER_S = 4                    # task.memory.SCAN_HAND_SAMPLE_S = 0.25 s
 
 _LIFTED = re.compile(r"attempt (\d+): lifted")
 _ATTEMPT = re.compile(r"attempt (\d+): grasp ")
@@ -142,6 +151,30 @@ def lifts(docs) -> dict:
     return out
 
 
+def scan_creep(docs) -> dict:
+    """{(seed, grasp, close): (largest closing while held, rad; fell; closing 1 s before the
+    fall or None)} over attempts with hand samples."""
+    out = {}
+    for d in docs:
+        dropped, current = set(), -1
+        for e in d["events"]:
+            if (m := _ATTEMPT.search(e)):
+                current = int(m.group(1))
+            elif "dropped during the scan" in e and current >= 0:
+                dropped.add(current)
+        for a in d["attempts"]:
+            h = [x for x in a.get("scan_hand_rad") or () if x > EMPTY_HAND_RAD]
+            if not h:
+                continue
+            fell = a["index"] in dropped
+            creep = h[0] - min(h)
+            ahead = (h[0] - min(h[:-SAMPLES_PER_S])) if fell and len(h) > SAMPLES_PER_S \
+                else None
+            out[(d["seed"], a["grasp"], round(a["hand_after_close_rad"], 4))] = (creep, fell,
+                                                                                ahead)
+    return out
+
+
 def _rows(values, edges, fmt) -> list[str]:
     """Per band: count, and how many are True."""
     n, t = [0] * (len(edges) - 1), [0] * (len(edges) - 1)
@@ -169,6 +202,15 @@ def report(docs, sources) -> str:
     lines += _rows(s.values(), SLIP_BANDS,
                    lambda lo, hi: (f"< {hi:.2f} rad" if lo < -0.5 else f">= {lo:.2f} rad"
                                    if hi > 5 else f"{lo:.2f}-{hi:.2f} rad"))
+    c = scan_creep(docs)
+    lines += ["", f"scans with hand samples: {len(c)}",
+              f"  {'closed in scan':<18}{'n':>6}{'fell':>7}"]
+    lines += _rows([(x, f) for x, f, _ in c.values()], CREEP_BANDS,
+                   lambda lo, hi: (f"< {hi:.3f} rad" if lo < -0.5 else f">= {lo:.3f} rad"
+                                   if hi > 5 else f"{lo:.3f}-{hi:.3f} rad"))
+    ahead = sorted(round(a, 4) for _, f, a in c.values() if f and a is not None)
+    lines.append(f"  falls: closed by {ahead} rad 1 s before falling" if ahead else
+                 "  no fall with 1 s of samples before it")
     return "\n".join(lines)
 
 

@@ -233,7 +233,7 @@ def test_the_scan_views_stop_rules_count_by_hand():
     assert rule.split()[4:] == ["100%", "4.0", "0.0"]
 
 
-def _episode(seed, confidence, voxels, close_lift, dropped):
+def _episode(seed, confidence, voxels, close_lift, dropped, scan_hand=()):
     """One hand-made episode report: one object (a tower), one lift, one placement check."""
     events = [f"[t=   1.00 s] attempt 1: grasp pad centre [0.4, 0.1, 0.4] m",
               f"[t=   2.00 s] attempt 1: lifted; hand {close_lift[0]} rad after closing"]
@@ -248,7 +248,8 @@ def _episode(seed, confidence, voxels, close_lift, dropped):
                               final_location=where)],
                 attempts=[dict(index=1, held_truth=0, success=True, grasp=f"g{seed}",
                                hand_after_close_rad=close_lift[0],
-                               hand_after_lift_rad=close_lift[1], regrip="")])
+                               hand_after_lift_rad=close_lift[1], regrip="",
+                               scan_hand_rad=scan_hand)])
 
 
 def test_the_evidence_tables_count_by_hand_and_count_a_repeated_episode_once(tmp_path, capsys):
@@ -258,7 +259,10 @@ def test_the_evidence_tables_count_by_hand_and_count_a_repeated_episode_once(tmp
     from benchmarks import evidence
 
     a = _episode(1, 0.97, 80, (0.20, 0.185), False)
-    b = _episode(2, 0.85, 6, (0.30, 0.20), True)         # unsure, wrong, slipped, bounced out
+    # Unsure and wrong, slipped at the lift and during the scan (hand samples every 0.25 s:
+    # closed 0.003 rad by 1 s before its last held sample, 0.03 in all), fell, bounced out.
+    b = _episode(2, 0.85, 6, (0.30, 0.20), True,
+                 [0.2, 0.199, 0.198, 0.197, 0.196, 0.19, 0.18, 0.17, -0.8, -0.8])
     (tmp_path / "one.json").write_text(json.dumps([a, b]))
     (tmp_path / "two.json.gz").write_bytes(gzip.compress(json.dumps([a]).encode()))   # again
     out = tmp_path / "evidence.txt"
@@ -272,6 +276,9 @@ def test_the_evidence_tables_count_by_hand_and_count_a_repeated_episode_once(tmp
     assert rows["6-19"] == ["1", "0"] and rows[">= 60"] == ["1", "1"]
     assert rows["< 0.01 rad"] == ["0", "0"] and rows["0.01-0.02 rad"] == ["1", "0"]
     assert rows[">= 0.08 rad"] == ["1", "1"]
+    assert rows[">= 0.020 rad"] == ["1", "1"] and rows["< 0.002 rad"] == ["0", "0"]
+    assert "scans with hand samples: 1" in text
+    assert "falls: closed by [0.003] rad 1 s before falling" in text
     (tmp_path / "bad.json").write_text('{"seed": 1}')
     with pytest.raises(SystemExit):
         evidence.main([str(tmp_path / "bad.json"), "--out", "-"])

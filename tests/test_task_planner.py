@@ -117,15 +117,20 @@ def test_a_scan_hands_the_arm_to_the_sequencer_and_takes_it_back(planner):
     assert int(planner.control_mode_output.Eval(ctx)) == SEQUENCER
     assert planner.scan_command_output.Eval(ctx)[0] == 1
     assert planner.status(ctx).scanning
+    sim.AdvanceTo(0.5)
+    planner.hand_state_input.FixValue(ctx, [0.19, 0.0, 0.0, 0.0])     # closed 0.01 rad
+    sim.AdvanceTo(1.0)
     # The sequencer reports scan 1 done with every view.
     planner.scan_id_input.FixValue(ctx, [1])
     planner.scan_done_input.FixValue(ctx, [1.0])
     planner.views_input.FixValue(ctx, [SHORT.num_poses])
-    sim.AdvanceTo(0.08)
+    sim.AdvanceTo(1.04)
     assert int(planner.control_mode_output.Eval(ctx)) == PLANNER
     assert planner.scan_command_output.Eval(ctx)[0] == 0
     r = planner._get(ctx).cur["scan"]
     assert r["complete"] and r["held"] and not r["dropped"], r
+    # The hand's angle every 0.25 s of the scan (the planner's 30 Hz updates from 1/30 s).
+    assert np.allclose(r["hand_rad"], [0.2, 0.2, 0.19, 0.19]), r["hand_rad"]
     assert any(e.endswith("after") for e in planner.memory(ctx).events)
 
 

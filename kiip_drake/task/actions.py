@@ -83,6 +83,9 @@ class AwaitScan:
     timeout_s: float
     start_s: float | None = None
     empty_since_s: float | None = None
+    # The hand's angle, sampled every task.memory.SCAN_HAND_SAMPLE_S (and when it was last).
+    hand_rad: tuple = ()
+    hand_sampled_s: float = -1.0
 
 
 @dc.dataclass(frozen=True)

@@ -261,7 +261,8 @@ def robot_records(memory) -> tuple[list, list]:
         records.append(ObjectRecord(len(records), f"carried{k + 1}", "", bin=c.bin or "",
                                     outcome="carried" if c.bin else "misplaced"))
     attempts = [Attempt(a.index, -1, -1, a.success, a.reason, a.grasp,
-                        a.hand_after_close_rad, a.hand_after_lift_rad, a.purpose, a.regrip)
+                        a.hand_after_close_rad, a.hand_after_lift_rad, a.purpose, a.regrip,
+                        [round(float(h), 5) for h in a.scan_hand_rad])
                 for a in memory.attempts]
     return records, attempts
 

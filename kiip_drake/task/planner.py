@@ -41,7 +41,7 @@ from kiip_drake.task import decisions as dec
 from kiip_drake.task.actions import (AwaitScan, CloseHand, Look, MoveBase, OpenHand, PlayArm,
                                      Then, Wait)
 from kiip_drake.task.handlers import OPEN_HAND_RAD, LoopHandlers
-from kiip_drake.task.memory import TaskMemory
+from kiip_drake.task.memory import SCAN_HAND_SAMPLE_S, TaskMemory
 from kiip_drake.task.motion_plan import (ArmMotion, BaseMotion, bins_view_pose, perceive_pose,
                                          with_hand)
 
@@ -420,6 +420,8 @@ class TaskPlanner(LoopHandlers, LeafSystem):
         c = s.cur
         held = dec.held_during_scan(m.hand[0], c["thresholds"])
         a = dc.replace(a, empty_since_s=None if held else (a.empty_since_s or t))
+        if t - a.hand_sampled_s >= SCAN_HAND_SAMPLE_S - 1e-9:
+            a = dc.replace(a, hand_rad=a.hand_rad + (float(m.hand[0]),), hand_sampled_s=t)
         dropped = a.empty_since_s is not None and t - a.empty_since_s >= dec.DROP_CONFIRM_S
         mine = int(round(self.scan_id_input.Eval(context)[0])) == a.scan_id
         fault = self.scan_fault_input.Eval(context) if mine else ""
@@ -437,7 +439,7 @@ class TaskPlanner(LoopHandlers, LeafSystem):
         occ = np.array(self.occupancy_input.Eval(context)) if mine else None
         c["scan"] = dict(finished=finished, dropped=dropped, views=views, empty=empty,
                          complete=finished and views == n and not faults, faults=faults,
-                         held=held, sim_s=t - a.start_s, occupancy=occ)
+                         held=held, sim_s=t - a.start_s, occupancy=occ, hand_rad=a.hand_rad)
         q = m.q.copy()
         q[HAND] = _command_q(s, t)[HAND]
         s.control, s.scan_command, s.motion, s.hold_q = PLANNER, 0, None, q

@@ -34,6 +34,8 @@ class Attempt:
     hand_after_lift_rad: float
     purpose: str = ""          # the robot's reason for the attempt beyond a pick (a re-grasp)
     regrip: str = ""           # why it gripped again after the first lift (a slip), or ""
+    # The hand's angle during the attempt's scans (task.memory.SCAN_HAND_SAMPLE_S apart), rad.
+    scan_hand_rad: list = dc.field(default_factory=list)
 
 
 @dc.dataclass
@@ -177,7 +179,7 @@ def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[
         held = truth.attempt_held.get(a.index, -1)
         attempts.append(Attempt(a.index, target, held, a.success, a.reason, a.grasp,
                                 a.hand_after_close_rad, a.hand_after_lift_rad, a.purpose,
-                                a.regrip))
+                                a.regrip, [round(float(h), 5) for h in a.scan_hand_rad]))
         if target >= 0:
             records[target].attempts += 1
     for g in memory.given_up:
