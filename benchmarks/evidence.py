@@ -131,17 +131,24 @@ def placements(docs) -> dict:
     return out
 
 
+def _dropped_in_scan(doc) -> set:
+    """The attempts whose object fell out during its scan (the event follows the attempt's
+    own events)."""
+    dropped, current = set(), -1
+    for e in doc["events"]:
+        if (m := _ATTEMPT.search(e)):
+            current = int(m.group(1))
+        elif "dropped during the scan" in e and current >= 0:
+            dropped.add(current)
+    return dropped
+
+
 def lifts(docs) -> dict:
     """{(seed, grasp, close, lift): (closed further while lifting, rad; fell out during the
     scan)} over first lifts (not re-grips)."""
     out = {}
     for d in docs:
-        dropped, current = set(), -1
-        for e in d["events"]:
-            if (m := _ATTEMPT.search(e)):
-                current = int(m.group(1))
-            elif "dropped during the scan" in e and current >= 0:
-                dropped.add(current)
+        dropped = _dropped_in_scan(d)
         for a in d["attempts"]:
             if not a["success"] or a.get("regrip"):
                 continue
@@ -156,12 +163,7 @@ def scan_creep(docs) -> dict:
     fall or None)} over attempts with hand samples."""
     out = {}
     for d in docs:
-        dropped, current = set(), -1
-        for e in d["events"]:
-            if (m := _ATTEMPT.search(e)):
-                current = int(m.group(1))
-            elif "dropped during the scan" in e and current >= 0:
-                dropped.add(current)
+        dropped = _dropped_in_scan(d)
         for a in d["attempts"]:
             h = [x for x in a.get("scan_hand_rad") or () if x > EMPTY_HAND_RAD]
             if not h:
