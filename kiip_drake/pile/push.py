@@ -59,8 +59,9 @@ class PushConfig:
     # under its top, and the fingers passed over the LEGO studs, 1.7 mm, and the body's top
     # edge: 4 of 6 such pushes in the 10-seed benchmark at 63fbba0 moved nothing) ...
     contact_m: float = 0.009
-    # ... and no less than this (else too flat to push).
-    min_contact_m: float = 0.006
+    # ... and no less than this (else too flat to push: on the table the fingers 6 mm over
+    # it meet a LEGO plate's body, 9.6 mm, from below its studs).
+    min_contact_m: float = 0.004
     # Over what the object lies on: the fingertips at least this far over its top (the other
     # objects' points seen just around and under the object's footprint).
     tip_over_support_m: float = 0.003
