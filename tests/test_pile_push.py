@@ -4,6 +4,7 @@ the only free way between two neighbours, another way once one was tried, finger
 sweep into objects beside the path, a push over the block an object lies on; none for an
 object at the table's edge, out of reach, or too flat for the fingers."""
 
+import dataclasses as dc
 import math
 
 import numpy as np
@@ -207,6 +208,23 @@ def test_an_object_seen_only_from_above_on_another_is_met_below_its_top(ik, q0):
     brick = np.array([[0.43 + x, 0.06 + y, TZ + 0.031] for x in np.arange(-hx, hx + 1e-9, 0.003)
                       for y in np.arange(-hy, hy + 1e-9, 0.003)])
     seg, view = scene(brick, block[~hidden])
+    seg = dc.replace(seg, n_W=np.tile([0.0, 0.0, 1.0], (len(brick), 1)))     # its top face
     (plan,) = push_candidates(seg, view, ik, q0, PILE)
     low = _lowest_finger(ik, plan.q_start)
     assert TZ + 0.021 < low < TZ + 0.031 - 0.006, (low - TZ, plan.describe())
+
+
+def test_an_object_whose_sides_are_seen_on_another_is_pushed_well_over_it(ik, q0):
+    """The same brick with its sides seen (the scene's normals are zero: near-horizontal), on
+    a 2 cm block: the fingertips go 6 mm over its lowest seen point, not 9 mm under its top,
+    1-2 mm over the block, where they would shove it."""
+    block = box_points(0.43, 0.06, 0.03, 0.03, 0.02)
+    hx, hy = 0.016, 0.008
+    hidden = (np.abs(block[:, 0] - 0.43) < hx) & (np.abs(block[:, 1] - 0.06) < hy) & (
+        block[:, 2] > TZ + 0.019)
+    brick = box_points(0.43, 0.06, hx, hy, 0.016) + [0.0, 0.0, 0.015]   # sides seen from 1 mm
+    brick = brick[brick[:, 2] > TZ + 0.02]                               # over the block up
+    seg, view = scene(brick, block[~hidden])
+    (plan,) = push_candidates(seg, view, ik, q0, PILE)
+    low = _lowest_finger(ik, plan.q_start)
+    assert low > TZ + 0.02 + 0.004, (low - TZ, plan.describe())

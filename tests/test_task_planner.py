@@ -129,8 +129,9 @@ def test_a_scan_hands_the_arm_to_the_sequencer_and_takes_it_back(planner):
     assert planner.scan_command_output.Eval(ctx)[0] == 0
     r = planner._get(ctx).cur["scan"]
     assert r["complete"] and r["held"] and not r["dropped"], r
-    # The hand's angle every 0.25 s of the scan (the planner's 30 Hz updates from 1/30 s).
-    assert np.allclose(r["hand_rad"], [0.2, 0.2, 0.19, 0.19]), r["hand_rad"]
+    # The hand's angle every 0.25 s of the scan: at the planner's first 30 Hz update at or
+    # after 1/30, 0.283, 0.533, 0.783 and 1.033 s (the scan ends at that update).
+    assert np.allclose(r["hand_rad"], [0.2, 0.2, 0.19, 0.19, 0.19]), r["hand_rad"]
     assert any(e.endswith("after") for e in planner.memory(ctx).events)
 
 
@@ -274,12 +275,14 @@ def test_two_objects_still_together_after_the_regrasp_go_to_discard_and_are_both
         planner, monkeypatch):
     """Set down as "more than one object" and picked up again, and the grid still spans more
     than one LEGO structure can: no second re-grasp (max 1); both go to the discard bin, and
-    the look after the drop reports a second object carried along there, from where they were
-    set down (pile seed 49 at 63fbba0 put a cross and a bridge in one class bin unseen)."""
+    the look after the drop reports a second object carried along there, from the centre of
+    the picked segment (pile seed 49 at 63fbba0 put a cross and a bridge in one class bin
+    unseen)."""
     from pydrake.math import RigidTransform
 
     import kiip_drake.task.handlers as handlers
     from kiip_drake.pile.config import DISCARD
+    from kiip_drake.pile.perception import Segment
     from kiip_drake.task.memory import SetDown
 
     import dataclasses as dc
@@ -295,8 +298,9 @@ def test_two_objects_still_together_after_the_regrasp_go_to_discard_and_are_both
     planner.label_input.FixValue(ctx, "lego/ell")
     planner.confidence_input.FixValue(ctx, [0.96])
     s = set_state(planner, ctx, queue=(Then("classify"),), q_perceive=planner.q_perceive_home)
+    pair = np.array([[0.30, 0.08, 0.43], [0.36, 0.08, 0.43]])     # the picked segment's points
     s.cur = dict(grasp=g, attempt=3, scan=dict(occupancy=big), X_WG=RigidTransform(),
-                 picked_W=[np.zeros((0, 3))], regrasp_of=first,
+                 picked_W=[np.zeros((0, 3))], regrasp_of=first, seg=Segment(pair, pair, 0, 0.43),
                  before_pick=dict(look=4, objects_W=np.zeros((0, 3))))
     s.mem.items.append(Item(attempt=3, regrasp_of=2))
     ctx.get_mutable_abstract_state(0).set_value(s)
@@ -307,7 +311,7 @@ def test_two_objects_still_together_after_the_regrasp_go_to_discard_and_are_both
                and "-> bin 'discard'" in e for e in s.mem.events), s.mem.events
     item = s.mem.items[0]
     assert item.predicted == "lego/ell" and item.why.endswith("after 1 re-grasp(s)")
-    assert s.cur["bin"] == DISCARD and np.allclose(s.cur["also_held"], spot)
+    assert s.cur["bin"] == DISCARD and np.allclose(s.cur["also_held"], [0.33, 0.08, 0.43])
     # The look at the bins after the drop: new voxels in the discard bin.
     monkeypatch.setattr(handlers.LoopHandlers, "_see_bins",
                         lambda self, s, cloud: {b.label: (40 if b.label == DISCARD else 0)
@@ -320,7 +324,9 @@ def test_two_objects_still_together_after_the_regrasp_go_to_discard_and_are_both
     mem = planner.memory(ctx)
     assert mem.items[0].outcome == "placed" and mem.items[0].bin == DISCARD
     (c,) = mem.carried
-    assert np.allclose(c.p_W, spot) and c.attempt == 3 and c.look == 4 and c.bin == DISCARD
+    assert np.allclose(c.p_W, [0.33, 0.08, 0.43]) and c.attempt == 3 and c.look == 4
+    assert c.bin == DISCARD and any("reported carried along into bin 'discard'" in e
+                                    for e in mem.events)
 
 
 def test_a_set_down_object_is_remembered_for_the_next_pick(planner):

@@ -38,6 +38,9 @@ PUSH_GAP_M = 0.002
 # MIN_UNDER_POINTS of other objects' points seen below it in its footprint, lies on something.
 LYING_ON_M = 0.008
 MIN_UNDER_POINTS = 10
+# An object's side is seen near its lowest seen point with at least this many points there
+# whose normals are near-horizontal.
+MIN_SIDE_POINTS = 5
 # The fingers' face (as the IK has the hand) at most this far from where the plan has it, m.
 FRONT_TOL_M = 0.006
 _GROW = np.array([[a, b] for a in (-1, 0, 1) for b in (-1, 0, 1)], float)
@@ -174,19 +177,32 @@ def push_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, pile: Pile
     under = rest[(rest[:, 2] < support - 0.003)
                  & np.isin(_xy_keys(rest[:, :2], cfg.footprint_voxel_m), own)]
     on_the_table = support <= table_z + LYING_ON_M or len(under) < MIN_UNDER_POINTS
-    # The fingertips: over the lowest seen point, but at least ``contact_m`` below the top,
-    # and clear of the table or of what the object lies on (its top: the points seen under
-    # the footprint).
-    floor = table_z + cfg.tip_above_table_m if on_the_table else max(
-        table_z + cfg.tip_above_table_m,
-        float(np.percentile(under[:, 2], 90)) + cfg.tip_over_support_m)
-    z_high = max(min(support + cfg.tip_above_support_m, seg.top_z_m - cfg.contact_m), floor)
+    table_floor = table_z + cfg.tip_above_table_m
+    if on_the_table:
+        z_high = max(min(support + cfg.tip_above_support_m, seg.top_z_m - cfg.min_contact_m),
+                     table_floor)
+    else:
+        # What it lies on: the other objects' points in its footprint at or below its lowest
+        # seen point (its top: their 90th percentile). The fingertips go over that, and over
+        # the object's lowest seen point; but when no side of the object is seen there (no
+        # near-horizontal normals within 4 mm of it: its lowest seen point is a face seen
+        # from above, its body goes on below), at least ``contact_m`` below its top.
+        low = rest[(rest[:, 2] <= support + 0.002)
+                   & np.isin(_xy_keys(rest[:, :2], cfg.footprint_voxel_m), own)]
+        support_top = float(np.percentile(low[:, 2], 90))
+        want = support + cfg.tip_above_support_m
+        near_bottom = seg.p_W[:, 2] < support + 0.004
+        if np.sum(near_bottom & (np.abs(seg.n_W[:, 2]) < 0.5)) < MIN_SIDE_POINTS:
+            want = min(want, seg.top_z_m - cfg.contact_m)
+        z_high = max(want, support_top + cfg.tip_over_support_m, table_floor)
     heights = sorted({min(table_z + cfg.tip_above_table_m, z_high), z_high}) if on_the_table \
         else [z_high]
     heights = [h for h in heights if seg.top_z_m - h >= cfg.min_contact_m]
     if not heights:
+        under_what = "the table" if on_the_table else "what it lies on"
+        rest_z = table_z if on_the_table else z_high - cfg.tip_over_support_m
         rejected.append(("every direction", f"too flat to push: its top is "
-                         f"{(seg.top_z_m - table_z) * 1000:.0f} mm over the table"))
+                         f"{(seg.top_z_m - rest_z) * 1000:.0f} mm over {under_what}"))
         return []
     c = seg_xy.mean(axis=0)
     # What the pushed object would run into: other objects' points higher than the fingertips

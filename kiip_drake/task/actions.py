@@ -83,9 +83,10 @@ class AwaitScan:
     timeout_s: float
     start_s: float | None = None
     empty_since_s: float | None = None
-    # The hand's angle, sampled every task.memory.SCAN_HAND_SAMPLE_S (and when it was last).
+    # The hand's angle, sampled every task.memory.SCAN_HAND_SAMPLE_S on average (at the first
+    # planner update at or after each due time), and when the next sample is due.
     hand_rad: tuple = ()
-    hand_sampled_s: float = -1.0
+    hand_due_s: float = 0.0
 
 
 @dc.dataclass(frozen=True)

@@ -439,13 +439,14 @@ class LoopHandlers:
         regrasp_why = two if done < self.pile.max_regrasps_per_object else ""
         if regrasp_why:
             s.cur["answer"] = None          # not the answer of one object
-        elif two and again is not None and again.why.startswith("more than one object"):
-            # Set down and picked up again, and still two (pile seed 49 at 63fbba0: a cross
-            # and a bridge came up together twice and went into one bin, the bridge unseen):
-            # the discard bin, with the second object reported as carried along there.
+        elif two:
+            # Still two with no re-grasp left (pile seed 49 at 63fbba0: a cross and a bridge
+            # came up together twice and went into one bin, the bridge unseen): the discard
+            # bin, with the second object reported as carried along there, from where the
+            # pair was picked (the centre of the picked segment: both objects' points).
             s.mem.update_item(s.cur["attempt"], predicted=label, confidence=conf,
                               unknown=unknown, grid=grid)
-            s.cur["also_held"] = again.p_W
+            s.cur["also_held"] = s.cur["seg"].p_W.mean(axis=0)
             self._to_bin(s, m, label, conf, unknown, f"still {two} after {done} re-grasp(s), "
                          "both to the discard bin: ", discard=f"{two}, after {done} re-grasp(s)")
             return
@@ -571,8 +572,12 @@ class LoopHandlers:
             s.pending_account = dict(before=s.cur["before_pick"], attempt=k, where=where,
                                      picked_W=np.concatenate(s.cur["picked_W"]))
             if s.cur.get("also_held") is not None:
-                s.mem.carried.append(CarriedReport(np.asarray(s.cur["also_held"], float), 0, k,
-                                                   s.cur["before_pick"]["look"], where or ""))
+                p = np.asarray(s.cur["also_held"], float)
+                s.mem.carried.append(CarriedReport(p, 0, k, s.cur["before_pick"]["look"],
+                                                   where or ""))
+                self._event(s, m, f"a second object, picked with attempt {k} near "
+                            f"{np.round(p, 3).tolist()}, is reported carried along"
+                            + (f" into bin {where!r}" if where else ""))
         scanned = s.cur.get("answer") is not None
         outcome = ("placed" if scanned else "unscanned") if where else (
             "misplaced" if s.cur["placed"] else "dropped")

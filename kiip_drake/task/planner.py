@@ -420,8 +420,9 @@ class TaskPlanner(LoopHandlers, LeafSystem):
         c = s.cur
         held = dec.held_during_scan(m.hand[0], c["thresholds"])
         a = dc.replace(a, empty_since_s=None if held else (a.empty_since_s or t))
-        if t - a.hand_sampled_s >= SCAN_HAND_SAMPLE_S - 1e-9:
-            a = dc.replace(a, hand_rad=a.hand_rad + (float(m.hand[0]),), hand_sampled_s=t)
+        if not a.hand_rad or t >= a.hand_due_s - 1e-9:
+            due = (a.hand_due_s if a.hand_rad else t) + SCAN_HAND_SAMPLE_S
+            a = dc.replace(a, hand_rad=a.hand_rad + (float(m.hand[0]),), hand_due_s=due)
         dropped = a.empty_since_s is not None and t - a.empty_since_s >= dec.DROP_CONFIRM_S
         mine = int(round(self.scan_id_input.Eval(context)[0])) == a.scan_id
         fault = self.scan_fault_input.Eval(context) if mine else ""
