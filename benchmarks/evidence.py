@@ -4,7 +4,7 @@
     python -m benchmarks.evidence /tmp/run.json --out -
 
 Reads episode reports (``python -m benchmarks.pile --json``'s files: a list of
-``EpisodeResult.to_json()`` documents, plain or gzipped) and prints four tables, each joining the
+``EpisodeResult.to_json()`` documents, plain or gzipped) and prints five tables, each joining the
 robot's measurements with the simulator's truth in the same reports:
 
 - **answers**: the classifier's final answer per object by confidence band, and how many were
@@ -15,14 +15,16 @@ robot's measurements with the simulator's truth in the same reports:
 - **lift slips**: how much further the fingers closed while lifting, and whether the object
   then fell out during its scan (``decisions.SLIP_RAD``; first lifts only, not re-grips);
 - **scan creep**: how far the fingers closed during a scan (the largest drop of the hand's
-  angle from its first sample, ``Attempt.scan_hand_rad``, while it still held something), and
-  whether the object fell out during the scan; for those that fell, how far it had closed 1 s
-  before (the warning a slip detector would have had). Reports from before session 14 have
-  no hand samples.
+  angle from its first sample, ``Attempt.scan_hand_rad``, up to the sample where they closed on
+  nothing: more than FALL_STEP_RAD in one sample), and whether the object fell out during that
+  scan; for those that fell, how far it had closed 1 s before (the warning a slip detector
+  would have had). Reports from before session 14 have no hand samples.
 
 Reports of one seed made at different commits repeat the same physical events (the same pick
 at the same time, to the millisecond); each is counted once: an answer by (seed, object,
-label, confidence), a placement check by (seed, event), a lift by (seed, grasp, hand angles).
+label, confidence to 4 places), a placement check by (seed, event), a lift by (seed, grasp,
+hand angles). This is approximate both ways: the same placement seen at two commits a few
+ms apart counts twice, and two runs' answers of 1.0000 on one object count once.
 The report goes to stdout and ``--out`` (default benchmarks/results/evidence.txt).
 """
 
@@ -43,8 +45,10 @@ CONFIDENCE_BANDS = (0.0, 0.5, 0.8, 0.9, 0.95, 0.99, 1.0001)
 VOXEL_BANDS = (0, 6, 20, 30, 60, 10 ** 9)
 SLIP_BANDS = (-1.0, 0.01, 0.02, 0.04, 0.08, 10.0)
 CREEP_BANDS = (-1.0, 0.002, 0.005, 0.01, 0.02, 10.0)
-# Hand samples below this are of a hand closed on nothing (fully closed: about -0.8 rad).
-EMPTY_HAND_RAD = -0.5
+# A hand sample this much below the one before it: the fingers closing on nothing (a fall
+# closes them from about 0.05 to -0.8 rad within a sample; the largest step of a held object
+# in the hand-run traces was 0.047 rad over 0.7 s).
+FALL_STEP_RAD = 0.1
 SAMPLES_PER_S = 4                    # task.memory.SCAN_HAND_SAMPLE_S = 0.25 s
 
 _LIFTED = re.compile(r"attempt (\d+): lifted")
@@ -63,17 +67,21 @@ def load_reports(paths) -> list[dict]:
             d = json.loads(raw)
         except json.JSONDecodeError as e:
             raise ValueError(f"{p}: not a JSON report ({e})") from None
-        if not isinstance(d, list) or not all(isinstance(e, dict) and "events" in e
-                                              and "objects" in e for e in d):
+        if not isinstance(d, list) or not all(isinstance(e, dict) and REPORT_KEYS <= set(e)
+                                              for e in d):
             raise ValueError(f"{p}: expected a list of episode reports (benchmarks.pile "
-                             "--json), each with 'events' and 'objects'")
+                             f"--json), each with {sorted(REPORT_KEYS)}")
         docs.extend(d)
     return docs
 
 
+REPORT_KEYS = {"seed", "events", "objects", "attempts"}
+
+
 def _band(x, edges) -> int:
+    """The band of ``edges`` holding x (the first or last for values beyond them)."""
     for k in range(len(edges) - 1):
-        if edges[k] <= x < edges[k + 1]:
+        if x < edges[k + 1]:
             return k
     return len(edges) - 2
 
@@ -100,18 +108,25 @@ def answers(docs) -> dict:
 
 
 def regrasps(docs) -> dict:
-    """{(seed, event): (first right or None when not used, second right)}."""
+    """{(seed, event): (first right or None when not used, second right)}: each scan judged
+    against what its own attempt held (the first attempt's object, and the re-grasp's: the
+    attempt of the last grasp event before the re-grasp's answer)."""
     out = {}
     for d in docs:
+        current = -1
         for e in d["events"]:
+            if (m := _ATTEMPT.search(e)):
+                current = int(m.group(1))
+                continue
             m = _REGRASP.search(e)
             if not m:
                 continue
-            _, truth = _held_label(d, int(m.group(1)))
-            if not truth:
+            _, before = _held_label(d, int(m.group(1)))
+            _, now = _held_label(d, current)
+            if not now:
                 continue
-            first = None if m.group(4) is None else m.group(4) == truth
-            out[(d["seed"], e)] = (first, m.group(2) == truth)
+            first = None if m.group(4) is None or not before else m.group(4) == before
+            out[(d["seed"], e)] = (first, m.group(2) == now)
     return out
 
 
@@ -165,16 +180,28 @@ def scan_creep(docs) -> dict:
     for d in docs:
         dropped = _dropped_in_scan(d)
         for a in d["attempts"]:
-            h = [x for x in a.get("scan_hand_rad") or () if x > EMPTY_HAND_RAD]
-            if not h:
-                continue
-            fell = a["index"] in dropped
-            creep = h[0] - min(h)
-            ahead = (h[0] - min(h[:-SAMPLES_PER_S])) if fell and len(h) > SAMPLES_PER_S \
-                else None
-            out[(d["seed"], a["grasp"], round(a["hand_after_close_rad"], 4))] = (creep, fell,
-                                                                                ahead)
+            scans = a.get("scan_hand_rad") or []
+            if scans and not isinstance(scans[0], list):
+                scans = [scans]                  # one list for all scans (commit 5bc60c0)
+            for k, h in enumerate(scans):
+                h = _until_empty(h)
+                if not h:
+                    continue
+                # A fall ends the attempt's last scan.
+                fell = a["index"] in dropped and k == len(scans) - 1
+                ahead = (h[0] - min(h[:-SAMPLES_PER_S])) if fell and len(h) > SAMPLES_PER_S \
+                    else None
+                out[(d["seed"], a["grasp"], round(a["hand_after_close_rad"], 4), k)] = (
+                    h[0] - min(h), fell, ahead)
     return out
+
+
+def _until_empty(h) -> list:
+    """The hand samples up to the one where the fingers closed on nothing."""
+    for k in range(1, len(h)):
+        if h[k] < h[k - 1] - FALL_STEP_RAD:
+            return list(h[:k])
+    return list(h)
 
 
 def _rows(values, edges, fmt) -> list[str]:

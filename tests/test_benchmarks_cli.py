@@ -249,7 +249,7 @@ def _episode(seed, confidence, voxels, close_lift, dropped, scan_hand=()):
                 attempts=[dict(index=1, held_truth=0, success=True, grasp=f"g{seed}",
                                hand_after_close_rad=close_lift[0],
                                hand_after_lift_rad=close_lift[1], regrip="",
-                               scan_hand_rad=scan_hand)])
+                               scan_hand_rad=[scan_hand] if scan_hand else [])])
 
 
 def test_the_evidence_tables_count_by_hand_and_count_a_repeated_episode_once(tmp_path, capsys):

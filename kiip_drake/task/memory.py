@@ -28,8 +28,9 @@ class AttemptRecord:
     # Why the object was set back down and gripped again right after the first lift (the
     # grip looked like slipping, decisions.slipping), "" when it was not.
     regrip: str = ""
-    # The hand's measured angle during this attempt's scans, rad, every SCAN_HAND_SAMPLE_S of
-    # robot time (how the grip held while the wrist turned: benchmarks.evidence reads it).
+    # The hand's measured angle during each of this attempt's scans (a tuple per scan), rad,
+    # every SCAN_HAND_SAMPLE_S of robot time: how the grip held while the wrist turned
+    # (benchmarks.evidence reads it).
     scan_hand_rad: tuple = ()
 
 

@@ -34,7 +34,8 @@ class Attempt:
     hand_after_lift_rad: float
     purpose: str = ""          # the robot's reason for the attempt beyond a pick (a re-grasp)
     regrip: str = ""           # why it gripped again after the first lift (a slip), or ""
-    # The hand's angle during the attempt's scans (task.memory.SCAN_HAND_SAMPLE_S apart), rad.
+    # The hand's angle during each of the attempt's scans (a list per scan, samples
+    # task.memory.SCAN_HAND_SAMPLE_S apart), rad.
     scan_hand_rad: list = dc.field(default_factory=list)
 
 
@@ -109,6 +110,11 @@ class EpisodeResult:
                     totals=self.totals())
 
 
+def hand_samples(scans) -> list:
+    """An attempt's per-scan hand samples (``AttemptRecord.scan_hand_rad``) for the JSON."""
+    return [[round(float(h), 5) for h in scan] for scan in scans]
+
+
 def truth_disagreements(doc: dict) -> list[str]:
     """Where an episode report (``EpisodeResult.to_json()``, or its JSON read back) disagrees
     with the simulator's ground truth: an object reported in a bin that is elsewhere, one
@@ -179,7 +185,7 @@ def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[
         held = truth.attempt_held.get(a.index, -1)
         attempts.append(Attempt(a.index, target, held, a.success, a.reason, a.grasp,
                                 a.hand_after_close_rad, a.hand_after_lift_rad, a.purpose,
-                                a.regrip, [round(float(h), 5) for h in a.scan_hand_rad]))
+                                a.regrip, hand_samples(a.scan_hand_rad)))
         if target >= 0:
             records[target].attempts += 1
     for g in memory.given_up:
