@@ -36,10 +36,5 @@ pile:                             # kiip_drake/pile/config.py (PileConfig)
     - {label: lego/bridge, center_m: [0.56, 0.245], inner_size_m: [0.066, 0.10]}
     - {label: discard, center_m: [0.335, -0.115], inner_size_m: [0.15, 0.11]}   # room for 5
   min_confidence: 0.5
-  # Re-grasp (set down, pick up another way, scan again) below this confidence, from the pile
-  # benchmark's reports (`python -m benchmarks.evidence benchmarks/results/reports/*.json.gz`,
-  # benchmarks/results/evidence.txt): answers of 0.80-0.95 were right 25 times in 39, against
-  # 177 in 187 above 0.95, and a re-grasp's second scan was right in 12 of the 14 re-grasps.
-  regrasp_below_confidence: 0.95
   max_attempts_per_object: 3
   max_rescans: 1
