@@ -26,9 +26,9 @@ BLOCKED_MARGIN_M = 0.012
 MIN_NEW_BIN_VOXELS = 6
 # ... and counts as placed without a look at the floor with at least this many: fewer leave
 # room for an object that bounced out with a few voxels of it seen on the rim (pile seed 45 at
-# 63fbba0: 6 voxels, the pyramid on the floor). In the kept pile reports (224 placement checks,
+# 63fbba0: 6 voxels, the pyramid on the floor). In the kept pile reports (254 placement checks,
 # ``python -m benchmarks.evidence``, benchmarks/results/evidence.txt) that one was the only check
-# with 6 to 29 new voxels; all 219 with 30 or more held the object in its bin.
+# with 6 to 29 new voxels; all 249 with 30 or more held the object in its bin.
 CONFIDENT_BIN_VOXELS = 20
 # A drop aimed at one bin is reported in another only with this many times the evidence.
 OTHER_BIN_EVIDENCE = 2.0
@@ -81,7 +81,7 @@ def slipping(close_rad: float, lift_rad: float) -> str:
     """Why the grip looks like slipping ("" when it does not): the fingers closed more than
     SLIP_RAD further while lifting, so the object moved between the pads (turned, or slid to
     a narrower part) as its weight came on them. In the kept pile reports
-    (``python -m benchmarks.evidence``, benchmarks/results/evidence.txt: 227 first lifts, 13
+    (``python -m benchmarks.evidence``, benchmarks/results/evidence.txt: 263 first lifts, 13
     of them fell out during the scan), 25 lifts closed further than 0.04 rad, and 7 of the 13
     falls were among them (28% of those, against 3% of the others)."""
     moved = close_rad - lift_rad
