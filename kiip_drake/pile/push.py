@@ -182,18 +182,18 @@ def push_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, pile: Pile
         z_high = max(min(support + cfg.tip_above_support_m, seg.top_z_m - cfg.min_contact_m),
                      table_floor)
     else:
-        # What it lies on: the other objects' points in its footprint at or below its lowest
-        # seen point (its top: their 90th percentile). The fingertips go over that, and over
-        # the object's lowest seen point; but when no side of the object is seen there (no
-        # near-horizontal normals within 4 mm of it: its lowest seen point is a face seen
-        # from above, its body goes on below), at least ``contact_m`` below its top.
-        low = rest[(rest[:, 2] <= support + 0.002)
-                   & np.isin(_xy_keys(rest[:, :2], cfg.footprint_voxel_m), own)]
-        support_top = float(np.percentile(low[:, 2], 90))
-        want = support + cfg.tip_above_support_m
+        # What it lies on: the other objects' points seen under its footprint (their 90th
+        # percentile: its top). The fingertips go over that, and over the object's lowest seen
+        # point; but when no side of the object is seen there (no near-horizontal normals
+        # within 4 mm of it: its lowest seen point is a face seen from above, its body goes on
+        # below), at least ``contact_m`` below its top. (The points up to the lowest seen
+        # point, rather than those under it, refused the episode test's bridge, whose legs
+        # are other segments: "too flat".)
+        support_top = float(np.percentile(under[:, 2], 90))
         near_bottom = seg.p_W[:, 2] < support + 0.004
-        if np.sum(near_bottom & (np.abs(seg.n_W[:, 2]) < 0.5)) < MIN_SIDE_POINTS:
-            want = min(want, seg.top_z_m - cfg.contact_m)
+        side_seen = np.sum(near_bottom & (np.abs(seg.n_W[:, 2]) < 0.5)) >= MIN_SIDE_POINTS
+        want = min(support + cfg.tip_above_support_m,
+                   seg.top_z_m - (cfg.min_contact_m if side_seen else cfg.contact_m))
         z_high = max(want, support_top + cfg.tip_over_support_m, table_floor)
     heights = sorted({min(table_z + cfg.tip_above_table_m, z_high), z_high}) if on_the_table \
         else [z_high]
