@@ -94,6 +94,17 @@ def _held_label(doc, attempt: int) -> tuple[int, str]:
     return -1, ""
 
 
+def _by_attempt(doc, marker):
+    """(attempt, event) for each of the report's events but the markers themselves: the
+    attempt is the one the last event matching `marker` named (-1 before any)."""
+    current = -1
+    for e in doc["events"]:
+        if (m := marker.search(e)):
+            current = int(m.group(1))
+        else:
+            yield current, e
+
+
 def answers(docs) -> dict:
     """{(seed, name, label, confidence): right} over objects with a label."""
     out = {}
@@ -113,11 +124,7 @@ def regrasps(docs) -> dict:
     attempt of the last grasp event before the re-grasp's answer)."""
     out = {}
     for d in docs:
-        current = -1
-        for e in d["events"]:
-            if (m := _ATTEMPT.search(e)):
-                current = int(m.group(1))
-                continue
+        for current, e in _by_attempt(d, _ATTEMPT):
             m = _REGRASP.search(e)
             if not m:
                 continue
@@ -134,11 +141,8 @@ def placements(docs) -> dict:
     """{(seed, event): (new voxels, the object really in that bin at the end)}."""
     out = {}
     for d in docs:
-        held = -1
-        for e in d["events"]:
-            if (m := _LIFTED.search(e)):
-                held = int(m.group(1))
-            elif (m := _PLACED.search(e)) and held >= 0:
+        for held, e in _by_attempt(d, _LIFTED):
+            if (m := _PLACED.search(e)) and held >= 0:
                 i, _ = _held_label(d, held)
                 if i >= 0:
                     out[(d["seed"], e)] = (int(m.group(1)), d["objects"][i]["final_location"]
@@ -149,13 +153,8 @@ def placements(docs) -> dict:
 def _dropped_in_scan(doc) -> set:
     """The attempts whose object fell out during its scan (the event follows the attempt's
     own events)."""
-    dropped, current = set(), -1
-    for e in doc["events"]:
-        if (m := _ATTEMPT.search(e)):
-            current = int(m.group(1))
-        elif "dropped during the scan" in e and current >= 0:
-            dropped.add(current)
-    return dropped
+    return {current for current, e in _by_attempt(doc, _ATTEMPT)
+            if "dropped during the scan" in e and current >= 0}
 
 
 def lifts(docs) -> dict:

@@ -434,33 +434,30 @@ class LoopHandlers:
         grid = s.cur["scan"]["occupancy"]
         s.cur["picked_W"].append(occupied_points_W(self.protocol, grid, s.cur["X_WG"]))
         done = again.regrasps if again else 0
+        s.mem.update_item(s.cur["attempt"], predicted=label, confidence=conf, unknown=unknown,
+                          grid=grid)
         two = dec.more_than_one_reason(dec.grid_extent_m(grid, self.protocol.voxel_size_m),
                                        self.pile.max_object_extent_m)
-        regrasp_why = two if done < self.pile.max_regrasps_per_object else ""
-        if regrasp_why:
-            s.cur["answer"] = None          # not the answer of one object
-        elif two:
+        if two and done >= self.pile.max_regrasps_per_object:
             # Still two with no re-grasp left (pile seed 49 at 63fbba0: a cross and a bridge
             # came up together twice and went into one bin, the bridge unseen): the discard
             # bin, with the second object reported as carried along there, from where the
             # pair was picked (the centre of the picked segment: both objects' points).
-            s.mem.update_item(s.cur["attempt"], predicted=label, confidence=conf,
-                              unknown=unknown, grid=grid)
             s.cur["also_held"] = s.cur["seg"].p_W.mean(axis=0)
             self._to_bin(s, m, label, conf, unknown, f"still {two} after {done} re-grasp(s), "
                          "both to the discard bin: ", discard=f"{two}, after {done} re-grasp(s)")
             return
+        if two:
+            s.cur["answer"] = None          # not the answer of one object
+            regrasp_why = two
         else:
             regrasp_why = dec.regrasp_reason(
                 label, conf, unknown, below_confidence=self.pile.regrasp_below_confidence,
                 regrasps_done=done, max_regrasps=self.pile.max_regrasps_per_object)
         if regrasp_why:
-            s.mem.update_item(s.cur["attempt"], predicted=label, confidence=conf,
-                              unknown=unknown, grid=grid, why=f"re-grasp: {regrasp_why}")
+            s.mem.update_item(s.cur["attempt"], why=f"re-grasp: {regrasp_why}")
             self._push(s, Then("set_down", (regrasp_why,)))
             return
-        s.mem.update_item(s.cur["attempt"], predicted=label, confidence=conf, unknown=unknown,
-                          grid=grid)
         self._to_bin(s, m, label, conf, unknown, "")
 
     def _to_bin(self, s, m, label, conf, unknown, before, discard=""):
