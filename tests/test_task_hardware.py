@@ -378,6 +378,37 @@ def test_the_simulation_report_gives_the_reason_of_each_discard_and_give_up():
     assert records[1].outcome == "knocked_off"
 
 
+def test_two_objects_picked_together_into_discard_are_both_joined_to_the_truth():
+    """join_report for the discard of two objects still together after their re-grasp
+    (handlers._h_classify): the carried report is at the picked segment's centre, 1.8 cm from
+    the held object and 1.8 cm from the other; the held one is excluded, so the other is the
+    one carried, and a third object 12 cm away stays on the table."""
+    from types import SimpleNamespace
+
+    from kiip_drake.task.observer import TruthRecords
+    from kiip_drake.task.report import join_report
+
+    m = TaskMemory()
+    m.attempts = [AttemptRecord(1, (0.40, 0.0, 0.42), "g1", success=True, checked=True)]
+    m.items = [Item(1, scans=2, scan_sim_s=18.7, predicted="lego/ell", confidence=0.9,
+                    bin="discard", outcome="placed", why="two objects, after 1 re-grasp(s)")]
+    look = np.array([[0.40, 0.0, 0.42], [0.43, 0.02, 0.42], [0.50, 0.07, 0.43]])
+    m.carried = [CarriedReport(look[:2].mean(axis=0), 0, 1, 5, "discard")]
+    truth = TruthRecords(attempt_target={1: 0}, attempt_held={1: 0}, look_positions={5: look})
+    objects = [SimpleNamespace(name=f"obj{i}", label=lab)
+               for i, lab in enumerate(("lego/cross", "lego/bridge", "lego/tower"))]
+    records, _ = join_report(m, truth, objects, final_locations=[
+        "bin:discard", "bin:discard", "table"], final_xyz=np.zeros((3, 3)))
+    assert [(r.outcome, r.bin) for r in records] == [
+        ("placed", "discard"), ("carried", "discard"), ("left", "")]
+    assert records[0].why == "two objects, after 1 re-grasp(s)"
+    # Without the look before the pick, nothing is joined: the other object stays "left".
+    truth = TruthRecords(attempt_target={1: 0}, attempt_held={1: 0})
+    records, _ = join_report(m, truth, objects, final_locations=[
+        "bin:discard", "bin:discard", "table"], final_xyz=np.zeros((3, 3)))
+    assert records[1].outcome == "left"
+
+
 def test_an_object_set_down_and_picked_again_is_one_line_of_the_robot_report():
     m = TaskMemory()
     m.attempts = [AttemptRecord(1, (0.4, 0.0, 0.42), "g1", success=True, checked=True),
