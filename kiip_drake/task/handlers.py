@@ -496,8 +496,8 @@ class LoopHandlers:
                 continue
             self._event(s, m, f"{why}: setting the object down at "
                         f"{np.round(spot[:2], 3).tolist()} to pick it up again another way")
-            raised = with_hand(scan_raised_q(self.ik, self.scan_q0), g.hand_close_rad)
-            self._push(s, PlayArm((raised, over, release)), OpenHand(OPEN_HAND_RAD),
+            self._push(s, PlayArm((self._raised_after_scan(m, g), over, release)),
+                       OpenHand(OPEN_HAND_RAD),
                        Wait(0.3), PlayArm((self._open_q(over), self._open_q(s.q_perceive))),
                        Then("set_down_done", (spot, why, self.ik.X_WG(release).rotation()
                                               .matrix()[:, 1].copy())))
@@ -535,8 +535,15 @@ class LoopHandlers:
                        PlayArm((self._open_q(self.q_bins_view),)), Then("verify"))
             return
         s.cur["placed"] = True
-        raised = with_hand(scan_raised_q(self.ik, self.scan_q0), g.hand_close_rad)
-        self._push(s, PlayArm((raised, carry, release)), Then("release", (carry, release)))
+        self._push(s, PlayArm((self._raised_after_scan(m, g), carry, release)),
+                   Then("release", (carry, release)))
+
+    def _raised_after_scan(self, m, g):
+        """The way out of a scan: straight up from where it ended (``m.q``, measured), the
+        grip held. Going back to the first pose's wrist roll instead (as before) turned the
+        wrist 5 rad from the last pose's, and back towards the bin's: 8.4 s of the carry,
+        against 3.8 s for the lift alone (``motion.segment_duration_s``)."""
+        return with_hand(scan_raised_q(self.ik, m.q), g.hand_close_rad)
 
     def _h_release(self, s, m, carry, release):
         s.mode = "drop"
