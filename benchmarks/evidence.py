@@ -4,7 +4,7 @@
     python -m benchmarks.evidence /tmp/run.json --out -
 
 Reads episode reports (``python -m benchmarks.pile --json``'s files: a list of
-``EpisodeResult.to_json()`` documents, plain or gzipped) and prints five tables, each joining the
+``EpisodeResult.to_json()`` documents, plain or gzipped) and prints six tables, each joining the
 robot's measurements with the simulator's truth in the same reports:
 
 - **answers**: the classifier's final answer per object by confidence band, and how many were
@@ -18,7 +18,10 @@ robot's measurements with the simulator's truth in the same reports:
   angle from its first sample, ``Attempt.scan_hand_rad``, up to the sample where they closed on
   nothing: more than FALL_STEP_RAD in one sample), and whether the object fell out during that
   scan; for those that fell, how far it had closed 1 s before (the warning a slip detector
-  would have had). Reports from before session 14 have no hand samples.
+  would have had). Reports from before session 14 have no hand samples;
+- **falls during the scan**: at which pose the held object fell out (the views it had
+  integrated: none on the way in or at the first pose, the roll poses, the pitch poses, which
+  hold it furthest out over the table's far edge) and where it lay at the end.
 
 Reports of one seed made at different commits repeat the same physical events (the same pick
 at the same time, to the millisecond); each is counted once: an answer by (seed, object,
@@ -50,9 +53,15 @@ CREEP_BANDS = (-1.0, 0.002, 0.005, 0.01, 0.02, 10.0)
 # in the hand-run traces was 0.047 rad over 0.7 s).
 FALL_STEP_RAD = 0.1
 SAMPLES_PER_S = 4                    # task.memory.SCAN_HAND_SAMPLE_S = 0.25 s
+# The default protocol's roll poses (kiip_drake.protocol.ProtocolConfig.roll_count); the pitch
+# poses come after them. A fall with k views happened on the way to or at pose k.
+ROLL_POSES = 13
+FALL_VIEWS = ((0, 0, "0 (first pose)"), (1, ROLL_POSES - 1, f"1-{ROLL_POSES - 1} (roll)"),
+              (ROLL_POSES, 10 ** 6, f">= {ROLL_POSES} (pitch)"))
 
 _LIFTED = re.compile(r"attempt (\d+): lifted")
 _ATTEMPT = re.compile(r"attempt (\d+): grasp ")
+_FELL = re.compile(r"object dropped during the scan \(hand at [-\d.]+ rad, (\d+) views")
 _PLACED = re.compile(r"placement checked: (\d+) new voxels seen in bin '([^']+)'")
 _REGRASP = re.compile(r"re-grasp of attempt (\d+): this scan '([^']*)' ([\d.]+)[^,]*, before "
                       r"(?:'([^']*)' ([\d.]+)|not used)")
@@ -157,6 +166,19 @@ def _dropped_in_scan(doc) -> set:
             if "dropped during the scan" in e and current >= 0}
 
 
+def falls(docs) -> dict:
+    """{(seed, event): (views integrated before the fall, where the object lay at the end:
+    'floor', 'table', 'bin' or what the truth says)} over falls during a scan."""
+    out = {}
+    for d in docs:
+        for current, e in _by_attempt(d, _ATTEMPT):
+            if (m := _FELL.search(e)):
+                i, _ = _held_label(d, current)
+                where = d["objects"][i]["final_location"] if i >= 0 else "?"
+                out[(d["seed"], e)] = (int(m.group(1)), where.split(":")[0])
+    return out
+
+
 def lifts(docs) -> dict:
     """{(seed, grasp, close, lift): (closed further while lifting, rad; fell out during the
     scan)} over first lifts (not re-grips)."""
@@ -239,6 +261,15 @@ def report(docs, sources) -> str:
     ahead = sorted(round(a, 4) for _, f, a in c.values() if f and a is not None)
     lines.append(f"  falls: closed by {ahead} rad 1 s before falling" if ahead else
                  "  no fall with 1 s of samples before it")
+    f = falls(docs)
+    places = ("floor", "table", "bin")      # where it lay at the end: a bin = picked again
+    lines += ["", f"falls during the scan: {len(f)}, by where the object ended (on the floor: "
+              "lost; in a bin: picked again from the table)",
+              f"  {'views':<18}{'n':>6}" + "".join(f"{w:>7}" for w in places)]
+    for lo, hi, name in FALL_VIEWS:
+        ends = [w for v, w in f.values() if lo <= v <= hi]
+        lines.append(f"  {name:<18}{len(ends):>6}" + "".join(f"{ends.count(w):>7}"
+                                                            for w in places))
     return "\n".join(lines)
 
 

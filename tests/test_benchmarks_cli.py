@@ -279,6 +279,10 @@ def test_the_evidence_tables_count_by_hand_and_count_a_repeated_episode_once(tmp
     assert rows[">= 0.020 rad"] == ["1", "1"] and rows["< 0.002 rad"] == ["0", "0"]
     assert "scans with hand samples: 1" in text
     assert "falls: closed by [0.003] rad 1 s before falling" in text
+    # The one fall: before the first view, and the object ended on the floor.
+    assert "falls during the scan: 1," in text
+    assert rows["0 (first pose)"] == ["1", "1", "0", "0"]
+    assert rows["1-12 (roll)"] == ["0", "0", "0", "0"] == rows[">= 13 (pitch)"]
     (tmp_path / "bad.json").write_text('{"seed": 1}')
     with pytest.raises(SystemExit):
         evidence.main([str(tmp_path / "bad.json"), "--out", "-"])
