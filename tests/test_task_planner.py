@@ -135,6 +135,32 @@ def test_a_scan_hands_the_arm_to_the_sequencer_and_takes_it_back(planner):
     assert any(e.endswith("after") for e in planner.memory(ctx).events)
 
 
+def test_a_scan_records_its_wall_time_beside_its_robot_time(planner, monkeypatch):
+    """The report's per-object scan wall s: this machine's seconds from the scan's start
+    (_h_scan) to its end (_h_scanned), added over the object's scans; no decision reads it."""
+    from kiip_drake.task import handlers
+    from kiip_drake.task.planner import Measured
+
+    clock = iter([100.0, 103.5, 200.0, 201.25])
+    monkeypatch.setattr(handlers.time, "perf_counter", lambda: next(clock))
+    ctx = fixed_context(planner, hand_rad=0.2)
+    s = copy.deepcopy(planner._get(ctx))
+    s.cur = dict(attempt=1, scans_here=0)
+    s.mem.items.append(Item(attempt=1))
+    s.mem.attempts.append(AttemptRecord(1, (0.4, 0.05, 0.42), "g1", success=True))
+    m = Measured(t=5.0, q=np.zeros(8), v=np.zeros(8), stamp_s=5.0, odometry=np.zeros(3),
+                 hand=np.array([0.2, 0.0]))
+    done = dict(sim_s=18.7, hand_rad=(0.2, 0.2), occupancy=None, complete=True, finished=True,
+                held=True, dropped=False, empty=0, faults=[], views=SHORT.num_poses)
+    for _ in range(2):
+        planner._h_scan(s, m)
+        s.cur["scan"] = done
+        planner._h_scanned(s, m)
+    item = s.mem.items[0]
+    assert item.scans == 2 and item.scan_sim_s == pytest.approx(37.4)
+    assert item.scan_wall_s == pytest.approx(3.5 + 1.25)
+
+
 def test_fingers_closing_on_nothing_during_a_scan_end_it_as_a_drop(planner):
     ctx = fixed_context(planner, hand_rad=-0.8)             # below empty_rad: nothing held
     s = set_state(planner, ctx, queue=(AwaitScan(1, 100.0),))

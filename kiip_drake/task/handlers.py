@@ -9,6 +9,7 @@ classify, carry, drop, verify, recover, move_base, look_floor, done, fault.
 from __future__ import annotations
 
 import dataclasses as dc
+import time
 
 import numpy as np
 
@@ -386,13 +387,19 @@ class LoopHandlers:
     def _h_scan(self, s, m):
         s.scan_id += 1
         s.cur["scans_here"] += 1
+        # This machine's clock, for the report only (the scan's wall time against its robot
+        # time: how far a simulation runs behind the robot); no decision reads it.
+        s.cur["scan_wall_t0"] = time.perf_counter()
         timeout = (self.protocol.num_poses + 1) * self.protocol.pose_timeout_s
         self._push(s, AwaitScan(s.scan_id, timeout), Then("scanned"))
 
     def _h_scanned(self, s, m):
         r, k = s.cur["scan"], s.cur["attempt"]
         it = s.mem.items[s.mem.item_index(k)]
-        s.mem.update_item(k, scans=it.scans + 1, scan_sim_s=it.scan_sim_s + r["sim_s"])
+        t0 = s.cur.pop("scan_wall_t0", None)
+        wall = 0.0 if t0 is None else time.perf_counter() - t0
+        s.mem.update_item(k, scans=it.scans + 1, scan_sim_s=it.scan_sim_s + r["sim_s"],
+                          scan_wall_s=it.scan_wall_s + wall)
         s.mem.update_attempt(k, scan_hand_rad=s.mem.attempt(k).scan_hand_rad
                              + (tuple(r.get("hand_rad", ())),))
         s.mem.scan_sim_total_s += r["sim_s"]
