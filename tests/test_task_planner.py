@@ -4,6 +4,7 @@ the WristSequencer through the control_mode output and takes them back when the 
 reports the scan done; a base goal that is not reached is a named fault and a safe stop."""
 
 import copy
+import dataclasses as dc
 
 import numpy as np
 import pytest
@@ -159,6 +160,42 @@ def test_a_scan_records_its_wall_time_beside_its_robot_time(planner, monkeypatch
     item = s.mem.items[0]
     assert item.scans == 2 and item.scan_sim_s == pytest.approx(37.4)
     assert item.scan_wall_s == pytest.approx(3.5 + 1.25)
+
+
+def test_the_carry_leaves_the_scan_straight_up_from_where_it_ended(planner):
+    """After the scan the arm rises from the measured last pose, the wrist where the scan left
+    it; the path to the bin is then shorter than by way of the first scan pose (its wrist roll
+    5 rad from the last one's)."""
+    from kiip_drake.motion import joint_path
+    from kiip_drake.task.actions import PlayArm
+    from kiip_drake.task.motion_plan import scan_raised_q, with_hand
+    from kiip_drake.task.planner import Measured
+
+    # The paper's 20 poses: the last (a pitch pose) has the wrist rolled to pi.
+    _, targets = scan_start_q(KiipProtocol(), HsrKinematics(), 0.5)
+    last = np.r_[targets[-1], 0.2]
+    ctx = fixed_context(planner, hand_rad=0.2)
+    s = copy.deepcopy(planner._get(ctx))
+    s.queue = ()
+    q = planner.q_perceive_home
+    g = dc.replace(grasp(q), point_G=np.array([0.0, 0.0, 0.075]))     # held at the pads
+    s.cur = dict(grasp=g, attempt=1)
+    m = Measured(t=5.0, q=last, v=np.zeros(8), stamp_s=5.0, odometry=np.zeros(3),
+                 hand=np.array([0.2, 0.0]))
+    planner._h_carry(s, m, planner.pile.bins[0].label)
+    move = s.queue[0]
+    assert isinstance(move, PlayArm) and len(move.waypoints) == 3, s.mem.events
+    up = move.waypoints[0]
+    assert up[0] == pytest.approx(last[0] + 0.3) and np.allclose(up[1:7], last[1:7])
+    assert up[7] == g.hand_close_rad                            # the grip held
+    v = planner.ik.v_upper
+
+    def duration(waypoints):
+        return joint_path([last, *waypoints], v).end_time()
+
+    via_first = (with_hand(scan_raised_q(planner.ik, planner.scan_q0), g.hand_close_rad),
+                 *move.waypoints[1:])
+    assert duration(move.waypoints) < duration(via_first) - 3.0
 
 
 def test_fingers_closing_on_nothing_during_a_scan_end_it_as_a_drop(planner):
