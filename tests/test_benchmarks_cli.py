@@ -233,12 +233,14 @@ def test_the_scan_views_stop_rules_count_by_hand():
     assert rule.split()[4:] == ["100%", "4.0", "0.0"]
 
 
-def _episode(seed, confidence, voxels, close_lift, dropped, scan_hand=()):
-    """One hand-made episode report: one object (a tower), one lift, one placement check."""
+def _episode(seed, confidence, voxels, close_lift, dropped, scan_hand=(), views=0):
+    """One hand-made episode report: one object (a tower), one lift, one placement check;
+    ``dropped``: it fell out during the scan after ``views`` views first."""
     events = [f"[t=   1.00 s] attempt 1: grasp pad centre [0.4, 0.1, 0.4] m",
               f"[t=   2.00 s] attempt 1: lifted; hand {close_lift[0]} rad after closing"]
     if dropped:
-        events.append("[t=   3.00 s] object dropped during the scan (hand at 0.002 rad, 0 views)")
+        events.append(f"[t=   3.00 s] object dropped during the scan (hand at 0.002 rad, "
+                      f"{views} views)")
     events.append(f"[t=   4.00 s] placement checked: {voxels} new voxels seen in bin "
                   "'lego/tower'")
     where = "bin:lego/tower" if voxels >= 30 else "floor"
@@ -263,26 +265,33 @@ def test_the_evidence_tables_count_by_hand_and_count_a_repeated_episode_once(tmp
     # closed 0.003 rad by 1 s before its last held sample, 0.03 in all), fell, bounced out.
     b = _episode(2, 0.85, 6, (0.30, 0.20), True,
                  [0.2, 0.199, 0.198, 0.197, 0.196, 0.19, 0.18, 0.17, -0.8, -0.8])
-    (tmp_path / "one.json").write_text(json.dumps([a, b]))
-    (tmp_path / "two.json.gz").write_bytes(gzip.compress(json.dumps([a]).encode()))   # again
+    # Falls at the last roll pose (12 views: ended on the floor) and at the first pitch pose
+    # (13 views), picked again from the table into its bin.
+    c = _episode(3, 0.99, 80, (0.2, 0.2), True, views=12)
+    c["objects"][0]["final_location"] = "floor"
+    d = _episode(4, 0.99, 80, (0.2, 0.2), True, views=13)
+    (tmp_path / "one.json").write_text(json.dumps([a, b, c, d]))
+    (tmp_path / "two.json.gz").write_bytes(gzip.compress(json.dumps([a, b]).encode()))  # again
     out = tmp_path / "evidence.txt"
     assert evidence.main([str(tmp_path / "one.json"), str(tmp_path / "two.json.gz"),
                           "--out", str(out)]) == 0
     text = out.read_text()
-    assert "over 3 episode reports" in text
+    assert "over 6 episode reports" in text
     rows = {line[:20].strip(): line[20:].split() for line in text.splitlines()
             if line.startswith("  ")}
     assert rows["[0.80, 0.90)"] == ["1", "0"] and rows["[0.95, 0.99)"] == ["1", "1"]
-    assert rows["6-19"] == ["1", "0"] and rows[">= 60"] == ["1", "1"]
-    assert rows["< 0.01 rad"] == ["0", "0"] and rows["0.01-0.02 rad"] == ["1", "0"]
+    assert rows["6-19"] == ["1", "0"] and rows[">= 60"] == ["3", "2"]   # c: on the floor
+    assert rows["< 0.01 rad"] == ["2", "2"] and rows["0.01-0.02 rad"] == ["1", "0"]
     assert rows[">= 0.08 rad"] == ["1", "1"]
     assert rows[">= 0.020 rad"] == ["1", "1"] and rows["< 0.002 rad"] == ["0", "0"]
     assert "scans with hand samples: 1" in text
     assert "falls: closed by [0.003] rad 1 s before falling" in text
-    # The one fall: before the first view, and the object ended on the floor.
-    assert "falls during the scan: 1," in text
+    # The falls, each counted once: before the first view (on the floor), at the last roll
+    # pose (on the floor) and at the first pitch pose (in its bin in the end).
+    assert "falls during the scan: 3," in text
     assert rows["0 (first pose)"] == ["1", "1", "0", "0"]
-    assert rows["1-12 (roll)"] == ["0", "0", "0", "0"] == rows[">= 13 (pitch)"]
+    assert rows["1-12 (roll)"] == ["1", "1", "0", "0"]
+    assert rows[">= 13 (pitch)"] == ["1", "0", "0", "1"]
     (tmp_path / "bad.json").write_text('{"seed": 1}')
     with pytest.raises(SystemExit):
         evidence.main([str(tmp_path / "bad.json"), "--out", "-"])

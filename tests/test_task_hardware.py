@@ -380,9 +380,9 @@ def test_the_simulation_report_gives_the_reason_of_each_discard_and_give_up():
 
 def test_two_objects_picked_together_into_discard_are_both_joined_to_the_truth():
     """join_report for the discard of two objects still together after their re-grasp
-    (handlers._h_classify): the carried report is at the picked segment's centre, 1.8 cm from
-    the held object and 1.8 cm from the other; the held one is excluded, so the other is the
-    one carried, and a third object 12 cm away stays on the table."""
+    (handlers._h_classify): the carried report is at the picked segment's centre, here 1 cm
+    from the held object and 2.6 cm from the other; the held one is excluded, so the other is
+    the one carried, and a third object 11 cm away stays on the table."""
     from types import SimpleNamespace
 
     from kiip_drake.task.observer import TruthRecords
@@ -393,7 +393,7 @@ def test_two_objects_picked_together_into_discard_are_both_joined_to_the_truth()
     m.items = [Item(1, scans=2, scan_sim_s=18.7, predicted="lego/ell", confidence=0.9,
                     bin="discard", outcome="placed", why="two objects, after 1 re-grasp(s)")]
     look = np.array([[0.40, 0.0, 0.42], [0.43, 0.02, 0.42], [0.50, 0.07, 0.43]])
-    m.carried = [CarriedReport(look[:2].mean(axis=0), 0, 1, 5, "discard")]
+    m.carried = [CarriedReport(np.array([0.41, 0.0, 0.42]), 0, 1, 5, "discard")]
     truth = TruthRecords(attempt_target={1: 0}, attempt_held={1: 0}, look_positions={5: look})
     objects = [SimpleNamespace(name=f"obj{i}", label=lab)
                for i, lab in enumerate(("lego/cross", "lego/bridge", "lego/tower"))]

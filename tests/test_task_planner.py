@@ -142,8 +142,10 @@ def test_a_scan_records_its_wall_time_beside_its_robot_time(planner, monkeypatch
     from kiip_drake.task import handlers
     from kiip_drake.task.planner import Measured
 
+    from types import SimpleNamespace
+
     clock = iter([100.0, 103.5, 200.0, 201.25])
-    monkeypatch.setattr(handlers.time, "perf_counter", lambda: next(clock))
+    monkeypatch.setattr(handlers, "time", SimpleNamespace(perf_counter=lambda: next(clock)))
     ctx = fixed_context(planner, hand_rad=0.2)
     s = copy.deepcopy(planner._get(ctx))
     s.cur = dict(attempt=1, scans_here=0)
@@ -320,6 +322,11 @@ def test_an_unsure_answer_sets_the_object_down_on_a_free_spot_to_regrasp_it(plan
     steps = [type(a).__name__ for a in s.queue]
     assert steps[-4:] == ["OpenHand", "Wait", "PlayArm", "Then"], steps
     assert s.queue[-1].name == "set_down_done"
+    # Out of the scan straight up from where the arm is (here the measured perceive pose),
+    # the grip held, then over the spot.
+    up, q = s.queue[0].waypoints[0], planner.q_perceive_home
+    assert up[0] == pytest.approx(q[0] + 0.3) and np.allclose(up[1:7], q[1:7])
+    assert up[7] == g.hand_close_rad
     # Sure of its answer, but the grid spans more than one LEGO structure can (85 mm): two
     # objects in the hand; set down, and the first scan's answer is not to be used.
     big = np.zeros((30, 30, 30), np.uint8)
