@@ -23,7 +23,7 @@ robot's measurements with the simulator's truth in the same reports:
   integrated: none on the way in or at the first pose, the roll poses, the pitch poses, which
   hold it furthest out over the table's far edge) and where it lay at the end. The rows assume
   the default protocol's 13 roll poses (ROLL_POSES; other reports land in the wrong rows), and
-  a drop is confirmed a little after the hand empties (task.planner's drop confirmation), so a
+  a drop is confirmed a little after the hand empties (decisions.DROP_CONFIRM_S, 0.2 s), so a
   fall just before a view may be counted one pose late.
 
 Reports of one seed made at different commits repeat the same physical events (the same pick
