@@ -457,11 +457,15 @@ class HeldObjectTruth(LeafSystem):
         - held_index
 
     The held object is the one squeezed between the fingers: in contact (the plant's contact
-    results) with a link of each finger; of several, and when no object touches both fingers
-    (or the contact results are not connected), the one whose origin is nearest to the grasp
-    centre (GRASP_CENTER_G) within HELD_RADIUS_M of it. (Nearest origin alone can name the
-    wrong one when two objects come up together, or when a long object is held at one end
-    next to another's centre.) With none, X_GO is identity and the label "".
+    results) with a link of each finger; of several, the one whose origin is nearest to the
+    grasp centre (GRASP_CENTER_G). With the contact results connected and no object touching
+    both fingers, none is held: a miss is checked with the hand still down in the pile, where
+    a neighbour's origin may lie within HELD_RADIUS_M of the grasp centre (pile seed 45 at
+    2264bd7 named a pyramid held by an attempt whose fingers had closed on nothing, and the
+    truth check failed). Without contact results, the nearest origin within HELD_RADIUS_M.
+    (Nearest origin alone can name the wrong one when two objects come up together, or when a
+    long object is held at one end next to another's centre.) With none, X_GO is identity and
+    the label "".
     Simulation only: perception never reads these ports.
     """
 
@@ -521,6 +525,8 @@ class HeldObjectTruth(LeafSystem):
         X_WG = poses[int(self._G)]
         X_GW = X_WG.inverse()
         candidates = self.squeezed(context)
+        if not candidates and self._side and self.contact_results_input.HasValue(context):
+            return -1, RigidTransform(), ""
         best, best_d = -1, (np.inf if candidates else HELD_RADIUS_M)
         for i, b in enumerate(self._bodies):
             if candidates and i not in candidates:
