@@ -495,9 +495,14 @@ class HeldObjectTruth(LeafSystem):
         self.held_index_output = self.DeclareVectorOutputPort(
             "held_index", 1, lambda c, o: o.SetAtIndex(0, self.held(c)[0]))
 
+    def _sees_contacts(self, context) -> bool:
+        """Whether the fingers' contacts are known (finger links given, contact results
+        connected)."""
+        return bool(self._side) and self.contact_results_input.HasValue(context)
+
     def squeezed(self, context) -> set:
         """Indices of the objects in contact with a link of each finger."""
-        if not self._side or not self.contact_results_input.HasValue(context):
+        if not self._sees_contacts(context):
             return set()
         cr = self.contact_results_input.Eval(context)
         index = {int(b): i for i, b in enumerate(self._bodies)}
@@ -525,7 +530,7 @@ class HeldObjectTruth(LeafSystem):
         X_WG = poses[int(self._G)]
         X_GW = X_WG.inverse()
         candidates = self.squeezed(context)
-        if not candidates and self._side and self.contact_results_input.HasValue(context):
+        if not candidates and self._sees_contacts(context):
             return -1, RigidTransform(), ""
         best, best_d = -1, (np.inf if candidates else HELD_RADIUS_M)
         for i, b in enumerate(self._bodies):

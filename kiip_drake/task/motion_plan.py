@@ -149,10 +149,10 @@ def look_pose(ik: HsrIk, q_perceive_home, p_W, *, min_range_m: float = 0.65) -> 
     return q
 
 
-def scan_raised_q(ik: HsrIk, scan_q0, raise_m: float = 0.3) -> np.ndarray:
-    """A scan pose (the first, on the way in; where the scan ended, on the way out) with the
-    arm lifted by ``raise_m``: clear of the table and the pile."""
-    q = np.array(scan_q0, float)
+def scan_raised_q(ik: HsrIk, scan_q, raise_m: float = 0.3) -> np.ndarray:
+    """A scan pose ``scan_q`` (the first, on the way in; where the scan ended, on the way out)
+    with the arm lifted by ``raise_m``: clear of the table and the pile."""
+    q = np.array(scan_q, float)
     q[0] = min(q[0] + raise_m, ik.q_upper[0])
     return q
 
