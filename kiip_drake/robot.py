@@ -297,13 +297,32 @@ class HsrKinematics:
         if not np.isfinite(width_m) or width_m < w_min or width_m > w_hi:
             raise ValueError(f"width_m = {width_m} m is outside the achievable pad gap "
                              f"[{w_min:.4f}, {w_hi:.4f}] m (hand_motor_joint {lo}..{hi} rad)")
-        for _ in range(60):   # bisection; the gap is monotonic in hand_motor within its limits
-            mid = 0.5 * (lo + hi)
-            if self._pad_gap(mid) < width_m:
-                lo = mid
+        # The gap is smooth and monotonic in hand_motor within its limits: regula falsi with
+        # the Illinois modification keeps the root bracketed and needs 6-10 evaluations of the
+        # gap where plain bisection needed 60 (a grasp choice asks for ~120 widths).
+        f_lo, f_hi = self._pad_gap(lo) - width_m, self._pad_gap(hi) - width_m
+        h, side = lo if abs(f_lo) < abs(f_hi) else hi, 0
+        for _ in range(100):
+            if f_lo >= 0.0 or f_hi <= 0.0 or hi - lo < 1e-13:
+                h = lo if f_lo >= 0.0 else hi if f_hi <= 0.0 else 0.5 * (lo + hi)
+                break
+            h = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+            if not lo < h < hi:
+                h = 0.5 * (lo + hi)
+            f = self._pad_gap(h) - width_m
+            if abs(f) <= 1e-12:
+                break
+            if f < 0.0:
+                lo, f_lo = h, f
+                if side == -1:
+                    f_hi *= 0.5
+                side = -1
             else:
-                hi = mid
+                hi, f_hi = h, f
+                if side == 1:
+                    f_lo *= 0.5
+                side = 1
         if len(self._hand_motor_memo) > 4096:
             self._hand_motor_memo.clear()
-        self._hand_motor_memo[key] = 0.5 * (lo + hi)
+        self._hand_motor_memo[key] = float(h)
         return self._hand_motor_memo[key]

@@ -1,11 +1,12 @@
 """The open hand's collision count of the grasp planner (``pile.grasp._box_hits``): points
 inside the gripper's boxes, grown by the margin, within the hand's reach, on hand-placed
-points; and the bounding-sphere shortcut counts exactly what the plain test counts."""
+points; and the bounding-sphere shortcut and the column index (``PointIndex``) count exactly
+what the plain test counts."""
 
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 
-from kiip_drake.pile.grasp import _box_hits
+from kiip_drake.pile.grasp import PointIndex, _box_hits
 
 # One box in G: 2 x 4 x 6 cm, centred 5 cm along z_G (the hand's reach centre).
 BOX = [(RigidTransform([0.0, 0.0, 0.05]), np.array([0.01, 0.02, 0.03]))]
@@ -50,6 +51,31 @@ def test_the_shortcut_counts_what_every_point_through_every_box_counts():
         return sum(int(np.sum(np.all(np.abs((near - X.translation()) @ X.rotation().matrix())
                                       <= h + margin, axis=1))) for X, h in boxes)
 
+    index = PointIndex(points_W)
     for margin in (0.0, 0.003):
         n = _box_hits(boxes, X_WG, points_W, margin)
         assert n == plain(margin) and n > 50
+        assert _box_hits(boxes, X_WG, index, margin) == n
+
+
+def test_the_column_index_returns_every_point_of_a_box_and_only_nearby_columns():
+    # Points on a 5 mm grid over 10 x 10 x 4 cm: the box [2, 4.2] x [3, 3.5] x [1, 2] cm holds
+    # x in {2.0, 2.5, .., 4.0} (5), y in {3.0, 3.5} (2), z in {1.0, 1.5, 2.0} (3): 30 points.
+    g = np.arange(0.0, 0.1, 0.005)
+    pts = np.array([[x, y, z] for x in g for y in g for z in g[:8]])
+    index = PointIndex(pts)
+    assert len(index) == len(pts)
+    lo, hi = np.array([0.02, 0.03, 0.01]), np.array([0.042, 0.035, 0.02])
+    got = index.in_box(lo, hi)
+    inside = np.all((got >= lo - 1e-12) & (got <= hi + 1e-12), axis=1)
+    assert inside.sum() == 30
+    # z is cut exactly; x and y to the 1 cm cells the box touches (x 2-5 cm, y 3-4 cm).
+    assert got[:, 2].min() >= 0.01 - 1e-12 and got[:, 2].max() <= 0.02 + 1e-12
+    assert got[:, 0].min() >= 0.02 - 1e-9 and got[:, 0].max() < 0.05
+    assert got[:, 1].min() >= 0.03 - 1e-9 and got[:, 1].max() < 0.04
+    # A box off the cloud, and an empty cloud, give nothing.
+    assert len(index.in_box(np.array([0.5, 0.5, 0.0]), np.array([0.6, 0.6, 0.1]))) == 0
+    assert len(index.in_box(np.array([-0.2, -0.2, 0.0]), np.array([-0.1, -0.1, 0.1]))) == 0
+    empty = PointIndex(np.zeros((0, 3)))
+    assert len(empty) == 0 and len(empty.in_box(lo, hi)) == 0
+    assert _box_hits(BOX, X_WG, empty, 0.001) == 0

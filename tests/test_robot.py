@@ -366,12 +366,13 @@ def test_fingertip_distance_formula_and_width_round_trip(kin):
     assert abs(np.linalg.norm(kin.X_AB("hand_l_finger_tip_frame", "hand_r_finger_tip_frame")
                               .translation()) - 0.135) < 1e-3    # sheet: 0.135 m at 1.2 rad
     state = kin.X_AB("base_link", "hand_l_distal_link")
-    for width in (0.001, 0.01, 0.03, 0.06, 0.1, 0.13):
+    w_lo, w_hi = kin.pad_gap_range()
+    for width in (w_lo, 0.001, 0.01, 0.03, 0.06, 0.1, 0.13, w_hi):
         hand_motor = kin.hand_motor_for_width(width)
         # the solve leaves the measured state alone
         assert kin.X_AB("base_link", "hand_l_distal_link").IsExactlyEqualTo(state)
         kin.set_measured(np.r_[NEUTRAL[:HM], hand_motor])
-        assert abs(_pad_gap(kin) - width) < 1e-6, width
+        assert abs(_pad_gap(kin) - width) < 1e-9, width
         kin.set_measured(np.r_[NEUTRAL[:HM], 1.2])
     for width in (0.2, -0.01, float("nan")):
         with pytest.raises(ValueError, match=r"width_m = .*achievable") as info:

@@ -141,23 +141,71 @@ def _dilated_keys(p, voxel, r=1):
 _CORNERS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
 
 
+class PointIndex:
+    """A scene cloud (N, 3) in W, sorted into 1 cm columns over the table, for the hundreds of
+    ``_box_hits`` queries one choice of grasp or push makes against the same cloud.
+
+    Why not a k-d tree (Open3D's KDTreeFlann): the hand's boxes fill little of their bounding
+    sphere, which over a pile holds ten thousand or more points; an axis-aligned box around
+    them holds a few times fewer. The columns give those with one search per row of cells."""
+
+    CELL_M = 0.01
+
+    def __init__(self, points_W):
+        pts = np.asarray(points_W, float).reshape(-1, 3)
+        self._lo = pts[:, :2].min(axis=0) if len(pts) else np.zeros(2)
+        ij = np.floor((pts[:, :2] - self._lo) / self.CELL_M).astype(np.int64)
+        self._ny = int(ij[:, 1].max()) + 1 if len(pts) else 1
+        keys = ij[:, 0] * self._ny + ij[:, 1]
+        order = np.argsort(keys, kind="stable")
+        self.points = np.ascontiguousarray(pts[order])
+        self._keys = keys[order]
+
+    def __len__(self):
+        return len(self.points)
+
+    def in_box(self, lo_W, hi_W) -> np.ndarray:
+        """The points with lo_W <= p <= hi_W (3,) (all of those, and some more beside them in
+        x and y: the cells that the box's footprint touches)."""
+        if not len(self.points):
+            return self.points
+        i0, j0 = np.floor((np.asarray(lo_W[:2]) - self._lo) / self.CELL_M).astype(np.int64)
+        i1, j1 = np.floor((np.asarray(hi_W[:2]) - self._lo) / self.CELL_M).astype(np.int64)
+        j0, j1 = max(j0, 0), min(j1, self._ny - 1)
+        rows = np.arange(max(i0, 0), i1 + 1)
+        if j0 > j1 or not len(rows):
+            return self.points[:0]
+        starts = np.searchsorted(self._keys, rows * self._ny + j0, side="left")
+        ends = np.searchsorted(self._keys, rows * self._ny + j1, side="right")
+        idx = np.concatenate([np.arange(a, b) for a, b in zip(starts, ends) if b > a] or
+                             [np.zeros(0, np.int64)])
+        pts = self.points[idx]
+        return pts[(pts[:, 2] >= lo_W[2]) & (pts[:, 2] <= hi_W[2])]
+
+
 def _box_hits(boxes_G, X_WG, points_W, margin) -> int:
-    """Number of ``points_W`` (N, 3) inside the boxes ``boxes_G`` ((X_GB, half extents) in G,
-    each grown by ``margin``) with G at X_WG, counting only points within 0.15 m of
-    (0, 0, 0.05) in G (the hand's reach).
+    """Number of ``points_W`` (N, 3 array or a ``PointIndex``) inside the boxes ``boxes_G``
+    ((X_GB, half extents) in G, each grown by ``margin``) with G at X_WG, counting only points
+    within 0.15 m of (0, 0, 0.05) in G (the hand's reach).
 
     Speed: the planner calls this a few hundred times per choice of grasp, each time with the
     whole cloud around the object (tens of thousands of points), and transforming every point
-    into every box took 80% of that choice. So the points are first cut to the boxes' bounding
-    sphere (one distance per point, in W, with a 1 mm allowance so that no counted point is
-    lost to rounding), and only those go through the exact per-box test, unchanged."""
+    into every box took 80% of that choice. So the points are first cut, in W and with a 1 mm
+    allowance so that no counted point is lost to rounding: to the boxes' bounding sphere for
+    an array, to the boxes' axis-aligned bounding box for a ``PointIndex`` (built once per
+    choice). Only those go through the exact per-box test, unchanged; the count does not
+    depend on the order the cut returns them in."""
     if not len(points_W) or not boxes_G:
         return 0
     pts = np.vstack([X_GB.multiply(((half + margin) * _CORNERS).T).T for X_GB, half in boxes_G])
-    c_G = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
-    r = float(np.max(np.linalg.norm(pts - c_G, axis=1))) + 1e-3
-    d = points_W - X_WG.multiply(c_G)
-    points_W = points_W[np.einsum("ij,ij->i", d, d) <= r * r]
+    if isinstance(points_W, PointIndex):
+        corners_W = X_WG.multiply(pts.T).T
+        points_W = points_W.in_box(corners_W.min(axis=0) - 1e-3, corners_W.max(axis=0) + 1e-3)
+    else:
+        c_G = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+        r = float(np.max(np.linalg.norm(pts - c_G, axis=1))) + 1e-3
+        d = points_W - X_WG.multiply(c_G)
+        points_W = points_W[np.einsum("ij,ij->i", d, d) <= r * r]
     if not len(points_W):
         return 0
     X_GW = X_WG.inverse()
@@ -165,8 +213,11 @@ def _box_hits(boxes_G, X_WG, points_W, margin) -> int:
     near = p_G[np.linalg.norm(p_G - [0, 0, 0.05], axis=1) < 0.15]
     hits = 0
     for X_GB, half in boxes_G:
-        p_B = (near - X_GB.translation()) @ X_GB.rotation().matrix()
-        hits += int(np.sum(np.all(np.abs(p_B) <= half + margin, axis=1)))
+        p_B = np.abs((near - X_GB.translation()) @ X_GB.rotation().matrix())
+        lim = half + margin
+        # Column by column: np.all(..., axis=1) over (N, 3) took three quarters of the test.
+        hits += int(np.count_nonzero((p_B[:, 0] <= lim[0]) & (p_B[:, 1] <= lim[1])
+                                     & (p_B[:, 2] <= lim[2])))
     return hits
 
 
@@ -199,7 +250,7 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
     d = top_region[:, :2] - c0
     _, axes = np.linalg.eigh(d.T @ d)
     cloud = np.concatenate([view.p_W, view.objects_W])
-    near = cloud[np.linalg.norm(cloud[:, :2] - c0, axis=1) < 0.12]
+    near = PointIndex(cloud[np.linalg.norm(cloud[:, :2] - c0, axis=1) < 0.12])
     seg_keys = _dilated_keys(seg.p_W, 0.003)
     raw, penalised = [], set()
     # Grasp centres: the top face's centroid and up to four more spread over the top face

@@ -27,8 +27,8 @@ import numpy as np
 
 from kiip_drake.motion import HAND, HsrIk
 from kiip_drake.pile.config import PileConfig
-from kiip_drake.pile.grasp import (_CORNERS, _box_hits, _collisions, _ideal_X_WG, _keys,
-                                   expected_approach)
+from kiip_drake.pile.grasp import (_CORNERS, PointIndex, _box_hits, _collisions, _ideal_X_WG,
+                                   _keys, expected_approach)
 from kiip_drake.pile.grasp_config import pad_center_G
 from kiip_drake.pile.perception import SceneView, Segment
 
@@ -210,9 +210,10 @@ def push_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, pile: Pile
     # object's own footprint (its parts the segment left out, or what it lies on).
     others = rest[(np.linalg.norm(rest[:, :2] - c, axis=1) < 0.2) & (rest[:, 2] > z_high)]
     others = others[~np.isin(_xy_keys(others[:, :2], cfg.footprint_voxel_m), own)]
-    scene = view.p_W[np.linalg.norm(view.p_W[:, :2] - c, axis=1) < 0.2]
+    # (Indexed: the collision counts below query them a few hundred times.)
+    scene = PointIndex(view.p_W[np.linalg.norm(view.p_W[:, :2] - c, axis=1) < 0.2])
     # What the fingers themselves must not run into along the push: every other object.
-    obstacles = rest[np.linalg.norm(rest[:, :2] - c, axis=1) < 0.2]
+    obstacles = PointIndex(rest[np.linalg.norm(rest[:, :2] - c, axis=1) < 0.2])
     near = others[np.linalg.norm(others[:, :2] - c, axis=1) < 0.1]
     toward = (near[:, :2] - c) / np.maximum(np.linalg.norm(near[:, :2] - c, axis=1),
                                             1e-6)[:, None]
