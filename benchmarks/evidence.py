@@ -14,6 +14,9 @@ robot's measurements with the simulator's truth in the same reports:
   the object really lay in that bin at the end (``decisions.CONFIDENT_BIN_VOXELS``);
 - **lift slips**: how much further the fingers closed while lifting, and whether the object
   then fell out during its scan (``decisions.SLIP_RAD``; first lifts only, not re-grips);
+- **lifts after a re-grip**: the same for the lift after the re-grip, of objects that went on
+  to their scan (``decisions.REGRIP_SLIP_RAD``), and how many re-grips slipped again and were
+  set down for another grasp (reports since that rule);
 - **scan creep**: how far the fingers closed during a scan (the largest drop of the hand's
   angle from its first sample, ``Attempt.scan_hand_rad``, up to the sample where they closed on
   nothing: more than FALL_STEP_RAD in one sample), and whether the object fell out during that
@@ -50,6 +53,7 @@ RESULTS = ROOT / "benchmarks" / "results" / "evidence.txt"
 CONFIDENCE_BANDS = (0.0, 0.5, 0.8, 0.9, 0.95, 0.99, 1.0001)
 VOXEL_BANDS = (0, 6, 20, 30, 60, 10 ** 9)
 SLIP_BANDS = (-1.0, 0.01, 0.02, 0.04, 0.08, 10.0)
+REGRIP_SLIP_BANDS = (-1.0, 0.01, 0.02, 0.03, 0.04, 0.08, 10.0)
 CREEP_BANDS = (-1.0, 0.002, 0.005, 0.01, 0.02, 10.0)
 # A hand sample this much below the one before it: the fingers closing on nothing (a fall
 # closes them from about 0.05 to -0.8 rad within a sample; the largest step of a held object
@@ -182,14 +186,15 @@ def falls(docs) -> dict:
     return out
 
 
-def lifts(docs) -> dict:
+def lifts(docs, regripped: bool = False) -> dict:
     """{(seed, grasp, close, lift): (closed further while lifting, rad; fell out during the
-    scan)} over first lifts (not re-grips)."""
+    scan)} over first lifts (not re-grips), or with ``regripped`` over the lifts after a
+    re-grip (the attempt's hand angles are the re-grip's)."""
     out = {}
     for d in docs:
         dropped = _dropped_in_scan(d)
         for a in d["attempts"]:
-            if not a["success"] or a.get("regrip"):
+            if not a["success"] or bool(a.get("regrip")) != regripped:
                 continue
             c, lf = a["hand_after_close_rad"], a["hand_after_lift_rad"]
             out[(d["seed"], a["grasp"], round(c, 4), round(lf, 4))] = (c - lf,
@@ -253,6 +258,15 @@ def report(docs, sources) -> str:
                    lambda lo, hi: f"{lo}-{hi - 1}" if hi < 10 ** 9 else f">= {lo}")
     lines += ["", f"first lifts: {len(s)}", f"  {'closed further':<18}{'n':>6}{'fell':>7}"]
     lines += _rows(s.values(), SLIP_BANDS,
+                   lambda lo, hi: (f"< {hi:.2f} rad" if lo < -0.5 else f">= {lo:.2f} rad"
+                                   if hi > 5 else f"{lo:.2f}-{hi:.2f} rad"))
+    s2 = lifts(docs, regripped=True)
+    again = {(d["seed"], a["grasp"]) for d in docs for a in d["attempts"]
+             if a.get("reason", "").startswith("slipped after the re-grip")}
+    lines += ["", f"lifts after a re-grip, on to the scan: {len(s2)} (and {len(again)} that "
+              "slipped again, set down for another grasp)",
+              f"  {'closed further':<18}{'n':>6}{'fell':>7}"]
+    lines += _rows(s2.values(), REGRIP_SLIP_BANDS,
                    lambda lo, hi: (f"< {hi:.2f} rad" if lo < -0.5 else f">= {lo:.2f} rad"
                                    if hi > 5 else f"{lo:.2f}-{hi:.2f} rad"))
     c = scan_creep(docs)

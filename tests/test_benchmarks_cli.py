@@ -270,26 +270,43 @@ def test_the_evidence_tables_count_by_hand_and_count_a_repeated_episode_once(tmp
     c = _episode(3, 0.99, 80, (0.2, 0.2), True, views=12)
     c["objects"][0]["final_location"] = "floor"
     d = _episode(4, 0.99, 80, (0.2, 0.2), True, views=13)
-    (tmp_path / "one.json").write_text(json.dumps([a, b, c, d]))
+    # Re-gripped after a slip: closed 0.035 rad further after the re-grip too, fell at the
+    # first pose; and a re-grip that slipped again and was set down (a failed attempt).
+    e = _episode(5, 0.99, 80, (0.13, 0.095), True)
+    e["attempts"][0]["regrip"] = "the fingers closed 0.060 rad further while lifting"
+    f = _episode(6, 0.99, 80, (0.2, 0.2), False)
+    f["attempts"].insert(0, dict(f["attempts"][0], index=0, success=False, grasp="g6a",
+                                 regrip="x", reason="slipped after the re-grip too: y"))
+    (tmp_path / "one.json").write_text(json.dumps([a, b, c, d, e, f]))
     (tmp_path / "two.json.gz").write_bytes(gzip.compress(json.dumps([a, b]).encode()))  # again
     out = tmp_path / "evidence.txt"
     assert evidence.main([str(tmp_path / "one.json"), str(tmp_path / "two.json.gz"),
                           "--out", str(out)]) == 0
     text = out.read_text()
-    assert "over 6 episode reports" in text
-    rows = {line[:20].strip(): line[20:].split() for line in text.splitlines()
-            if line.startswith("  ")}
+    assert "over 8 episode reports" in text
+
+    def table(title):
+        (block,) = [b for b in text.split("\n\n") if b.startswith(title)]
+        return {line[:20].strip(): line[20:].split() for line in block.splitlines()
+                if line.startswith("  ")}
+
+    rows = {}
+    for title in ("answers", "placement", "first lifts", "scans with", "falls during"):
+        rows.update(table(title))
     assert rows["[0.80, 0.90)"] == ["1", "0"] and rows["[0.95, 0.99)"] == ["1", "1"]
-    assert rows["6-19"] == ["1", "0"] and rows[">= 60"] == ["3", "2"]   # c: on the floor
-    assert rows["< 0.01 rad"] == ["2", "2"] and rows["0.01-0.02 rad"] == ["1", "0"]
+    assert rows["6-19"] == ["1", "0"] and rows[">= 60"] == ["5", "4"]   # c: on the floor
+    assert rows["< 0.01 rad"] == ["3", "2"] and rows["0.01-0.02 rad"] == ["1", "0"]
     assert rows[">= 0.08 rad"] == ["1", "1"]
     assert rows[">= 0.020 rad"] == ["1", "1"] and rows["< 0.002 rad"] == ["0", "0"]
     assert "scans with hand samples: 1" in text
     assert "falls: closed by [0.003] rad 1 s before falling" in text
     # The falls, each counted once: before the first view (on the floor), at the last roll
     # pose (on the floor) and at the first pitch pose (in its bin in the end).
-    assert "falls during the scan: 3," in text
-    assert rows["0 (first pose)"] == ["1", "1", "0", "0"]
+    assert "falls during the scan: 4," in text
+    assert rows["0 (first pose)"] == ["2", "1", "0", "1"]
+    after = table("lifts after a re-grip")
+    assert "on to the scan: 1 (and 1 that slipped again" in text
+    assert after["0.03-0.04 rad"] == ["1", "1"] and after["< 0.01 rad"] == ["0", "0"]
     assert rows["1-12 (roll)"] == ["1", "1", "0", "0"]
     assert rows[">= 13 (pitch)"] == ["1", "0", "0", "1"]
     (tmp_path / "bad.json").write_text('{"seed": 1}')
