@@ -2,8 +2,9 @@
 body poses and contact results: with the contact results connected, an object is held only
 when it touches a link of each finger; a neighbour whose origin is near the grasp centre is
 not held because it is near (pile seed 45 at 2264bd7: a miss checked with the hand down in the
-pile named the pyramid beside it as held). Without contact results, the nearest origin within
-HELD_RADIUS_M is."""
+pile named the pyramid beside it as held). Two objects lifted together, each against one
+finger, are both squeezed (``squeezed_objects``; pile seed 54 at b31e5fb). Without contact
+results, the nearest origin within HELD_RADIUS_M is."""
 
 import numpy as np
 from pydrake.math import RigidTransform
@@ -46,3 +47,26 @@ def test_without_contact_results_the_nearest_origin_within_the_radius_is_held():
     assert (i, label) == (0, "lego/pyramid")
     assert np.allclose(X_GO.translation(), GRASP_CENTER_G + [0.02, 0.0, 0.0])
     assert 0.02 < HELD_RADIUS_M < 0.3
+
+
+def test_squeezed_objects_from_hand_made_contacts():
+    from kiip_drake.station.dynamic import squeezed_objects
+
+    pair = frozenset
+    # One object against both fingers: squeezed, whatever else touches it.
+    assert squeezed_objects({0: {"l", "r"}, 1: {"l"}}, {pair((0, 1))}, {1}) == {0}
+    # Two lifted together (pile seed 54 at b31e5fb): an ell against the left finger, a tower
+    # against the right one, pressed together, resting on nothing: both squeezed.
+    assert squeezed_objects({0: {"l"}, 1: {"r"}}, {pair((0, 1))}, set()) == {0, 1}
+    # Three in a chain, the middle one touching no finger: the two at the fingers.
+    assert squeezed_objects({0: {"l"}, 2: {"r"}}, {pair((0, 1)), pair((1, 2))},
+                            set()) == {0, 2}
+    # The same with the hand still down in the pile: the neighbours at the fingers' outer
+    # faces rest on the table (or the middle one does): none.
+    assert squeezed_objects({0: {"l"}, 1: {"r"}}, {pair((0, 1))}, {0, 1}) == set()
+    assert squeezed_objects({0: {"l"}, 2: {"r"}}, {pair((0, 1)), pair((1, 2))},
+                            {1}) == set()
+    # Each against one finger but not touching each other; or both against the same finger.
+    assert squeezed_objects({0: {"l"}, 1: {"r"}}, set(), set()) == set()
+    assert squeezed_objects({0: {"l"}, 1: {"l"}}, {pair((0, 1))}, set()) == set()
+    assert squeezed_objects({}, set(), set()) == set()

@@ -442,6 +442,41 @@ class SignalSampler(LeafSystem):
             np.concatenate([np.asarray(values, float), [float(stamp_s)]]))
 
 
+def squeezed_objects(sides: dict, touching: set, supported: set) -> set:
+    """The objects squeezed between the fingers, from their contacts: ``sides`` {object:
+    the fingers ("l", "r") it touches}, ``touching`` {frozenset of two objects in contact},
+    ``supported`` {objects touching anything but the fingers, the palm and other objects}.
+
+    An object touching both fingers is squeezed. When none is, two or more objects that came
+    up together, each against one finger and pressed against each other, are: a group of
+    objects in contact, touching both fingers between them, none of them resting on anything
+    else. (With the hand still down in the pile, the objects beside the fingers rest on the
+    table or on each other, and are not.)"""
+    both = {i for i, s in sides.items() if s >= {"l", "r"}}
+    if both:
+        return both
+    free = {i for i in sides if i not in supported}
+    for pair in touching:
+        free |= {i for i in pair if i not in supported}
+    out = set()
+    seen = set()
+    for start in free:
+        if start in seen:
+            continue
+        group, todo = set(), [start]
+        while todo:
+            i = todo.pop()
+            if i in group:
+                continue
+            group.add(i)
+            todo += [j for pair in touching if i in pair for j in pair
+                     if j in free and j not in group]
+        seen |= group
+        if len(group) > 1 and set().union(*(sides.get(i, set()) for i in group)) >= {"l", "r"}:
+            out |= {i for i in group if i in sides}
+    return out
+
+
 class HeldObjectTruth(LeafSystem):
     """Ground truth for the cheat ports: which object is in the hand, and its pose in G.
 
@@ -456,10 +491,12 @@ class HeldObjectTruth(LeafSystem):
         - object_label
         - held_index
 
-    The held object is the one squeezed between the fingers: in contact (the plant's contact
-    results) with a link of each finger; of several, the one whose origin is nearest to the
-    grasp centre (GRASP_CENTER_G). With the contact results connected and no object touching
-    both fingers, none is held: a miss is checked with the hand still down in the pile, where
+    The held object is the one squeezed between the fingers (``squeezed_objects`` on the
+    plant's contact results): in contact with a link of each finger, or lifted together with
+    another, each against one finger (pile seed 54 at b31e5fb: an ell and a tower came up
+    together and were reported held by nothing); of several, the one whose origin is nearest to
+    the grasp centre (GRASP_CENTER_G). With the contact results connected and none squeezed,
+    none is held: a miss is checked with the hand still down in the pile, where
     a neighbour's origin may lie within HELD_RADIUS_M of the grasp centre (pile seed 45 at
     2264bd7 named a pyramid held by an attempt whose fingers had closed on nothing, and the
     truth check failed). Without contact results, the nearest origin within HELD_RADIUS_M.
@@ -501,19 +538,30 @@ class HeldObjectTruth(LeafSystem):
         return bool(self._side) and self.contact_results_input.HasValue(context)
 
     def squeezed(self, context) -> set:
-        """Indices of the objects in contact with a link of each finger."""
+        """Indices of the objects squeezed between the fingers (``squeezed_objects`` on the
+        contact results)."""
         if not self._sees_contacts(context):
             return set()
         cr = self.contact_results_input.Eval(context)
         index = {int(b): i for i, b in enumerate(self._bodies)}
         sides: dict = {}
+        touching: set = set()
+        supported: set = set()
 
         def note(a, b):
             if a is None or b is None:
                 return
-            for x, y in ((int(a), int(b)), (int(b), int(a))):
-                if x in index and y in self._side:
+            a, b = int(a), int(b)
+            if a in index and b in index:
+                touching.add(frozenset((index[a], index[b])))
+                return
+            for x, y in ((a, b), (b, a)):
+                if x not in index:
+                    continue
+                if y in self._side:
                     sides.setdefault(index[x], set()).add(self._side[y])
+                elif y != int(self._G):
+                    supported.add(index[x])      # the table, a bin, the floor, ...
 
         for k in range(cr.num_point_pair_contacts()):
             info = cr.point_pair_contact_info(k)
@@ -522,7 +570,7 @@ class HeldObjectTruth(LeafSystem):
             surface = cr.hydroelastic_contact_info(k).contact_surface()
             note(self._geometry_bodies.get(surface.id_M()),
                  self._geometry_bodies.get(surface.id_N()))
-        return {i for i, s in sides.items() if s == {"l", "r"}}
+        return squeezed_objects(sides, touching, supported)
 
     def held(self, context):
         """(index into the objects or -1, X_GO, label)."""
