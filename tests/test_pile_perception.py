@@ -102,3 +102,87 @@ def test_an_object_carried_along_with_the_pick_is_found_missing():
     # A speck (fewer voxels than an object shows) is noise, not an object.
     speck = top_face((0.30, 0.0), (0.008, 0.008), 0.42)
     assert vanished_objects(np.r_[A, B, speck], B, A) == []
+
+
+def _box_surface(lo, hi, step=0.002, faces=("top", "+x", "-x", "+y", "-y")):
+    """Points and outward normals on the visible faces of an axis-aligned box [lo, hi]."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    pts, nrm = [], []
+    for face in faces:
+        axis = {"top": 2, "+x": 0, "-x": 0, "+y": 1, "-y": 1}[face]
+        sign = -1.0 if face.startswith("-") else 1.0
+        others = [a for a in range(3) if a != axis]
+        g = np.stack(np.meshgrid(*[np.arange(lo[a], hi[a] + 1e-9, step) for a in others]),
+                     -1).reshape(-1, 2)
+        p = np.zeros((len(g), 3))
+        p[:, others] = g
+        p[:, axis] = hi[axis] if sign > 0 else lo[axis]
+        n = np.zeros(3)
+        n[axis] = sign
+        pts.append(p)
+        nrm.append(np.tile(n, (len(p), 1)))
+    return np.concatenate(pts), np.concatenate(nrm)
+
+
+def test_an_upright_ell_is_gripped_by_its_tower_along_its_base():
+    """An upright ell on a bare table (lego/ell: a 2 x 2 tower of three bricks on one end of
+    a 6 x 2 brick). The pads squeeze only what stands at least min_pad_overlap_m above their
+    lower edge: the base, 9.6 mm tall, passes under them. Counted, it made a 50 mm grasp along
+    the base whose far pad met 2 mm of the base's end (the wide ell grasps that fell out in the
+    pile reports). So the best grasp holds the tower, 18 mm, closing along the base: the
+    weight, over the base beside the tower, then hangs along the pads' axis and cannot turn
+    the ell between them. Across the base, its lever about the pads' axis costs
+    GraspConfig.lever_weight_per_m per m of score."""
+    import dataclasses as dc
+
+    from pydrake.math import RigidTransform
+
+    from kiip_drake.motion import HsrIk
+    from kiip_drake.pile.grasp_config import GraspConfig
+    from kiip_drake.pile.perception import SceneView, Segment
+
+    table_z, x0, y0 = 0.40, 0.41, 0.05
+    # The tower (x0..x0+16 mm) and the base beyond it (to x0+48 mm), both 16 mm across y.
+    tower = _box_surface([x0, y0, table_z + 0.0096], [x0 + 0.016, y0 + 0.016, table_z + 0.0384],
+                         faces=("top", "+x", "-x", "+y", "-y"))
+    base = _box_surface([x0, y0, table_z], [x0 + 0.048, y0 + 0.016, table_z + 0.0096],
+                        faces=("top", "+x", "-x", "+y", "-y"))
+    keep = ~((base[0][:, 0] < x0 + 0.016) & (base[0][:, 2] > table_z + 0.0095))  # under the tower
+    p = np.concatenate([tower[0], base[0][keep]])
+    n = np.concatenate([tower[1], base[1][keep]])
+    seg = Segment(p, n, 0, float(p[:, 2].max()))
+    table = top_face((0.45, 0.06), (0.3, 0.3), table_z, step=0.004)
+    table = table[~((table[:, 0] > x0 - 0.002) & (table[:, 0] < x0 + 0.05)
+                    & (table[:, 1] > y0 - 0.002) & (table[:, 1] < y0 + 0.018))]
+    view = SceneView(p_W=np.concatenate([table, p]), objects_W=p, normals_W=n,
+                     labels=np.zeros(len(p), int), table_z_m=table_z, X_WC=RigidTransform())
+    ik = HsrIk()
+    q = ik.kin.q_measured.copy()
+
+    def candidates(weight):
+        return grasp_candidates(seg, view, ik, q, config=dc.replace(
+            GraspConfig(), lever_weight_per_m=weight, max_feasible=10))
+
+    weight = GraspConfig().lever_weight_per_m
+    cands = candidates(weight)
+    g = cands[0]
+    assert abs(g.closing_W[0]) > 0.95, g.describe()           # along the base (x)
+    assert g.width_m < 0.025, g.describe()                    # the tower's 16 mm
+    assert x0 < g.p_W[0] < x0 + 0.016 and y0 < g.p_W[1] < y0 + 0.016, g.describe()
+    # The pads go up until the open finger over the base clears it (6 mm steps): their lower
+    # edge above the base's top.
+    assert g.p_W[2] - 0.016 > table_z + 0.0096, g.describe()
+    assert not any(c.width_m > 0.03 for c in cands), [c.describe() for c in cands]
+    # The lever term, by hand: the centroid of the segment's points, its distance from each
+    # candidate's closing line, times the weight.
+    com = seg.p_W[:, :2].mean(axis=0)
+    plain = {(round(c.closing_W[0], 6), round(c.closing_W[1], 6)): c.score
+             for c in candidates(0.0)}
+    across = 0
+    for c in cands:
+        b = np.array([-c.closing_W[1], c.closing_W[0]])
+        lever = abs((com - c.p_W[:2]) @ b)
+        key = (round(c.closing_W[0], 6), round(c.closing_W[1], 6))
+        assert abs(plain[key] - c.score - weight * lever) < 1e-6, c.describe()
+        across += abs(c.closing_W[1]) > 0.9 and lever > 0.005
+    assert weight > 0 and across >= 1
