@@ -37,9 +37,9 @@ DROP_CONFIRM_S = 0.2
 # The fingers closing further than this while lifting: the object moved in the hand, rad.
 SLIP_RAD = 0.04
 # ... and after a re-grip, when it has moved once already: the grip is given up, rad. In the
-# kept pile reports (``python -m benchmarks.evidence``, "lifts after a re-grip"), 3 of the
-# 9 re-gripped lifts that closed 0.03 rad or more further fell out during the scan (all
-# ells), and none of the 12 others.
+# kept pile reports (``python -m benchmarks.evidence``, "lifts after a re-grip"), 5 of the
+# 12 re-gripped lifts that closed 0.03 rad or more further fell out during the scan (all
+# ells), and none of the 14 others.
 REGRIP_SLIP_RAD = 0.03
 
 
