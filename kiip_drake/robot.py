@@ -293,15 +293,16 @@ class HsrKinematics:
             return self._hand_motor_memo[key]
         j = MEASURED_JOINTS.index("hand_motor_joint")
         lo, hi = self.coupling.q_lower[j], self.coupling.q_upper[j]
-        w_min, w_hi = self.pad_gap_range()
+        w_lo_raw, w_hi = self._pad_gap(lo), self._pad_gap(hi)
+        w_min = max(w_lo_raw, 0.0)                 # as pad_gap_range
         if not np.isfinite(width_m) or width_m < w_min or width_m > w_hi:
             raise ValueError(f"width_m = {width_m} m is outside the achievable pad gap "
                              f"[{w_min:.4f}, {w_hi:.4f}] m (hand_motor_joint {lo}..{hi} rad)")
         # The gap is smooth and monotonic in hand_motor within its limits: regula falsi with
         # the Illinois modification keeps the root bracketed and needs 6-10 evaluations of the
         # gap where plain bisection needed 60 (a grasp choice asks for ~120 widths).
-        f_lo, f_hi = self._pad_gap(lo) - width_m, self._pad_gap(hi) - width_m
-        h, side = lo if abs(f_lo) < abs(f_hi) else hi, 0
+        f_lo, f_hi = w_lo_raw - width_m, w_hi - width_m
+        h, side = 0.5 * (lo + hi), 0
         for _ in range(100):
             if f_lo >= 0.0 or f_hi <= 0.0 or hi - lo < 1e-13:
                 h = lo if f_lo >= 0.0 else hi if f_hi <= 0.0 else 0.5 * (lo + hi)

@@ -66,7 +66,83 @@ def test_squeezed_objects_from_hand_made_contacts():
     assert squeezed_objects({0: {"l"}, 1: {"r"}}, {pair((0, 1))}, {0, 1}) == set()
     assert squeezed_objects({0: {"l"}, 2: {"r"}}, {pair((0, 1)), pair((1, 2))},
                             {1}) == set()
+    # Two beside the fingers, touching each other and both resting on a third object that
+    # rests on the table (the hand down in the pile): none.
+    assert squeezed_objects({0: {"l"}, 1: {"r"}}, {pair((0, 1)), pair((0, 2)), pair((1, 2))},
+                            {2}) == set()
     # Each against one finger but not touching each other; or both against the same finger.
     assert squeezed_objects({0: {"l"}, 1: {"r"}}, set(), set()) == set()
     assert squeezed_objects({0: {"l"}, 1: {"l"}}, {pair((0, 1))}, set()) == set()
     assert squeezed_objects({}, set(), set()) == set()
+
+
+def _pair_between_fingers(on_table: bool):
+    """Two 2 cm compliant cubes side by side along y, pressed together, the left one against
+    a left finger box and the right one against a right finger box (both welded), on a rigid
+    table top or in the air; the truth system on the plant's own contact results."""
+    from pydrake.geometry import (AddCompliantHydroelasticProperties,
+                                  AddRigidHydroelasticProperties, Box, ProximityProperties)
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, CoulombFriction
+    from pydrake.systems.framework import DiagramBuilder
+
+    from kiip_drake.station.dynamic import collision_geometry_bodies
+
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlantSceneGraph(builder, 0.0)   # continuous: results of the state
+    plant.set_contact_model(plant.get_contact_model().kHydroelasticWithFallback)
+    friction = CoulombFriction(0.8, 0.8)
+
+    def props(compliant):
+        p = ProximityProperties()
+        if compliant:
+            AddCompliantHydroelasticProperties(0.01, 2e6, p)
+        else:
+            AddRigidHydroelasticProperties(0.01, p)
+        return p
+
+    inertia = SpatialInertia.SolidBoxWithMass(0.02, 0.02, 0.02, 0.02)
+    palm = plant.AddRigidBody("hand_palm_link", inertia)
+    plant.WeldFrames(plant.world_frame(), palm.body_frame(), RigidTransform([0, 0, 0.3]))
+    fingers = []
+    for name, y in (("left", -0.024), ("right", 0.024)):
+        f = plant.AddRigidBody(name, inertia)
+        plant.WeldFrames(plant.world_frame(), f.body_frame(), RigidTransform([0, y, 0.01]))
+        plant.RegisterCollisionGeometry(f, RigidTransform(), Box(0.02, 0.01, 0.02), name,
+                                        props(False))
+        fingers.append(f)
+    objects = []
+    for name, y in (("obj0", -0.0095), ("obj1", 0.0095)):
+        b = plant.AddRigidBody(name, inertia)
+        plant.RegisterCollisionGeometry(b, RigidTransform(), Box(0.02, 0.02, 0.02), name,
+                                        props(True))
+        objects.append((b, y))
+    if on_table:
+        plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([0, 0, -0.0395]),
+                                        Box(0.3, 0.3, 0.08), "table", props(False))
+    plant.Finalize()
+    diagram = builder.Build()
+    ctx = diagram.CreateDefaultContext()
+    pctx = plant.GetMyContextFromRoot(ctx)
+    for b, y in objects:
+        plant.SetFreeBodyPose(pctx, b, RigidTransform([0, y, 0.01]))
+    truth = HeldObjectTruth(plant, palm, [b for b, _ in objects], ["lego/ell", "lego/tower"],
+                            finger_bodies=([fingers[0]], [fingers[1]]),
+                            geometry_bodies=collision_geometry_bodies(plant))
+    tctx = truth.CreateDefaultContext()
+    truth.body_poses_input.FixValue(tctx, plant.get_body_poses_output_port().Eval(pctx))
+    results = plant.get_contact_results_output_port().Eval(pctx)
+    assert results.num_hydroelastic_contacts() >= 3 + 2 * on_table
+    truth.contact_results_input.FixValue(tctx, results)
+    return truth, tctx
+
+
+def test_two_objects_lifted_together_are_held_and_the_same_on_the_table_are_not():
+    # In the air (lifted together, pile seed 54 at b31e5fb): both squeezed, one held.
+    truth, ctx = _pair_between_fingers(on_table=False)
+    assert truth.squeezed(ctx) == {0, 1}
+    assert truth.held(ctx)[0] in (0, 1)
+    # Resting on the table (the hand down beside a pile): the table's contacts are seen, so
+    # neither is held.
+    truth, ctx = _pair_between_fingers(on_table=True)
+    assert truth.squeezed(ctx) == set()
+    assert truth.held(ctx)[0] == -1

@@ -25,8 +25,9 @@ def test_points_inside_the_grown_box_are_counted_and_others_are_not():
            [0.0, 0.0205, 0.079],          # inside the margin on y and z
            [0.0, 0.0, 0.0815],            # 1.5 mm past the z face: out
            [0.2, 0.2, 0.2]]               # far away
-    assert _box_hits(BOX, X_WG, in_world(p_G), 0.001) == 4
-    assert _box_hits(BOX, X_WG, in_world(p_G), 0.0) == 2
+    for points in (in_world(p_G), PointIndex(in_world(p_G))):     # the index counts the same
+        assert _box_hits(BOX, X_WG, points, 0.001) == 4
+        assert _box_hits(BOX, X_WG, points, 0.0) == 2
     assert _box_hits(BOX, X_WG, np.zeros((0, 3)), 0.001) == 0
     assert _box_hits([], X_WG, in_world(p_G), 0.001) == 0
 
@@ -36,6 +37,7 @@ def test_only_points_within_the_hands_reach_count():
     long_box = [(RigidTransform([0.0, 0.0, 0.05]), np.array([0.01, 0.01, 0.2]))]
     p_G = [[0.0, 0.0, 0.19], [0.0, 0.0, 0.21], [0.0, 0.0, -0.09], [0.0, 0.0, -0.11]]
     assert _box_hits(long_box, X_WG, in_world(p_G), 0.0) == 2
+    assert _box_hits(long_box, X_WG, PointIndex(in_world(p_G)), 0.0) == 2
 
 
 def test_the_shortcut_counts_what_every_point_through_every_box_counts():

@@ -176,13 +176,14 @@ def test_an_upright_ell_is_gripped_by_its_tower_along_its_base():
     # The lever term, by hand: the centroid of the segment's points, its distance from each
     # candidate's closing line, times the weight.
     com = seg.p_W[:, :2].mean(axis=0)
-    plain = {(round(c.closing_W[0], 6), round(c.closing_W[1], 6)): c.score
-             for c in candidates(0.0)}
+    def key(c):
+        return tuple(np.round(np.r_[c.closing_W[:2], c.p_W], 6))
+
+    plain = {key(c): c.score for c in candidates(0.0)}
     across = 0
     for c in cands:
         b = np.array([-c.closing_W[1], c.closing_W[0]])
         lever = abs((com - c.p_W[:2]) @ b)
-        key = (round(c.closing_W[0], 6), round(c.closing_W[1], 6))
-        assert abs(plain[key] - c.score - weight * lever) < 1e-6, c.describe()
+        assert abs(plain[key(c)] - c.score - weight * lever) < 1e-6, c.describe()
         across += abs(c.closing_W[1]) > 0.9 and lever > 0.005
     assert weight > 0 and across >= 1

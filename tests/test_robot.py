@@ -367,13 +367,20 @@ def test_fingertip_distance_formula_and_width_round_trip(kin):
                               .translation()) - 0.135) < 1e-3    # sheet: 0.135 m at 1.2 rad
     state = kin.X_AB("base_link", "hand_l_distal_link")
     w_lo, w_hi = kin.pad_gap_range()
+    calls = []
+    gap = kin._pad_gap
+    kin._pad_gap = lambda h: calls.append(h) or gap(h)
     for width in (w_lo, 0.001, 0.01, 0.03, 0.06, 0.1, 0.13, w_hi):
+        calls.clear()
         hand_motor = kin.hand_motor_for_width(width)
+        # Regula falsi: a few evaluations of the gap, not bisection's 60.
+        assert len(calls) <= 16, (width, len(calls))
         # the solve leaves the measured state alone
         assert kin.X_AB("base_link", "hand_l_distal_link").IsExactlyEqualTo(state)
         kin.set_measured(np.r_[NEUTRAL[:HM], hand_motor])
         assert abs(_pad_gap(kin) - width) < 1e-9, width
         kin.set_measured(np.r_[NEUTRAL[:HM], 1.2])
+    del kin._pad_gap
     for width in (0.2, -0.01, float("nan")):
         with pytest.raises(ValueError, match=r"width_m = .*achievable") as info:
             kin.hand_motor_for_width(width)

@@ -559,8 +559,12 @@ def test_a_grip_that_slips_while_lifting_is_set_down_and_gripped_again_once(plan
     s = lifted(regrip="once already")
     assert s.mode == "regrip" and not s.mem.items and not s.mem.attempts[0].checked
     steps = [type(x).__name__ for x in s.queue]
-    assert steps == ["PlayArm", "OpenHand", "Wait", "Then"], steps
+    assert steps == ["PlayArm", "OpenHand", "Wait", "PlayArm", "Then"], steps
     assert np.allclose(s.queue[0].waypoints[0][:7], g.q_grasp[:7])
+    # Then straight up with the hand open, out of the pile, before the next candidate.
+    (w_down, w_up) = s.queue[3].waypoints
+    assert np.allclose(w_down[:7], g.q_grasp[:7]) and np.allclose(w_up[:7], g.q_lift[:7])
+    assert w_down[7] == w_up[7] == g.hand_open_rad
     assert s.queue[-1].name == "attempt_failed"
     (reason,) = s.queue[-1].args
     assert reason.startswith("slipped after the re-grip too: the fingers closed 0.122 rad")
@@ -573,6 +577,12 @@ def test_a_grip_that_slips_while_lifting_is_set_down_and_gripped_again_once(plan
     a, region = s.mem.attempts[0], s.mem.regions[0]
     assert a.checked and not a.success and a.reason == reason
     assert region.failures == 1 and np.allclose(region.blocked[-1], g.closing_W)
+    # 0.035 rad: above REGRIP_SLIP_RAD (0.03), below SLIP_RAD (0.04): set down after a
+    # re-grip, accepted on a first lift.
+    s = lifted(regrip="once already", hand_rad=0.151)
+    assert s.queue[-1].name == "attempt_failed" and not s.mem.items
+    s = lifted(hand_rad=0.151)
+    assert s.mem.attempts[0].success and [it.attempt for it in s.mem.items] == [1]
     # 0.016 rad after the re-grip (below REGRIP_SLIP_RAD 0.03): held, on to the scan.
     s = lifted(regrip="once already", hand_rad=0.17)
     assert s.mem.attempts[0].checked and s.mem.attempts[0].success

@@ -286,6 +286,13 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
             low = max(z_top - cfg.depth_below_top_m, z_min) - PAD_HALF[2] + cfg.min_pad_overlap_m
             in_slab &= seg.p_W[:, 2] >= low
             if in_slab.sum() < 10:
+                # (As before this cut: z above z_max, rejected at every depth. "hit": counted
+                # as hemmed in by decisions.crowded, as then.)
+                rejected.append((f"c {np.round(c[:2], 2).tolist()} at "
+                                 f"{np.round(base, 3).tolist()}",
+                                 f"too flat: the pads would meet less than "
+                                 f"{cfg.min_pad_overlap_m * 1000:.0f} mm of it, their tips "
+                                 "would hit the table"))
                 continue
             sv = rel[in_slab] @ c[:2]
             s_lo, s_hi = np.percentile(sv, 0.5), np.percentile(sv, 99.5)

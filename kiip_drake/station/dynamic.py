@@ -49,7 +49,7 @@ from pydrake.geometry import (AddCompliantHydroelasticProperties, AddContactMate
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import (AddMultibodyPlant, CoulombFriction,
                                      MultibodyPlant, MultibodyPlantConfig)
-from pydrake.multibody.tree import PdControllerGains, SpatialInertia, UnitInertia
+from pydrake.multibody.tree import BodyIndex, PdControllerGains, SpatialInertia, UnitInertia
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import Adder, Demultiplexer, MatrixGain, Multiplexer
 from pydrake.systems.sensors import CameraConfig, RgbdSensor
@@ -442,6 +442,15 @@ class SignalSampler(LeafSystem):
             np.concatenate([np.asarray(values, float), [float(stamp_s)]]))
 
 
+def collision_geometry_bodies(plant) -> dict:
+    """{collision GeometryId: body index} over every body of the (finalized) plant, the
+    world's (table, bins, floor) too: what an object rests on is as much HeldObjectTruth's
+    business as what squeezes it."""
+    return {gid: int(b.index()) for b in (plant.get_body(BodyIndex(i))
+                                          for i in range(plant.num_bodies()))
+            for gid in plant.GetCollisionGeometriesForBody(b)}
+
+
 def squeezed_objects(sides: dict, touching: set, supported: set) -> set:
     """The objects squeezed between the fingers, from their contacts: ``sides`` {object:
     the fingers ("l", "r") it touches}, ``touching`` {frozenset of two objects in contact},
@@ -449,30 +458,30 @@ def squeezed_objects(sides: dict, touching: set, supported: set) -> set:
 
     An object touching both fingers is squeezed. When none is, two or more objects that came
     up together, each against one finger and pressed against each other, are: a group of
-    objects in contact, touching both fingers between them, none of them resting on anything
-    else. (With the hand still down in the pile, the objects beside the fingers rest on the
-    table or on each other, and are not.)"""
+    objects in contact (all the objects that touch any of them), touching both fingers
+    between them, none of them resting on anything else. (With the hand still down in the
+    pile, the objects beside the fingers are part of the pile, which rests on the table.)"""
     both = {i for i, s in sides.items() if s >= {"l", "r"}}
     if both:
         return both
-    free = {i for i in sides if i not in supported}
+    linked: dict = {}
     for pair in touching:
-        free |= {i for i in pair if i not in supported}
-    out = set()
-    seen = set()
-    for start in free:
+        a, b = tuple(pair)
+        linked.setdefault(a, set()).add(b)
+        linked.setdefault(b, set()).add(a)
+    out, seen = set(), set()
+    for start in set(sides) | set(linked):
         if start in seen:
             continue
-        group, todo = set(), [start]
+        group, todo = set(), [start]           # the objects in contact with it, all of them
         while todo:
             i = todo.pop()
-            if i in group:
-                continue
-            group.add(i)
-            todo += [j for pair in touching if i in pair for j in pair
-                     if j in free and j not in group]
+            if i not in group:
+                group.add(i)
+                todo += list(linked.get(i, set()) - group)
         seen |= group
-        if len(group) > 1 and set().union(*(sides.get(i, set()) for i in group)) >= {"l", "r"}:
+        if (len(group) > 1 and not group & supported
+                and set().union(*(sides.get(i, set()) for i in group)) >= {"l", "r"}):
             out |= {i for i in group if i in sides}
     return out
 
@@ -550,6 +559,10 @@ class HeldObjectTruth(LeafSystem):
 
         def note(a, b):
             if a is None or b is None:
+                # A geometry of no known body against an object: something it rests on.
+                known = a if b is None else b
+                if known is not None and int(known) in index:
+                    supported.add(index[int(known)])
                 return
             a, b = int(a), int(b)
             if a in index and b in index:
@@ -860,12 +873,10 @@ def MakeDynamicStation(*, scene: DynamicScene, config: DynamicStationConfig | No
                      ("proximal", "spring_proximal", "mimic_distal", "distal")
                      if plant.HasBodyNamed(f"hand_{side}_{part}_link", hsr)]
                     for side in ("l", "r"))
-    geometry_bodies = {gid: int(b.index()) for b in list(bodies) + fingers[0] + fingers[1]
-                       for gid in plant.GetCollisionGeometriesForBody(b)}
     truth = builder.AddNamedSystem("held_object_truth", HeldObjectTruth(
         plant, plant.GetBodyByName(GRIPPER_FRAME, hsr), bodies,
         [o.label for o in scene.objects], finger_bodies=fingers,
-        geometry_bodies=geometry_bodies))
+        geometry_bodies=collision_geometry_bodies(plant)))
     builder.Connect(plant.get_body_poses_output_port(), truth.body_poses_input)
     builder.Connect(plant.get_contact_results_output_port(), truth.contact_results_input)
 

@@ -305,8 +305,12 @@ class LoopHandlers:
             down = (PlayArm((with_hand(g.q_grasp, g.hand_close_rad),)),
                     OpenHand(g.hand_open_rad), Wait(0.3))
             if regripped:
-                self._push(s, *down, Then("attempt_failed", (f"slipped after the re-grip "
-                                                             f"too: {slip}",)))
+                # Straight up with the hand open, clear of the object, as after a blocked
+                # close; then the next candidate.
+                up = PlayArm((with_hand(g.q_grasp, g.hand_open_rad),
+                              with_hand(g.q_lift, g.hand_open_rad)))
+                self._push(s, *down, up, Then("attempt_failed", (f"slipped after the re-grip "
+                                                                 f"too: {slip}",)))
                 return
             s.mem.update_attempt(k, regrip=slip)
             self._event(s, m, f"attempt {k}: {slip}; setting it back down to grip it again")
