@@ -15,8 +15,9 @@ robot's measurements with the simulator's truth in the same reports:
 - **lift slips**: how much further the fingers closed while lifting, and whether the object
   then fell out during its scan (``decisions.SLIP_RAD``; first lifts only, not re-grips);
 - **lifts after a re-grip**: the same for the lift after the re-grip, of objects that went on
-  to their scan (``decisions.REGRIP_SLIP_RAD``), and how many re-grips slipped again and were
-  set down for another grasp (reports since that rule);
+  to their scan, and how many re-grips slipped again and were set down for another grasp (a
+  rule measured in session 16, REGRIP_SLIP_RAD 0.03, and not kept: only its run's reports
+  have such attempts);
 - **scan creep**: how far the fingers closed during a scan (the largest drop of the hand's
   angle from its first sample, ``Attempt.scan_hand_rad``, up to the sample where they closed on
   nothing: more than FALL_STEP_RAD in one sample), and whether the object fell out during that

@@ -2,9 +2,8 @@
 run in parallel under pytest-xdist): an object knocked off the table is found on the floor, one
 carried along with a pick is accounted for, an object pushed out of reach from home is picked
 from another side of the table (a push by the robot itself: test_pile_episode.py), and a grip
-that slips while lifting is gripped again, and set down when it slips again."""
+that slips while lifting is gripped again."""
 
-from kiip_drake.task import decisions as dec
 from kiip_drake.task.episode import FaultInjection, run_episode
 from tests.test_pile_episode import by_label, check_against_truth
 from tests.test_pile_physics import SHORT, lego_scenario
@@ -54,25 +53,21 @@ def test_an_object_out_of_reach_from_home_is_picked_from_another_side():
     assert not any("carried along" in e for e in result.events)     # no false alarm
 
 
-def test_a_grip_that_slips_while_lifting_is_gripped_again_and_then_set_down():
+def test_a_grip_that_slips_while_lifting_is_gripped_again_and_holds():
     """Pile seed 2's first pick (a pyramid) closes 0.12 rad further as it is lifted: in the
     pile benchmark before the re-grip it fell out during its scan. The robot sets it back
-    down where it was picked and grips it again; that grip closes 0.074 rad further as it is
-    lifted too (more than REGRIP_SLIP_RAD), so the robot sets it down for good and the attempt
-    fails: the pyramid is on the table, where the next grasp would start from. One pick only
-    (max_total_attempts 1)."""
+    down where it was picked and grips it again; the second grip holds through the scan, and
+    it is binned. One pick only (max_total_attempts 1)."""
     sc = lego_scenario(5, max_total_attempts=1)
     result = run_episode(sc, seed=2, classify=by_label, protocol=SHORT, log=None)
     doc = check_against_truth(result)
     (a,) = result.attempts
-    assert a.regrip.startswith("the fingers closed") and not a.success, a
-    assert a.reason.startswith("slipped after the re-grip too: the fingers closed"), a
-    assert a.held_truth == -1 and a.target_truth >= 0
+    assert a.regrip.startswith("the fingers closed") and a.success, a
+    assert a.held_truth == a.target_truth >= 0
     # The report keeps the second grip's angles (the first close's are in the reason).
     first = float(a.regrip.split("(")[1].split(" ->")[0])
     assert abs(a.hand_after_close_rad - first) > 1e-3, a
-    assert a.hand_after_close_rad - a.hand_after_lift_rad > dec.REGRIP_SLIP_RAD, a
     assert any("setting it back down to grip it again" in e for e in result.events)
-    assert not any("scan 1" in e for e in result.events)
-    o = doc["objects"][a.target_truth]
-    assert o["true_label"] == "lego/pyramid" and o["final_location"] == "table", o
+    assert not any("dropped during the scan" in e for e in result.events)
+    o = doc["objects"][a.held_truth]
+    assert o["outcome"] == "placed" and o["final_location"] == "bin:lego/tower", o

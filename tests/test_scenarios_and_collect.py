@@ -215,12 +215,10 @@ def test_top_down_grasp_holds_a_resting_object_from_above_at_the_fingertips():
     from kiip_drake.objects.catalogue import get_object
     from kiip_drake.objects.grasp import (TopDownSettings, fingertip_z_G, resting_poses,
                                           sample_top_down_grasp)
-    from kiip_drake.pile.grasp_config import PAD_HALF, pad_center_G
     from kiip_drake.robot import HsrKinematics
 
     kin = HsrKinematics()
     s = TopDownSettings.from_pile()
-    widths = []
     for name in ("lego/cross", "lego/tower", "box:0.05,0.03,0.07"):
         obj = get_object(name)
         downs = [d for d, _ in resting_poses(obj)]
@@ -237,19 +235,10 @@ def test_top_down_grasp_holds_a_resting_object_from_above_at_the_fingertips():
             table_z = p_G[:, 2].max()
             tip = fingertip_z_G(kin, g.hand_motor_rad)
             assert table_z - tip > s.tip_above_table_m - 0.006, (name, seed)
-            # Nothing of the object is behind the palm, and the pads close on the width of
-            # what they touch: the slab's points within their height, and nothing beside them
-            # there (a lower part outside it, like the cross's lower bar, passes under them).
+            # Nothing of the object is behind the palm, and the pads close on its width.
             assert p_G[:, 2].min() > 0.02
-            slab = p_G[np.abs(p_G[:, 0]) <= s.slab_half_width_m]
-            pads_z = pad_center_G(kin, g.hand_motor_rad)[2]
-            at_pads = slab[slab[:, 2] <= pads_z + PAD_HALF[2] - 0.001, 1]
-            assert g.width_m <= np.ptp(slab[:, 1]) + 0.003, (name, seed)
-            assert abs(g.width_m - np.ptp(at_pads)) < 0.003, (name, seed)
-            widths.append((name, round(g.width_m, 3), round(float(np.ptp(slab[:, 1])), 3)))
-    # The cross's lower bar, 9.6 mm tall beside the upper one, is not squeezed when the pads
-    # close across the upper bar: some of its grasps are narrower than the slab.
-    assert any(n == "lego/cross" and w < full - 0.02 for n, w, full in widths), widths
+            slab = p_G[np.abs(p_G[:, 0]) <= s.slab_half_width_m, 1]
+            assert abs(g.width_m - np.ptp(slab)) < 0.003, (name, seed)
 
 
 def test_grasp_selection_modes_plan_their_own_files():

@@ -524,17 +524,15 @@ def test_the_last_failed_attempt_at_a_place_makes_the_next_choice_there_a_push(p
 def test_a_grip_that_slips_while_lifting_is_set_down_and_gripped_again_once(planner):
     """The fingers closed 0.12 rad further while lifting (decisions.slipping): the object
     goes back down, the hand opens and closes again (the grasp action), and the same
-    attempt goes on from there. After the re-grip, a slip of more than REGRIP_SLIP_RAD sets
-    it down for good: the attempt fails, and the next grasp there closes another way; a
-    smaller one is accepted."""
+    attempt goes on from there; a second slip after the re-grip is accepted."""
     import dataclasses as dc
 
     g = dc.replace(grasp(planner.q_perceive_home), hand_close_rad=-0.5)
     th = dec.hand_thresholds(closed_rad=-0.9, angle_for_width=planner.kin.hand_motor_for_width,
                              width_m=g.width_m, max_width_m=planner.max_w)
 
-    def lifted(regrip="", hand_rad=0.064):
-        ctx = fixed_context(planner, hand_rad=hand_rad)
+    def lifted(regrip=""):
+        ctx = fixed_context(planner, hand_rad=0.064)
         s = set_state(planner, ctx, queue=(Then("lifted"),))
         s.mem.attempts.append(AttemptRecord(1, (0.4, 0.05, 0.42), "g",
                                             hand_after_close_rad=0.186, regrip=regrip))
@@ -557,33 +555,5 @@ def test_a_grip_that_slips_while_lifting_is_set_down_and_gripped_again_once(plan
     # The arm goes back down to where the pads closed.
     assert np.allclose(s.queue[0].waypoints[0][:7], g.q_grasp[:7])
     s = lifted(regrip="once already")
-    assert s.mode == "regrip" and not s.mem.items and not s.mem.attempts[0].checked
-    steps = [type(x).__name__ for x in s.queue]
-    assert steps == ["PlayArm", "OpenHand", "Wait", "PlayArm", "Then"], steps
-    assert np.allclose(s.queue[0].waypoints[0][:7], g.q_grasp[:7])
-    # Then straight up with the hand open, out of the pile, before the next candidate.
-    (w_down, w_up) = s.queue[3].waypoints
-    assert np.allclose(w_down[:7], g.q_grasp[:7]) and np.allclose(w_up[:7], g.q_lift[:7])
-    assert w_down[7] == w_up[7] == g.hand_open_rad
-    assert s.queue[-1].name == "attempt_failed"
-    (reason,) = s.queue[-1].args
-    assert reason.startswith("slipped after the re-grip too: the fingers closed 0.122 rad")
-    # The failed attempt: the region's next grasp avoids this closing axis.
-    ctx = fixed_context(planner)
-    s.queue = (Then("attempt_failed", (reason,)),)
-    ctx.get_mutable_abstract_state(0).set_value(s)
-    Simulator(planner, ctx).AdvanceTo(0.02)
-    s = planner._get(ctx)
-    a, region = s.mem.attempts[0], s.mem.regions[0]
-    assert a.checked and not a.success and a.reason == reason
-    assert region.failures == 1 and np.allclose(region.blocked[-1], g.closing_W)
-    # 0.035 rad: above REGRIP_SLIP_RAD (0.03), below SLIP_RAD (0.04): set down after a
-    # re-grip, accepted on a first lift.
-    s = lifted(regrip="once already", hand_rad=0.151)
-    assert s.queue[-1].name == "attempt_failed" and not s.mem.items
-    s = lifted(hand_rad=0.151)
-    assert s.mem.attempts[0].success and [it.attempt for it in s.mem.items] == [1]
-    # 0.016 rad after the re-grip (below REGRIP_SLIP_RAD 0.03): held, on to the scan.
-    s = lifted(regrip="once already", hand_rad=0.17)
     assert s.mem.attempts[0].checked and s.mem.attempts[0].success
     assert [it.attempt for it in s.mem.items] == [1]

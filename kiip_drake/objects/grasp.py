@@ -23,9 +23,6 @@ PALM_CLEARANCE_M = 0.003
 MIN_PAD_CONTACT_M = 0.008
 # Objects narrower than this slip between the closed pads.
 MIN_GRASP_WIDTH_M = 0.006
-# How far past the squeezed part's face along the closing axis an open finger comes down: the
-# open clearance (9 mm) and the finger's own thickness (its boxes, about 25 mm), m.
-FINGER_REACH_M = 0.035
 # Spread of the random insertion depth, m.
 MAX_INSERTION_SPREAD_M = 0.03
 # The finger pads: contacts must lie between PAD_LENGTH_M and PAD_END_MARGIN_M below the tips.
@@ -400,27 +397,9 @@ def sample_top_down_grasp(obj: ObjectModel, kinematics, rng: np.random.Generator
         in_slab = np.abs(rel @ b[:2]) <= s.slab_half_width_m
         if in_slab.sum() < 10:
             continue
-        # What the pads squeeze, as the pile's planner reads it: the slab's points at least
-        # min_pad_overlap_m above the pads' lower edge at their deepest (lower parts, such as
-        # an upright ell's base beside its tower, pass under the fingers).
-        z_top = float(np.percentile(P[in_slab, 2], 98))
-        z = max(z_top - s.depth_below_top_m, s.tip_above_table_m + PAD_HALF[2])
-        low = P[:, 2] < z - PAD_HALF[2] + s.min_pad_overlap_m
-        squeezed = in_slab & ~low
-        if squeezed.sum() < 10:
-            continue
-        sv = rel[squeezed] @ c[:2]
+        sv = rel[in_slab] @ c[:2]
         s_lo, s_hi = np.percentile(sv, 0.5), np.percentile(sv, 99.5)
         width = float(s_hi - s_lo)
-        # The fingers come down beside the squeezed part: over a lower part there (the base
-        # of an upright ell, the lower bar of a cross) they stop 1 mm above it, as the pile's
-        # planner raises them until the open hand clears the scene.
-        s_all = rel @ c[:2]
-        under = in_slab & low & (((s_all < s_lo - 0.001) & (s_all > s_lo - FINGER_REACH_M))
-                                 | ((s_all > s_hi + 0.001) & (s_all < s_hi + FINGER_REACH_M)))
-        if under.any():
-            z = max(z, float(P[under, 2].max()) + PAD_HALF[2] + 0.001)
-        in_slab = squeezed
         if width < MIN_GRASP_WIDTH_M or width > s.max_width_m or \
                 width + 0.002 + 2 * s.open_clearance_m > max_w:
             continue
@@ -431,6 +410,8 @@ def sample_top_down_grasp(obj: ObjectModel, kinematics, rng: np.random.Generator
         if len(side) < 5 or np.mean(np.abs(side @ c)) < 0.7:
             continue
         centre = base + c[:2] * 0.5 * (s_lo + s_hi)
+        z_top = float(np.percentile(P[in_slab, 2], 98))
+        z = max(z_top - s.depth_below_top_m, s.tip_above_table_m + PAD_HALF[2])
         if z > z_top + PAD_HALF[2] - s.min_pad_overlap_m:
             continue                                # too flat to hold
         hand_motor = kinematics.hand_motor_for_width(width)

@@ -227,22 +227,18 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
     """Reachable, collision-free grasps of the segment, best first (an empty list when none).
 
     Closing axes come from ``closing_directions``; for each, the grasp centre is the middle of
-    the segment's extent along the axis in the pads' slab (its points the pads would touch by
-    ``min_pad_overlap_m`` at least), tried through the top face's centroid and through up to
-    four points spread over the top face. The pads go as deep as they can
+    the segment's extent along the axis in the pads' slab, tried through the top face's
+    centroid and through up to four points spread over the top face. The pads go as deep as they can
     (``depth_below_top_m``, then shallower in 6 mm steps, keeping ``min_pad_overlap_m`` of
     contact) without the open hand touching the scene cloud (checked straight down first,
-    then at the IK solution and along the approach). Scores favour antipodal, centred, narrow,
-    deep grasps along the top face's axes, with little lever for the object's weight about
-    the pads' axis. Reach: IK for the grasp, a pre-grasp ``pregrasp_m`` above it and a lift
-    ``lift_m`` above it.
+    then at the IK solution and along the approach). Reach: IK for the grasp, a pre-grasp
+    ``pregrasp_m`` above it and a lift ``lift_m`` above it.
 
     ``q_seed``: the current measured joints (the head and base stay as they are); ``skip``:
     (pad centre, closing axis) of grasps already tried on this object (not again: within 6 mm
     and 16 deg of one of them); ``unlike``: closing axes (W) to avoid -- how the object was
-    held before a re-grasp, or attempts here whose fingers came down on something: candidates
-    within UNLIKE_ANGLE_RAD of one lose UNLIKE_PENALTY of their score, so that another way of
-    holding it comes first when there is one;
+    held before a re-grasp, or attempts here whose fingers came down on something: candidates within UNLIKE_ANGLE_RAD of one lose UNLIKE_PENALTY of their score,
+    so that another way of holding it comes first when there is one;
     ``rejected``, when given, collects (description, reason) of the candidates turned down."""
     rejected = [] if rejected is None else rejected
     cfg = config or GraspConfig()
@@ -256,8 +252,6 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
     cloud = np.concatenate([view.p_W, view.objects_W])
     near = PointIndex(cloud[np.linalg.norm(cloud[:, :2] - c0, axis=1) < 0.12])
     seg_keys = _dilated_keys(seg.p_W, 0.003)
-    # Where the object's weight acts, as far as the camera shows it: the segment's centroid.
-    com_xy = seg.p_W[:, :2].mean(axis=0)
     raw, penalised = [], set()
     # Grasp centres: the top face's centroid and up to four more spread over the top face
     # (farthest-point sampling, >= 12 mm apart): a cross or an L is best held by an arm.
@@ -277,23 +271,6 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
             in_slab = np.abs(rel @ b[:2]) <= cfg.slab_half_width_m
             if in_slab.sum() < 10:
                 continue
-            z_top = float(np.percentile(seg.p_W[in_slab, 2], 98))
-            z_min = view.table_z_m + cfg.tip_above_table_m + PAD_HALF[2]
-            # The width is what the pads squeeze: the slab's points at least
-            # min_pad_overlap_m above the pads' lower edge at their deepest. Lower parts pass
-            # under the fingers (an upright ell's base beside its tower: counted, they made a
-            # 50 mm grasp whose far pad met 2 mm of the base's end).
-            low = max(z_top - cfg.depth_below_top_m, z_min) - PAD_HALF[2] + cfg.min_pad_overlap_m
-            in_slab &= seg.p_W[:, 2] >= low
-            if in_slab.sum() < 10:
-                # (As before this cut: z above z_max, rejected at every depth. "hit": counted
-                # as hemmed in by decisions.crowded, as then.)
-                rejected.append((f"c {np.round(c[:2], 2).tolist()} at "
-                                 f"{np.round(base, 3).tolist()}",
-                                 f"too flat: the pads would meet less than "
-                                 f"{cfg.min_pad_overlap_m * 1000:.0f} mm of it, their tips "
-                                 "would hit the table"))
-                continue
             sv = rel[in_slab] @ c[:2]
             s_lo, s_hi = np.percentile(sv, 0.5), np.percentile(sv, 99.5)
             width = float(s_hi - s_lo) + 0.002
@@ -304,6 +281,7 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
                 rejected.append((desc, "width out of range"))
                 continue
             centre = base + c[:2] * 0.5 * (s_lo + s_hi)
+            z_top = float(np.percentile(seg.p_W[in_slab, 2], 98))
             h_open = kin.hand_motor_for_width(min(width + 2 * cfg.open_clearance_m, max_w))
             h_exp = kin.hand_motor_for_width(width)
             point_G = pad_center_G(kin, h_exp)
@@ -311,6 +289,7 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
             q[HAND] = h_open
             kin.set_measured(q)
             boxes = kin.gripper_boxes_G()
+            z_min = view.table_z_m + cfg.tip_above_table_m + PAD_HALF[2]
             z_max = z_top + PAD_HALF[2] - cfg.min_pad_overlap_m
             found = None
             last_hidden = 0
@@ -352,11 +331,7 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
             antipodal = float(np.mean(np.abs(side @ c))) if len(side) >= 5 else 0.5
             offset = float(np.linalg.norm(centre - c0))
             misalign = float(np.arccos(np.clip(np.max(np.abs(axes.T @ c[:2])), -1, 1)))
-            # The weight's lever about the pads' axis as it is lifted: the centroid's horizontal
-            # distance from the closing line. Only the pads' friction torque resists it.
-            lever = float(abs((com_xy - centre) @ b[:2]))
-            score = (antipodal - 6.0 * offset - 5.0 * width - 0.15 * k - 1.2 * misalign
-                     - cfg.lever_weight_per_m * lever)
+            score = antipodal - 6.0 * offset - 5.0 * width - 0.15 * k - 1.2 * misalign
             if any(abs(c @ np.asarray(u, float)) > np.cos(UNLIKE_ANGLE_RAD) for u in unlike):
                 score -= UNLIKE_PENALTY
                 penalised.add(len(raw))

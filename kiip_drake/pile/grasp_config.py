@@ -33,11 +33,6 @@ class GraspConfig:
     num_directions: int = 12
     max_feasible: int = 2                 # stop after this many reachable candidates
     max_ik_tries: int = 24                # ... or after this many reach checks
-    # Score lost per m of the weight's lever about the pads' axis (the segment centroid's
-    # horizontal distance from the closing line through the pads' centre).
-    # An ell held at its tower, closing across its base, turns out of the pads under its own
-    # weight; closing along the base, the same grip holds it.
-    lever_weight_per_m: float = 20.0
 
 
 def pad_center_G(kin, hand_motor_rad: float) -> np.ndarray:

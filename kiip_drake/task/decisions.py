@@ -36,11 +36,6 @@ OTHER_BIN_EVIDENCE = 2.0
 DROP_CONFIRM_S = 0.2
 # The fingers closing further than this while lifting: the object moved in the hand, rad.
 SLIP_RAD = 0.04
-# ... and after a re-grip, when it has moved once already: the grip is given up, rad. In the
-# kept pile reports (``python -m benchmarks.evidence``, "lifts after a re-grip"), 5 of the
-# 12 re-gripped lifts that closed 0.03 rad or more further fell out during the scan (all
-# ells), and none of the 14 others.
-REGRIP_SLIP_RAD = 0.03
 
 
 @dc.dataclass(frozen=True)
@@ -82,7 +77,7 @@ def after_lift(hand_rad: float, t: HandThresholds) -> tuple[bool, str]:
     return True, "lifted"
 
 
-def slipping(close_rad: float, lift_rad: float, limit_rad: float = SLIP_RAD) -> str:
+def slipping(close_rad: float, lift_rad: float) -> str:
     """Why the grip looks like slipping ("" when it does not): the fingers closed more than
     SLIP_RAD further while lifting, so the object moved between the pads (turned, or slid to
     a narrower part) as its weight came on them. In the kept pile reports
@@ -90,7 +85,7 @@ def slipping(close_rad: float, lift_rad: float, limit_rad: float = SLIP_RAD) -> 
     of them fell out during the scan), 25 lifts closed further than 0.04 rad, and 7 of the 13
     falls were among them (28% of those, against 3% of the others)."""
     moved = close_rad - lift_rad
-    if moved > limit_rad:
+    if moved > SLIP_RAD:
         return (f"the fingers closed {moved:.3f} rad further while lifting ({close_rad:.3f} -> "
                 f"{lift_rad:.3f}): the object moved between them")
     return ""

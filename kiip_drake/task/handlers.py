@@ -291,30 +291,19 @@ class LoopHandlers:
         if not ok:
             self._push(s, Then("attempt_failed", (reason,)))
             return
-        regripped = bool(s.mem.attempt(k).regrip)
-        slip = dec.slipping(s.mem.attempt(k).hand_after_close_rad, h,
-                            dec.REGRIP_SLIP_RAD if regripped else dec.SLIP_RAD)
-        if slip:
-            # Hold on: set it back down where it was picked and let go; then grip it again
-            # (once), before the scan's turns can shake it out, or, when it moved after the
-            # re-grip too, try another grasp.
+        slip = dec.slipping(s.mem.attempt(k).hand_after_close_rad, h)
+        if slip and not s.mem.attempt(k).regrip:
+            # Hold on: set it back down where it was picked, let go and grip it again, once,
+            # before the scan's turns can shake it out.
             g = s.cur["grasp"]
+            s.mem.update_attempt(k, regrip=slip)
+            self._event(s, m, f"attempt {k}: {slip}; setting it back down to grip it again")
             s.mode = "regrip"
             # Down to where the pads closed: the object is back on the table as it was held
             # (let go higher, it would fall and turn).
-            down = (PlayArm((with_hand(g.q_grasp, g.hand_close_rad),)),
-                    OpenHand(g.hand_open_rad), Wait(0.3))
-            if regripped:
-                # Straight up with the hand open, clear of the object, as after a blocked
-                # close; then the next candidate.
-                up = PlayArm((with_hand(g.q_grasp, g.hand_open_rad),
-                              with_hand(g.q_lift, g.hand_open_rad)))
-                self._push(s, *down, up, Then("attempt_failed", (f"slipped after the re-grip "
-                                                                 f"too: {slip}",)))
-                return
-            s.mem.update_attempt(k, regrip=slip)
-            self._event(s, m, f"attempt {k}: {slip}; setting it back down to grip it again")
-            self._push(s, *down, CloseHand(GRASP_EFFORT_NM), Then("closed"))
+            self._push(s, PlayArm((with_hand(g.q_grasp, g.hand_close_rad),)),
+                       OpenHand(g.hand_open_rad), Wait(0.3), CloseHand(GRASP_EFFORT_NM),
+                       Then("closed"))
             return
         s.mem.update_attempt(k, success=True, reason=reason, checked=True)
         self._event(s, m, f"attempt {k}: lifted; hand {s.mem.attempt(k).hand_after_close_rad:.3f}"
@@ -338,11 +327,8 @@ class LoopHandlers:
         k, rk = s.cur["attempt"], s.cur["region"]
         s.mem.update_attempt(k, success=False, reason=reason, checked=True)
         region = s.mem.regions[rk]
-        # Where the fingers came down on something, or the grip slipped twice, the next
-        # grasp here should close another way (``unlike``).
         blocked = region.blocked + ((np.asarray(s.cur["grasp"].closing_W, float),)
-                                    if reason.startswith(("blocked", "slipped after"))
-                                    else ())
+                                    if reason.startswith("blocked") else ())
         s.mem.regions[rk] = region = dc.replace(region, failures=region.failures + 1,
                                                 blocked=blocked)
         self._event(s, m, f"attempt {k} failed: {reason}")
