@@ -244,6 +244,13 @@ def _rows(values, edges, fmt) -> list[str]:
     return [f"  {fmt(edges[k], edges[k + 1]):<18}{n[k]:>6}{t[k]:>7}" for k in range(len(n))]
 
 
+def _rad_band(digits: int):
+    """A band's row label for angles in rad: "< hi" (open below), ">= lo" (open above) or
+    "lo-hi", with ``digits`` decimals."""
+    return lambda lo, hi: (f"< {hi:.{digits}f} rad" if lo < -0.5 else f">= {lo:.{digits}f} rad"
+                           if hi > 5 else f"{lo:.{digits}f}-{hi:.{digits}f} rad")
+
+
 def report(docs, sources) -> str:
     a, r, p, s = answers(docs), regrasps(docs), placements(docs), lifts(docs)
     lines = [f"benchmarks.evidence over {len(docs)} episode reports ({', '.join(sources)})", ""]
@@ -259,8 +266,7 @@ def report(docs, sources) -> str:
                    lambda lo, hi: f"{lo}-{hi - 1}" if hi < 10 ** 9 else f">= {lo}")
     lines += ["", f"first lifts: {len(s)}", f"  {'closed further':<18}{'n':>6}{'fell':>7}"]
     lines += _rows(s.values(), SLIP_BANDS,
-                   lambda lo, hi: (f"< {hi:.2f} rad" if lo < -0.5 else f">= {lo:.2f} rad"
-                                   if hi > 5 else f"{lo:.2f}-{hi:.2f} rad"))
+                   _rad_band(2))
     s2 = lifts(docs, regripped=True)
     again = {(d["seed"], a["grasp"]) for d in docs for a in d["attempts"]
              if a.get("reason", "").startswith("slipped after the re-grip")}
@@ -268,14 +274,12 @@ def report(docs, sources) -> str:
               "slipped again, set down for another grasp)",
               f"  {'closed further':<18}{'n':>6}{'fell':>7}"]
     lines += _rows(s2.values(), REGRIP_SLIP_BANDS,
-                   lambda lo, hi: (f"< {hi:.2f} rad" if lo < -0.5 else f">= {lo:.2f} rad"
-                                   if hi > 5 else f"{lo:.2f}-{hi:.2f} rad"))
+                   _rad_band(2))
     c = scan_creep(docs)
     lines += ["", f"scans with hand samples: {len(c)}",
               f"  {'closed in scan':<18}{'n':>6}{'fell':>7}"]
     lines += _rows([(x, f) for x, f, _ in c.values()], CREEP_BANDS,
-                   lambda lo, hi: (f"< {hi:.3f} rad" if lo < -0.5 else f">= {lo:.3f} rad"
-                                   if hi > 5 else f"{lo:.3f}-{hi:.3f} rad"))
+                   _rad_band(3))
     ahead = sorted(round(a, 4) for _, f, a in c.values() if f and a is not None)
     lines.append(f"  falls: closed by {ahead} rad 1 s before falling" if ahead else
                  "  no fall with 1 s of samples before it")

@@ -276,10 +276,14 @@ class HsrKinematics:
         """(narrowest, widest) pad gap [m] that hand_motor_for_width can reach at the current
         measured joints: hand_motor at its lower and upper limit (not below 0, where the pads
         would pass through each other)."""
-        j = MEASURED_JOINTS.index("hand_motor_joint")
-        w_lo = self._pad_gap(self.coupling.q_lower[j])
-        w_hi = self._pad_gap(self.coupling.q_upper[j])   # the gap grows with hand_motor
+        w_lo, w_hi = self._pad_gap_at_limits()
         return max(w_lo, 0.0), w_hi
+
+    def _pad_gap_at_limits(self) -> tuple[float, float]:
+        """The pad gap [m] at hand_motor's lower and upper limit (the lower one may be
+        negative: the pads pass through each other); the gap grows with hand_motor."""
+        j = MEASURED_JOINTS.index("hand_motor_joint")
+        return self._pad_gap(self.coupling.q_lower[j]), self._pad_gap(self.coupling.q_upper[j])
 
     def hand_motor_for_width(self, width_m: float) -> float:
         """hand_motor angle [rad] at which the inner faces of the two distal pads are width_m [m]
@@ -293,7 +297,7 @@ class HsrKinematics:
             return self._hand_motor_memo[key]
         j = MEASURED_JOINTS.index("hand_motor_joint")
         lo, hi = self.coupling.q_lower[j], self.coupling.q_upper[j]
-        w_lo_raw, w_hi = self._pad_gap(lo), self._pad_gap(hi)
+        w_lo_raw, w_hi = self._pad_gap_at_limits()
         w_min = max(w_lo_raw, 0.0)                 # as pad_gap_range
         if not np.isfinite(width_m) or width_m < w_min or width_m > w_hi:
             raise ValueError(f"width_m = {width_m} m is outside the achievable pad gap "
