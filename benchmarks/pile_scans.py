@@ -21,8 +21,9 @@ one scan per label beside the same object's scan in another bank (``--before``).
 ``--add-pile-scans`` asks whether the robot's own pile scans would teach the classifier what
 its kinematic scans do not: each variant is also trained on its kinematic scans plus the bank's
 scans of half the pile seeds, and judged on the other half (and the other way round).
-``--train-bank`` does the same with another bank (of other pile seeds), ``--steps`` varies the
-training length. Not a test: a table on stdout (and ``--out``).
+``--train-bank`` does the same with another bank (of other pile seeds); with both, a variant is
+also trained on the other bank plus the judged bank's other half (does a larger bank help?).
+``--steps`` varies the training length. Not a test: a table on stdout (and ``--out``).
 """
 
 from __future__ import annotations
@@ -174,7 +175,8 @@ def variant(scans_per_object: int, seed: int, bank: list[dict], protocol, *,
     on its kinematic scans plus the bank's scans of the other half of the pile seeds
     (``seed_folds``): each scan is answered by a classifier that never saw its pile episode.
     With ``train_bank`` (training scan dicts of other pile seeds) also those of the classifier
-    trained on the kinematic scans plus these."""
+    trained on the kinematic scans plus these, and with both, those of classifiers trained on
+    the kinematic scans, ``train_bank`` and the other half's scans (is a larger bank better?)."""
     from kiip_drake.learning.pile_bank import as_training_scan
     from kiip_drake.learning.pile_learning import (collect_training_scans, fit_classifier,
                                                    learning_scenario)
@@ -185,19 +187,29 @@ def variant(scans_per_object: int, seed: int, bank: list[dict], protocol, *,
     name = f"learn(): {scans_per_object}/object, seed {seed}, {steps} steps"
     clf, _ = fit_classifier(kinematic, steps=steps)
     rows = [(name, [clf(d["occupancy"]) for d in bank])]
-    if add_pile_scans:
-        crossed = [None] * len(bank)
+
+    def crossed(base):
+        """The answers of classifiers trained on ``base`` plus the bank's scans of the other
+        fold's pile seeds (each scan judged by one that never saw its episode)."""
+        out = [None] * len(bank)
         for fold in seed_folds(bank):
             extra = [as_training_scan(d) for d in bank if int(d["seed"]) not in fold]
-            clf, _ = fit_classifier(kinematic + extra, steps=steps)
+            clf, _ = fit_classifier(base + extra, steps=steps)
             for i, d in enumerate(bank):
                 if int(d["seed"]) in fold:
-                    crossed[i] = clf(d["occupancy"])
-        rows.append(("  + the other seeds' pile scans", crossed))
+                    out[i] = clf(d["occupancy"])
+        return out
+
+    if add_pile_scans:
+        rows.append(("  + the other seeds' pile scans", crossed(kinematic)))
     if train_bank:
         clf, _ = fit_classifier(kinematic + train_bank, steps=steps)
         rows.append((f"  + {len(train_bank)} pile scans of --train-bank",
                      [clf(d["occupancy"]) for d in bank]))
+    if train_bank and add_pile_scans:
+        # A bank grown by the judged bank's other half: does a larger bank help?
+        rows.append(("  + --train-bank + the other seeds' scans",
+                     crossed(kinematic + train_bank)))
     return rows
 
 
@@ -218,7 +230,7 @@ def main(argv=None) -> int:
     p.add_argument("--add-pile-scans", action="store_true",
                    help="also train each variant on its kinematic scans plus the bank's own "
                    "pile scans, 2-fold by pile seed (a scan is judged by a classifier that did "
-                   "not see its episode)")
+                   "not see its episode); with --train-bank also on both banks that way")
     p.add_argument("--steps", type=int, nargs="+", default=None,
                    help="OL-E2E's optimizer steps, one variant each (default: the pile's, "
                    "learning/pile_learning.py PILE_TRAINING_STEPS)")

@@ -313,3 +313,47 @@ def test_the_evidence_tables_count_by_hand_and_count_a_repeated_episode_once(tmp
     with pytest.raises(SystemExit):
         evidence.main([str(tmp_path / "bad.json"), "--out", "-"])
     assert "expected a list of episode reports" in capsys.readouterr().err
+
+
+def test_pile_scans_with_both_banks_trains_on_the_other_bank_and_the_other_half(monkeypatch):
+    """--add-pile-scans with --train-bank: a further row whose classifiers learned from the
+    kinematic scans, the whole --train-bank and the judged bank's other half of pile seeds,
+    never from the judged scan's own seed (here a fake learner that says whether it saw the
+    grid and how many scans it learned from)."""
+    import numpy as np
+
+    import kiip_drake.learning.pile_learning as pl
+    from benchmarks.pile_scans import variant
+    from kiip_drake.scenario import load_scenario
+
+    def grid(k):
+        g = np.zeros((4, 4, 4), np.uint8)
+        g.flat[k] = 1
+        return g
+
+    def scan(seed, k):
+        return dict(seed=seed, occupancy=grid(k), true_label="lego/ell", name=f"s{k}",
+                    grid_origin_G=np.zeros(3), voxel_size=0.01)
+
+    def fit(scans, steps):
+        def clf(occ):
+            seen = any(np.array_equal(occ, s["occupancy"]) for s in scans)
+            return ("seen" if seen else "unseen", len(scans) / 100.0, False)
+        return clf, None
+
+    kinematic = [dict(occupancy=grid(50 + k), label="lego/ell") for k in range(2)]
+    monkeypatch.setattr(pl, "collect_training_scans", lambda *a, **k: (kinematic, 0.0))
+    monkeypatch.setattr(pl, "fit_classifier", fit)
+    bank = [scan(1, 0), scan(1, 1), scan(2, 2)]
+    train_bank = [dict(occupancy=grid(40 + k), label="lego/ell") for k in range(3)]
+    rows = dict(variant(8, 0, bank, load_scenario("scenarios/lego_clutter.yaml").protocol,
+                        steps=10, add_pile_scans=True, train_bank=train_bank))
+    assert list(rows) == ["learn(): 8/object, seed 0, 10 steps", "  + the other seeds' pile scans",
+                          "  + 3 pile scans of --train-bank",
+                          "  + --train-bank + the other seeds' scans"]
+    assert all(label == "unseen" for answers in rows.values() for label, _, _ in answers)
+    # Seed 1's two scans are judged after learning seed 2's one, and seed 2's after seed 1's two.
+    assert [c for _, c, _ in rows["  + the other seeds' pile scans"]] == [0.03, 0.03, 0.04]
+    assert [c for _, c, _ in rows["  + 3 pile scans of --train-bank"]] == [0.05] * 3
+    assert [c for _, c, _ in rows["  + --train-bank + the other seeds' scans"]] == \
+        [0.06, 0.06, 0.07]
