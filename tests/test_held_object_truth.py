@@ -76,10 +76,12 @@ def test_squeezed_objects_from_hand_made_contacts():
     assert squeezed_objects({}, set(), set()) == set()
 
 
-def _pair_between_fingers(on_table: bool):
+def _pair_between_fingers(on_table: bool, under_closed_fingers: bool = False):
     """Two 2 cm compliant cubes side by side along y, pressed together, the left one against
     a left finger box and the right one against a right finger box (both welded), on a rigid
-    table top or in the air; the truth system on the plant's own contact results."""
+    table top or in the air; the truth system on the plant's own contact results. With
+    ``under_closed_fingers``, the fingers are closed (their boxes 1 mm apart) and pressed down
+    on both cubes' tops, each cube under both fingers."""
     from pydrake.geometry import (AddCompliantHydroelasticProperties,
                                   AddRigidHydroelasticProperties, Box, ProximityProperties)
     from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, CoulombFriction
@@ -104,9 +106,11 @@ def _pair_between_fingers(on_table: bool):
     palm = plant.AddRigidBody("hand_palm_link", inertia)
     plant.WeldFrames(plant.world_frame(), palm.body_frame(), RigidTransform([0, 0, 0.3]))
     fingers = []
-    for name, y in (("left", -0.024), ("right", 0.024)):
+    y_finger, z_finger = (0.0055, 0.0295) if under_closed_fingers else (0.024, 0.01)
+    for name, y in (("left", -y_finger), ("right", y_finger)):
         f = plant.AddRigidBody(name, inertia)
-        plant.WeldFrames(plant.world_frame(), f.body_frame(), RigidTransform([0, y, 0.01]))
+        plant.WeldFrames(plant.world_frame(), f.body_frame(),
+                         RigidTransform([0, y, z_finger]))
         plant.RegisterCollisionGeometry(f, RigidTransform(), Box(0.02, 0.01, 0.02), name,
                                         props(False))
         fingers.append(f)
@@ -144,5 +148,16 @@ def test_two_objects_lifted_together_are_held_and_the_same_on_the_table_are_not(
     # Resting on the table (the hand down beside a pile): the table's contacts are seen, so
     # neither is held.
     truth, ctx = _pair_between_fingers(on_table=True)
+    assert truth.squeezed(ctx) == set()
+    assert truth.held(ctx)[0] == -1
+
+
+def test_objects_under_closed_fingers_touching_both_are_not_held():
+    # The fingers closed over the objects and pressing down on them (pile seed 55 at 1717c7f:
+    # closed to -0.029 rad on a pyramid under them, which touched both): each object touches
+    # both fingers, but neither finger presses it towards the other, so nothing is squeezed.
+    truth, ctx = _pair_between_fingers(on_table=False, under_closed_fingers=True)
+    results = truth.contact_results_input.Eval(ctx)
+    assert results.num_hydroelastic_contacts() >= 4           # each cube against each finger
     assert truth.squeezed(ctx) == set()
     assert truth.held(ctx)[0] == -1

@@ -73,6 +73,15 @@ MERGE_TOLERANCE_M = 0.0008
 GRASP_CENTER_G = np.array([0.0, 0.0, 0.065])
 # A held object's origin is at most this far from the grasp centre (cheat port).
 HELD_RADIUS_M = 0.06
+# A finger's contact squeezes an object when the force it puts on the object points within
+# this angle of the closing direction (from that finger towards the other). Under closed
+# fingers or against their outer faces it points elsewhere: pile seed 55 at 1717c7f, and seed 2
+# at 79e5d31, had the fingers closed to -0.029 and -0.008 rad over a pyramid touching both of
+# them, reported slipped out by the robot and held by the truth.
+SQUEEZE_MAX_ANGLE_RAD = np.radians(60.0)
+# ... and is at least this strong, N (a held LEGO structure weighs 0.05-0.2 N; a contact
+# surface that merely grazes a finger carries ~1e-17 N).
+SQUEEZE_MIN_FORCE_N = 1e-3
 
 
 @dc.dataclass
@@ -501,7 +510,10 @@ class HeldObjectTruth(LeafSystem):
         - held_index
 
     The held object is the one squeezed between the fingers (``squeezed_objects`` on the
-    plant's contact results): in contact with a link of each finger, or lifted together with
+    plant's contact results): pressed by a link of each finger towards the other (the contact
+    force on it within SQUEEZE_MAX_ANGLE_RAD of the closing axis and at least
+    SQUEEZE_MIN_FORCE_N: not an object under closed fingers or at their outer faces), or
+    lifted together with
     another, each against one finger (pile seed 54 at b31e5fb: an ell and a tower came up
     together and were reported held by nothing); of several, the one whose origin is nearest to
     the grasp centre (GRASP_CENTER_G). With the contact results connected and none squeezed,
@@ -553,11 +565,14 @@ class HeldObjectTruth(LeafSystem):
             return set()
         cr = self.contact_results_input.Eval(context)
         index = {int(b): i for i, b in enumerate(self._bodies)}
+        inward = self._closing_directions_W(context)
+        cos_max = np.cos(SQUEEZE_MAX_ANGLE_RAD)
         sides: dict = {}
         touching: set = set()
         supported: set = set()
 
-        def note(a, b):
+        def note(a, b, f_b_W):
+            """Bodies a and b in contact; f_b_W: the contact's force on b (on a: -f_b_W)."""
             if a is None or b is None:
                 # A geometry of no known body against an object: something it rests on.
                 known = a if b is None else b
@@ -568,22 +583,41 @@ class HeldObjectTruth(LeafSystem):
             if a in index and b in index:
                 touching.add(frozenset((index[a], index[b])))
                 return
-            for x, y in ((a, b), (b, a)):
+            for x, y, f in ((a, b, -f_b_W), (b, a, f_b_W)):
                 if x not in index:
                     continue
                 if y in self._side:
-                    sides.setdefault(index[x], set()).add(self._side[y])
+                    side = self._side[y]
+                    along = float(f @ inward[side])
+                    if along >= SQUEEZE_MIN_FORCE_N and along > cos_max * np.linalg.norm(f):
+                        sides.setdefault(index[x], set()).add(side)
                 elif y != int(self._G):
                     supported.add(index[x])      # the table, a bin, the floor, ...
 
         for k in range(cr.num_point_pair_contacts()):
             info = cr.point_pair_contact_info(k)
-            note(info.bodyA_index(), info.bodyB_index())
+            note(info.bodyA_index(), info.bodyB_index(), np.asarray(info.contact_force()))
         for k in range(cr.num_hydroelastic_contacts()):
-            surface = cr.hydroelastic_contact_info(k).contact_surface()
+            info = cr.hydroelastic_contact_info(k)
+            surface = info.contact_surface()
+            # F_Ac_W is the force on the body of geometry M.
             note(self._geometry_bodies.get(surface.id_M()),
-                 self._geometry_bodies.get(surface.id_N()))
+                 self._geometry_bodies.get(surface.id_N()),
+                 -np.asarray(info.F_Ac_W().translational()))
         return squeezed_objects(sides, touching, supported)
+
+    def _closing_directions_W(self, context) -> dict:
+        """{side: unit vector in W along the gripper's closing axis y_G, from that finger
+        towards the other} (the fingers' sides told apart by their links' mean y_G)."""
+        poses = self.body_poses_input.Eval(context)
+        X_WG = poses[int(self._G)]
+        X_GW = X_WG.inverse()
+        y = {side: np.mean([X_GW.multiply(poses[b].translation())[1]
+                            for b, s in self._side.items() if s == side])
+             for side in "lr"}
+        y_W = X_WG.rotation().matrix()[:, 1]
+        towards_r = 1.0 if y["r"] >= y["l"] else -1.0
+        return {"l": towards_r * y_W, "r": -towards_r * y_W}
 
     def held(self, context):
         """(index into the objects or -1, X_GO, label)."""
