@@ -7,6 +7,7 @@ finger, are both squeezed (``squeezed_objects``; pile seed 54 at b31e5fb). Witho
 results, the nearest origin within HELD_RADIUS_M is."""
 
 import numpy as np
+import pytest
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import ContactResults, MultibodyPlant
 from pydrake.multibody.tree import SpatialInertia
@@ -76,12 +77,14 @@ def test_squeezed_objects_from_hand_made_contacts():
     assert squeezed_objects({}, set(), set()) == set()
 
 
-def _pair_between_fingers(on_table: bool, under_closed_fingers: bool = False):
+def _pair_between_fingers(on_table: bool, under_closed_fingers: bool = False,
+                          one_wide: bool = False):
     """Two 2 cm compliant cubes side by side along y, pressed together, the left one against
     a left finger box and the right one against a right finger box (both welded), on a rigid
     table top or in the air; the truth system on the plant's own contact results. With
     ``under_closed_fingers``, the fingers are closed (their boxes 1 mm apart) and pressed down
-    on both cubes' tops, each cube under both fingers."""
+    on the cubes' tops; with ``one_wide`` as well, one 3 cm wide box instead of the two cubes,
+    under both closed fingers."""
     from pydrake.geometry import (AddCompliantHydroelasticProperties,
                                   AddRigidHydroelasticProperties, Box, ProximityProperties)
     from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, CoulombFriction
@@ -115,9 +118,11 @@ def _pair_between_fingers(on_table: bool, under_closed_fingers: bool = False):
                                         props(False))
         fingers.append(f)
     objects = []
-    for name, y in (("obj0", -0.0095), ("obj1", 0.0095)):
+    cubes = ((("obj0", 0.0, 0.03),) if one_wide
+             else (("obj0", -0.0095, 0.02), ("obj1", 0.0095, 0.02)))
+    for name, y, width in cubes:
         b = plant.AddRigidBody(name, inertia)
-        plant.RegisterCollisionGeometry(b, RigidTransform(), Box(0.02, 0.02, 0.02), name,
+        plant.RegisterCollisionGeometry(b, RigidTransform(), Box(0.02, width, 0.02), name,
                                         props(True))
         objects.append((b, y))
     if on_table:
@@ -129,13 +134,14 @@ def _pair_between_fingers(on_table: bool, under_closed_fingers: bool = False):
     pctx = plant.GetMyContextFromRoot(ctx)
     for b, y in objects:
         plant.SetFreeBodyPose(pctx, b, RigidTransform([0, y, 0.01]))
-    truth = HeldObjectTruth(plant, palm, [b for b, _ in objects], ["lego/ell", "lego/tower"],
+    truth = HeldObjectTruth(plant, palm, [b for b, _ in objects],
+                            ["lego/ell", "lego/tower"][:len(objects)],
                             finger_bodies=([fingers[0]], [fingers[1]]),
                             geometry_bodies=collision_geometry_bodies(plant))
     tctx = truth.CreateDefaultContext()
     truth.body_poses_input.FixValue(tctx, plant.get_body_poses_output_port().Eval(pctx))
     results = plant.get_contact_results_output_port().Eval(pctx)
-    assert results.num_hydroelastic_contacts() >= 3 + 2 * on_table
+    assert results.num_hydroelastic_contacts() >= (2 if one_wide else 3 + 2 * on_table)
     truth.contact_results_input.FixValue(tctx, results)
     return truth, tctx
 
@@ -161,3 +167,33 @@ def test_objects_under_closed_fingers_touching_both_are_not_held():
     assert results.num_hydroelastic_contacts() >= 4           # each cube against each finger
     assert truth.squeezed(ctx) == set()
     assert truth.held(ctx)[0] == -1
+    # One wide object under both closed fingers, pressed down by each (seed 55's case).
+    truth, ctx = _pair_between_fingers(on_table=False, under_closed_fingers=True, one_wide=True)
+    forces = [np.linalg.norm(truth.contact_results_input.Eval(ctx).hydroelastic_contact_info(k)
+                             .F_Ac_W().translational()) for k in range(2)]
+    assert min(forces) > 1.0                          # both fingers press on it
+    assert truth.squeezed(ctx) == set() and truth.held(ctx)[0] == -1
+
+
+def test_the_closing_direction_comes_from_the_finger_roots_not_their_tips():
+    """Each finger's inward direction is from its root (knuckle) link towards the other's:
+    the HSR's distal links cross y_G = 0 when the hand closes past -0.78 rad, and a side told
+    apart by all its links would flip then."""
+    plant = MultibodyPlant(0.0)
+    inertia = SpatialInertia.SolidBoxWithMass(0.1, 0.05, 0.05, 0.05)
+    names = ["hand_palm_link", "l_root", "l_tip", "r_root", "r_tip", "obj0"]
+    palm, l_root, l_tip, r_root, r_tip, obj = [plant.AddRigidBody(n, inertia) for n in names]
+    plant.Finalize()
+    truth = HeldObjectTruth(plant, palm, [obj], ["lego/ell"],
+                            finger_bodies=([l_root, l_tip], [r_root, r_tip]))
+    ctx = truth.CreateDefaultContext()
+    poses = [RigidTransform()] * plant.num_bodies()
+    # Roots at y -/+ 0.0245; the tips crossed well past y = 0.
+    for body, y in ((l_root, -0.0245), (r_root, 0.0245), (l_tip, 0.05), (r_tip, -0.05)):
+        poses[int(body.index())] = RigidTransform([0.0, y, 0.05])
+    truth.body_poses_input.FixValue(ctx, poses)
+    d = truth._closing_directions_W(ctx)
+    np.testing.assert_allclose(d["l"], [0, 1, 0])
+    np.testing.assert_allclose(d["r"], [0, -1, 0])
+    with pytest.raises(ValueError, match="no links for the 'r' finger"):
+        HeldObjectTruth(plant, palm, [obj], ["lego/ell"], finger_bodies=([l_root], []))

@@ -462,12 +462,13 @@ def collision_geometry_bodies(plant) -> dict:
 
 def squeezed_objects(sides: dict, touching: set, supported: set) -> set:
     """The objects squeezed between the fingers, from their contacts: ``sides`` {object:
-    the fingers ("l", "r") it touches}, ``touching`` {frozenset of two objects in contact},
-    ``supported`` {objects touching anything but the fingers, the palm and other objects}.
+    the fingers ("l", "r") that press it towards the other finger}, ``touching`` {frozenset
+    of two objects in contact}, ``supported`` {objects touching anything but the fingers, the
+    palm and other objects}.
 
-    An object touching both fingers is squeezed. When none is, two or more objects that came
-    up together, each against one finger and pressed against each other, are: a group of
-    objects in contact (all the objects that touch any of them), touching both fingers
+    An object pressed by both fingers is squeezed. When none is, two or more objects that came
+    up together, each pressed by one finger and pressed against each other, are: a group of
+    objects in contact (all the objects that touch any of them), pressed by both fingers
     between them, none of them resting on anything else. (With the hand still down in the
     pile, the objects beside the fingers are part of the pile, which rests on the table.)"""
     both = {i for i, s in sides.items() if s >= {"l", "r"}}
@@ -512,12 +513,11 @@ class HeldObjectTruth(LeafSystem):
     The held object is the one squeezed between the fingers (``squeezed_objects`` on the
     plant's contact results): pressed by a link of each finger towards the other (the contact
     force on it within SQUEEZE_MAX_ANGLE_RAD of the closing axis and at least
-    SQUEEZE_MIN_FORCE_N: not an object under closed fingers or at their outer faces), or
-    lifted together with
-    another, each against one finger (pile seed 54 at b31e5fb: an ell and a tower came up
-    together and were reported held by nothing); of several, the one whose origin is nearest to
-    the grasp centre (GRASP_CENTER_G). With the contact results connected and none squeezed,
-    none is held: a miss is checked with the hand still down in the pile, where
+    SQUEEZE_MIN_FORCE_N: not an object under closed fingers or at their outer faces), or lifted
+    together with another, each pressed by one finger (pile seed 54 at b31e5fb: an ell and a
+    tower came up together and were reported held by nothing); of several, the one whose
+    origin is nearest to the grasp centre (GRASP_CENTER_G). With the contact results connected
+    and none squeezed, none is held: a miss is checked with the hand still down in the pile, where
     a neighbour's origin may lie within HELD_RADIUS_M of the grasp centre (pile seed 45 at
     2264bd7 named a pyramid held by an attempt whose fingers had closed on nothing, and the
     truth check failed). Without contact results, the nearest origin within HELD_RADIUS_M.
@@ -529,14 +529,19 @@ class HeldObjectTruth(LeafSystem):
 
     def __init__(self, plant, gripper_body, object_bodies, labels, *, finger_bodies=(),
                  geometry_bodies=None):
-        """``finger_bodies``: (left links, right links) of the hand; ``geometry_bodies``:
+        """``finger_bodies``: (left links, right links) of the hand, each list starting at
+        the finger's root (knuckle) link (ValueError for an empty one); ``geometry_bodies``:
         {collision GeometryId: body index} for hydroelastic contacts."""
         super().__init__()
         self._G = gripper_body.index()
         self._bodies = [b.index() for b in object_bodies]
         self._labels = list(labels)
         self._side = {}
+        self._roots = {}
         for side, links in zip("lr", finger_bodies):
+            if not links:
+                raise ValueError(f"finger_bodies: no links for the {side!r} finger")
+            self._roots[side] = int(links[0].index())
             for b in links:
                 self._side[int(b.index())] = side
         self._geometry_bodies = dict(geometry_bodies or {})
@@ -608,13 +613,13 @@ class HeldObjectTruth(LeafSystem):
 
     def _closing_directions_W(self, context) -> dict:
         """{side: unit vector in W along the gripper's closing axis y_G, from that finger
-        towards the other} (the fingers' sides told apart by their links' mean y_G)."""
+        towards the other}, the sides told apart by the y_G of their root links (the first of
+        each side's finger_bodies: the knuckle, fixed on the palm's side whatever the hand's
+        angle; the HSR's distal links cross y_G = 0 when the hand closes past -0.78 rad)."""
         poses = self.body_poses_input.Eval(context)
         X_WG = poses[int(self._G)]
         X_GW = X_WG.inverse()
-        y = {side: np.mean([X_GW.multiply(poses[b].translation())[1]
-                            for b, s in self._side.items() if s == side])
-             for side in "lr"}
+        y = {side: X_GW.multiply(poses[b].translation())[1] for side, b in self._roots.items()}
         y_W = X_WG.rotation().matrix()[:, 1]
         towards_r = 1.0 if y["r"] >= y["l"] else -1.0
         return {"l": towards_r * y_W, "r": -towards_r * y_W}
