@@ -159,15 +159,14 @@ def test_two_objects_lifted_together_are_held_and_the_same_on_the_table_are_not(
 
 
 def test_objects_under_closed_fingers_touching_both_are_not_held():
-    # The fingers closed over the objects and pressing down on them (pile seed 55 at 1717c7f:
-    # closed to -0.029 rad on a pyramid under them, which touched both): each object touches
+    # The fingers closed over the objects and pressing down on them: each object touches
     # both fingers, but neither finger presses it towards the other, so nothing is squeezed.
     truth, ctx = _pair_between_fingers(on_table=False, under_closed_fingers=True)
     results = truth.contact_results_input.Eval(ctx)
     assert results.num_hydroelastic_contacts() >= 4           # each cube against each finger
     assert truth.squeezed(ctx) == set()
     assert truth.held(ctx)[0] == -1
-    # One wide object under both closed fingers, pressed down by each (seed 55's case).
+    # One wide object under both closed fingers, pressed down by each.
     truth, ctx = _pair_between_fingers(on_table=False, under_closed_fingers=True, one_wide=True)
     forces = [np.linalg.norm(truth.contact_results_input.Eval(ctx).hydroelastic_contact_info(k)
                              .F_Ac_W().translational()) for k in range(2)]

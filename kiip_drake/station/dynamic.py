@@ -75,9 +75,10 @@ GRASP_CENTER_G = np.array([0.0, 0.0, 0.065])
 HELD_RADIUS_M = 0.06
 # A finger's contact squeezes an object when the force it puts on the object points within
 # this angle of the closing direction (from that finger towards the other). Under closed
-# fingers or against their outer faces it points elsewhere: pile seed 55 at 1717c7f, and seed 2
-# at 79e5d31, had the fingers closed to -0.029 and -0.008 rad over a pyramid touching both of
-# them, reported slipped out by the robot and held by the truth.
+# fingers or against their outer faces it points elsewhere, and the object is not held. (Pile
+# seed 55 at 1717c7f, where the robot reported a pyramid slipped out with hand_motor at -0.029
+# rad and the truth had it held, is not such a case: the distal pads pressed it from both
+# sides, 13 mm apart, the spring proximal joints deflected; the robot reads hand_motor only.)
 SQUEEZE_MAX_ANGLE_RAD = np.radians(60.0)
 # ... and is at least this strong, N (a held LEGO structure weighs 0.05-0.2 N; a contact
 # surface that merely grazes a finger carries ~1e-17 N).
