@@ -228,17 +228,18 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
 
     Closing axes come from ``closing_directions``; for each, the grasp centre is the middle of
     the segment's extent along the axis in the pads' slab, tried through the top face's
-    centroid and through up to four points spread over the top face. The pads go as deep as they can
-    (``depth_below_top_m``, then shallower in 6 mm steps, keeping ``min_pad_overlap_m`` of
-    contact) without the open hand touching the scene cloud (checked straight down first,
-    then at the IK solution and along the approach). Reach: IK for the grasp, a pre-grasp
-    ``pregrasp_m`` above it and a lift ``lift_m`` above it.
+    centroid and through up to four points spread over the top face. The pads go as deep as
+    they can (``depth_below_top_m``, then shallower in 6 mm steps, keeping
+    ``min_pad_overlap_m`` of contact) without the open hand touching the scene cloud (checked
+    straight down first, then at the IK solution and along the approach). Reach: IK for the
+    grasp, a pre-grasp ``pregrasp_m`` above it and a lift ``lift_m`` above it.
 
     ``q_seed``: the current measured joints (the head and base stay as they are); ``skip``:
     (pad centre, closing axis) of grasps already tried on this object (not again: within 6 mm
     and 16 deg of one of them); ``unlike``: closing axes (W) to avoid -- how the object was
-    held before a re-grasp, or attempts here whose fingers came down on something: candidates within UNLIKE_ANGLE_RAD of one lose UNLIKE_PENALTY of their score,
-    so that another way of holding it comes first when there is one;
+    held before a re-grasp, or attempts here whose fingers came down on something: candidates
+    within UNLIKE_ANGLE_RAD of one lose UNLIKE_PENALTY of their score, so that another way of
+    holding it comes first when there is one;
     ``rejected``, when given, collects (description, reason) of the candidates turned down."""
     rejected = [] if rejected is None else rejected
     cfg = config or GraspConfig()
