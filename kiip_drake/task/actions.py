@@ -87,6 +87,9 @@ class AwaitScan:
     # planner update at or after each due time), and when the next sample is due.
     hand_rad: tuple = ()
     hand_due_s: float = 0.0
+    # The classifier's answer on the grid after each view (views, label, confidence,
+    # unknown), for the report's accuracy against the number of views.
+    view_answers: tuple = ()
 
 
 @dc.dataclass(frozen=True)

@@ -401,7 +401,9 @@ class LoopHandlers:
         s.mem.update_item(k, scans=it.scans + 1, scan_sim_s=it.scan_sim_s + r["sim_s"],
                           scan_wall_s=it.scan_wall_s + wall)
         s.mem.update_attempt(k, scan_hand_rad=s.mem.attempt(k).scan_hand_rad
-                             + (tuple(r.get("hand_rad", ())),))
+                             + (tuple(r.get("hand_rad", ())),),
+                             scan_view_answers=s.mem.attempt(k).scan_view_answers
+                             + (tuple(r.get("view_answers", ())),))
         s.mem.scan_sim_total_s += r["sim_s"]
         vox = 0 if r["occupancy"] is None else int(r["occupancy"].sum())
         self._event(s, m, f"scan {s.scan_id}: {'complete' if r['complete'] else 'INCOMPLETE'} "

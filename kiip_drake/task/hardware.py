@@ -45,7 +45,7 @@ from pydrake.systems.framework import EventStatus
 from kiip_drake.station.stamp_matching import STATION_FAULT
 from kiip_drake.task.diagram import build_task_diagram
 from kiip_drake.task.report import (IN_BIN_OUTCOMES, Attempt, EpisodeResult, ObjectRecord,
-                                    hand_samples, push_reports)
+                                    hand_samples, push_reports, view_answers)
 
 # The runner looks at the planner's status and the station's fault this often, s (Diagram).
 CHECK_PERIOD_S = 1.0 / 30.0
@@ -262,7 +262,7 @@ def robot_records(memory) -> tuple[list, list]:
                                     outcome="carried" if c.bin else "misplaced"))
     attempts = [Attempt(a.index, -1, -1, a.success, a.reason, a.grasp,
                         a.hand_after_close_rad, a.hand_after_lift_rad, a.purpose, a.regrip,
-                        hand_samples(a.scan_hand_rad))
+                        hand_samples(a.scan_hand_rad), view_answers(a.scan_view_answers))
                 for a in memory.attempts]
     return records, attempts
 

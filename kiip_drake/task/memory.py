@@ -32,6 +32,10 @@ class AttemptRecord:
     # every SCAN_HAND_SAMPLE_S of robot time: how the grip held while the wrist turned
     # (benchmarks.evidence reads it).
     scan_hand_rad: tuple = ()
+    # The classifier's answer after each view of each scan (a tuple per scan of (views, label,
+    # confidence, unknown)): what a scan stopped after fewer views would have decided
+    # (benchmarks.scan_views reads it).
+    scan_view_answers: tuple = ()
 
 
 # How often the hand's angle is kept during a scan, s.

@@ -425,6 +425,8 @@ class TaskPlanner(LoopHandlers, LeafSystem):
             a = dc.replace(a, hand_rad=a.hand_rad + (float(m.hand[0]),), hand_due_s=due)
         dropped = a.empty_since_s is not None and t - a.empty_since_s >= dec.DROP_CONFIRM_S
         mine = int(round(self.scan_id_input.Eval(context)[0])) == a.scan_id
+        if mine:
+            a = self._answer_per_view(a, context)
         fault = self.scan_fault_input.Eval(context) if mine else ""
         finished = mine and (self.scan_done_input.Eval(context)[0] > 0.5 or bool(fault))
         if not (dropped or finished or t - a.start_s > a.timeout_s):
@@ -440,11 +442,25 @@ class TaskPlanner(LoopHandlers, LeafSystem):
         occ = np.array(self.occupancy_input.Eval(context)) if mine else None
         c["scan"] = dict(finished=finished, dropped=dropped, views=views, empty=empty,
                          complete=finished and views == n and not faults, faults=faults,
-                         held=held, sim_s=t - a.start_s, occupancy=occ, hand_rad=a.hand_rad)
+                         held=held, sim_s=t - a.start_s, occupancy=occ, hand_rad=a.hand_rad,
+                         view_answers=a.view_answers)
         q = m.q.copy()
         q[HAND] = _command_q(s, t)[HAND]
         s.control, s.scan_command, s.motion, s.hold_q = PLANNER, 0, None, q
         return True, a
+
+    def _answer_per_view(self, a: AwaitScan, context) -> AwaitScan:
+        """``a`` with the classifier's answer on the grid appended once per new view (the
+        classifier memoises its last grid, so the answer after the last view is the one the
+        scan ends with)."""
+        views = int(self.views_input.Eval(context)[0])
+        done = a.view_answers[-1][0] if a.view_answers else 0
+        if views <= done:
+            return a
+        label = str(self.label_input.Eval(context))
+        answer = (views, label, round(float(self.confidence_input.Eval(context)[0]), 4),
+                  bool(self.unknown_input.Eval(context)[0] > 0.5))
+        return dc.replace(a, view_answers=a.view_answers + (answer,))
 
     # --- helpers for the handlers ---------------------------------------------------------
     def _event(self, s, m, msg):

@@ -37,6 +37,9 @@ class Attempt:
     # The hand's angle during each of the attempt's scans (a list per scan, samples
     # task.memory.SCAN_HAND_SAMPLE_S apart), rad.
     scan_hand_rad: list = dc.field(default_factory=list)
+    # The classifier's answer after each view of each scan (a list per scan of [views, label,
+    # confidence, unknown]): ``benchmarks.scan_views`` reads it.
+    scan_view_answers: list = dc.field(default_factory=list)
 
 
 @dc.dataclass
@@ -115,6 +118,13 @@ def hand_samples(scans) -> list:
     return [[round(float(h), 5) for h in scan] for scan in scans]
 
 
+def view_answers(scans) -> list:
+    """An attempt's per-scan, per-view answers (``AttemptRecord.scan_view_answers``) for the
+    JSON."""
+    return [[[int(v), str(label), float(conf), bool(unknown)] for v, label, conf, unknown in scan]
+            for scan in scans]
+
+
 def truth_disagreements(doc: dict) -> list[str]:
     """Where an episode report (``EpisodeResult.to_json()``, or its JSON read back) disagrees
     with the simulator's ground truth: an object reported in a bin that is elsewhere, one
@@ -185,7 +195,8 @@ def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[
         held = truth.attempt_held.get(a.index, -1)
         attempts.append(Attempt(a.index, target, held, a.success, a.reason, a.grasp,
                                 a.hand_after_close_rad, a.hand_after_lift_rad, a.purpose,
-                                a.regrip, hand_samples(a.scan_hand_rad)))
+                                a.regrip, hand_samples(a.scan_hand_rad),
+                                view_answers(a.scan_view_answers)))
         if target >= 0:
             records[target].attempts += 1
     for g in memory.given_up:
