@@ -259,3 +259,20 @@ def test_a_grid_larger_than_any_object_is_taken_to_hold_two():
     assert dec.more_than_one_reason(0.5, 0.0) == ""                 # no limit
     # The first scan held two objects: only the second scan's answer counts.
     assert dec.fused_answer(None, ("b", 0.6, False)) == ("b", 0.6, False)
+
+
+def test_a_scan_stops_early_only_on_a_sure_answer_that_holds_over_two_views():
+    bins = ("lego/tower", "lego/ell")
+    stop = lambda answers, views=4, conf=0.9: dec.scan_can_stop(  # noqa: E731
+        answers, min_views=views, min_confidence=conf, bin_labels=bins)
+    sure = [(3, "lego/tower", 0.93, False), (4, "lego/tower", 0.97, False)]
+    assert stop(sure) == "lego/tower at confidence 0.97 after 4 views (and 0.93 after 3)"
+    assert stop(sure, views=0) == ""                                   # off
+    assert stop(sure, views=5) == ""                                   # too few views
+    assert stop(sure[1:]) == ""                                        # one answer only
+    assert stop(sure, conf=0.98) == ""                                 # not sure enough
+    assert stop([(3, "lego/ell", 0.99, False), sure[1]]) == ""         # changed its mind
+    assert stop([sure[0], (4, "lego/tower", 0.97, True)]) == ""        # unknown
+    assert stop([(3, "lego/tower", 0.9, True), sure[1]]) == ""         # unknown before
+    assert stop([(3, "lego/cross", 0.99, False), (4, "lego/cross", 0.99, False)]) == ""  # no bin
+    assert stop([(3, "", 0.0, True), (4, "", 0.0, True)]) == ""        # nothing seen

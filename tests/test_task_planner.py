@@ -136,6 +136,35 @@ def test_a_scan_hands_the_arm_to_the_sequencer_and_takes_it_back(planner):
     assert any(e.endswith("after") for e in planner.memory(ctx).events)
 
 
+def test_a_scan_keeps_the_answer_after_each_view_and_stops_once_it_is_sure():
+    """The classifier's answer is kept after each new view; with stop_scan_min_views set, the
+    scan ends at the first view past it whose sure answer repeats the view before's: the arm
+    goes back to the planner, the sequencer is told to stop, and the scan counts as complete."""
+    pile = PileConfig(stop_scan_min_views=2, stop_scan_confidence=0.9)
+    q0, _ = scan_start_q(SHORT, HsrKinematics(), 0.5)
+    planner = TaskPlanner(pile=pile, protocol=SHORT, scan_q0=q0,
+                          camera_info=camera_info_of(head_camera_config()))
+    ctx = fixed_context(planner, hand_rad=0.2, scan_id=1)
+    s = set_state(planner, ctx, queue=(AwaitScan(1, 100.0), Then("event", ("after",))))
+    s.cur = dict(thresholds=dec.HandThresholds(empty_rad=-0.5, blocked_rad=0.9), attempt=1)
+    ctx.get_mutable_abstract_state(0).set_value(s)
+    sim = Simulator(planner, ctx)
+    answers = [(1, "lego/ell", 0.95), (2, "lego/tower", 0.92), (3, "lego/tower", 0.96)]
+    for views, label, conf in answers:
+        planner.views_input.FixValue(ctx, [views])
+        planner.label_input.FixValue(ctx, label)
+        planner.confidence_input.FixValue(ctx, [conf])
+        sim.AdvanceTo(sim.get_context().get_time() + 0.1)
+        # Views 1 and 2 do not stop it (one answer; then a changed one); view 3 does.
+        assert planner.status(ctx).scanning == (views < 3), views
+    assert int(planner.control_mode_output.Eval(ctx)) == PLANNER
+    assert planner.scan_command_output.Eval(ctx)[0] == 0
+    r = planner._get(ctx).cur["scan"]
+    assert r["complete"] and r["finished"] and r["views"] == 3 < SHORT.num_poses, r
+    assert r["stopped_early"].startswith("lego/tower at confidence 0.96 after 3 views")
+    assert r["view_answers"] == tuple((v, lab, c, False) for v, lab, c in answers)
+
+
 def test_a_scan_records_its_wall_time_beside_its_robot_time(planner, monkeypatch):
     """The report's per-object scan wall s: this machine's seconds from the scan's start
     (_h_scan) to its end (_h_scanned), added over the object's scans; no decision reads it."""

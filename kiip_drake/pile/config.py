@@ -93,6 +93,12 @@ class PileConfig:
     # Rescans of an object still in hand whose scan had more than half its views empty (it
     # may have shifted in the fingers); a scan with fewer empty views is used as it is.
     max_rescans: int = 1
+    # Stopping a scan early: after at least ``stop_scan_min_views`` views, the scan ends at the
+    # first view whose answer names a class with a bin, not unknown, at a confidence of at
+    # least ``stop_scan_confidence``, and names the same class as the view before it
+    # (task.decisions.scan_can_stop). 0 views: every scan runs all the protocol's poses.
+    stop_scan_min_views: int = 0
+    stop_scan_confidence: float = 0.95
     # The episode gives up after this many grasp attempts in all.
     max_total_attempts: int = 25
     # Simulation shortcut, never seen by the robot (task.episode.PileParking): while an object
@@ -126,6 +132,10 @@ class PileConfig:
         need(self.max_attempts_per_object >= 1, "max_attempts_per_object", "an integer >= 1")
         need(self.max_pushes >= 0, "max_pushes", "an integer >= 0 (0: no pushes)")
         need(self.max_rescans >= 0, "max_rescans", "an integer >= 0")
+        need(self.stop_scan_min_views >= 0, "stop_scan_min_views",
+             "an integer >= 0 (0: every scan runs all its poses)")
+        need(0.0 <= self.stop_scan_confidence <= 1.0, "stop_scan_confidence",
+             "a number in [0, 1]")
         need(self.max_retry_rounds >= 0, "max_retry_rounds", "an integer >= 0")
         need(0.0 <= self.min_confidence <= 1.0, "min_confidence", "a number in [0, 1]")
         need(0.0 <= self.regrasp_below_confidence <= 1.0, "regrasp_below_confidence",

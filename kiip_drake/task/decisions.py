@@ -154,6 +154,23 @@ def scan_outcome(*, finished: bool, complete: bool, still_held: bool, empty_view
     return "rescan"
 
 
+def scan_can_stop(answers, *, min_views: int, min_confidence: float, bin_labels) -> str:
+    """Why the scan may end now, before its last pose ("" to go on): ``answers`` are the
+    classifier's (views, label, confidence, unknown) after each view so far; the last one has
+    at least ``min_views`` views (``min_views`` 0: never), names a class with a bin, not
+    unknown, at ``min_confidence`` or more, and the one before it names the same class (an
+    answer that holds over two views, not a one-view flicker)."""
+    if min_views <= 0 or len(answers) < 2:
+        return ""
+    (views, label, conf, unknown), previous = answers[-1], answers[-2]
+    if views < min_views or unknown or conf < min_confidence or label not in bin_labels:
+        return ""
+    if previous[1] != label or previous[3]:
+        return ""
+    return (f"{label} at confidence {conf:.2f} after {views} views (and {previous[2]:.2f} "
+            f"after {previous[0]})")
+
+
 def choose_bin(label: str, confidence: float, unknown: bool, *, min_confidence: float,
                bin_labels) -> tuple[str, str]:
     """(the bin an object goes to, why it is the discard bin): its class's bin, and "", when

@@ -406,8 +406,11 @@ class LoopHandlers:
                              + (tuple(r.get("view_answers", ())),))
         s.mem.scan_sim_total_s += r["sim_s"]
         vox = 0 if r["occupancy"] is None else int(r["occupancy"].sum())
+        early = r.get("stopped_early", "")
         self._event(s, m, f"scan {s.scan_id}: {'complete' if r['complete'] else 'INCOMPLETE'} "
-                    f"in {r['sim_s']:.1f} s robot time, {vox} voxels")
+                    f"in {r['sim_s']:.1f} s robot time, {vox} voxels"
+                    + (f"; stopped after {r['views']} of {self.protocol.num_poses} views: "
+                       f"{early}" if early else ""))
         what = dec.scan_outcome(finished=r["finished"], complete=r["complete"],
                                 still_held=r["held"] and not r["dropped"],
                                 empty_views=r["empty"], num_poses=self.protocol.num_poses,

@@ -30,7 +30,7 @@ from pydrake.systems.sensors import ImageDepth32F
 
 from kiip_drake.motion import HAND, HsrIk, MotionError, joint_path
 from kiip_drake.objects.grasp import max_grasp_width_m
-from kiip_drake.pile.config import PileConfig
+from kiip_drake.pile.config import DISCARD, PileConfig
 from kiip_drake.pile.grasp import GraspConfig
 from kiip_drake.pile.perception import (DepthToWorldCloud, PerceptionConfig, camera_pose_W,
                                         median_depth)
@@ -165,6 +165,7 @@ class TaskPlanner(LoopHandlers, LeafSystem):
                  forced_miss_attempts=(), forced_no_grasp_looks=(), period_s: float = 1.0 / 30.0, log=None):
         super().__init__()
         self.pile, self.protocol = pile, protocol
+        self._class_bins = tuple(b.label for b in pile.bins if b.label != DISCARD)
         self.perception = perception or PerceptionConfig()
         self.grasp_config = grasp_config or GraspConfig()
         self.kin = HsrKinematics()
@@ -429,6 +430,10 @@ class TaskPlanner(LoopHandlers, LeafSystem):
             a = self._answer_per_view(a, context)
         fault = self.scan_fault_input.Eval(context) if mine else ""
         finished = mine and (self.scan_done_input.Eval(context)[0] > 0.5 or bool(fault))
+        stop = "" if (finished or dropped or not mine) else dec.scan_can_stop(
+            a.view_answers, min_views=self.pile.stop_scan_min_views,
+            min_confidence=self.pile.stop_scan_confidence, bin_labels=self._class_bins)
+        finished = finished or bool(stop)
         if not (dropped or finished or t - a.start_s > a.timeout_s):
             return False, a
         views = int(self.views_input.Eval(context)[0]) if mine else 0
@@ -441,7 +446,8 @@ class TaskPlanner(LoopHandlers, LeafSystem):
             faults.append(f"{empty} views had (almost) no points in the crop")
         occ = np.array(self.occupancy_input.Eval(context)) if mine else None
         c["scan"] = dict(finished=finished, dropped=dropped, views=views, empty=empty,
-                         complete=finished and views == n and not faults, faults=faults,
+                         complete=finished and (views == n or bool(stop)) and not faults,
+                         stopped_early=stop, faults=faults,
                          held=held, sim_s=t - a.start_s, occupancy=occ, hand_rad=a.hand_rad,
                          view_answers=a.view_answers)
         q = m.q.copy()
