@@ -218,10 +218,12 @@ def test_the_open_set_studys_best_threshold_counts_by_hand():
 def test_the_scan_views_stop_rules_count_by_hand():
     from benchmarks.scan_views import stop_rule, views_table
 
+    r = [("y", 0.5, False), ("y", 0.96, False), ("x", 0.97, True), ("x", 0.99, False),
+         ("x", 0.99, False)]
+    assert stop_rule(r, 1, 0.95) == 1             # view 2: sure (of the wrong label), twice
+    assert stop_rule(r, 3, 0.95) == 4             # view 3 is unknown, so is view 4's before
+    assert stop_rule(r, 1, 0.999) == 4            # never that sure: the whole scan
     a = [("x", 0.5, False), ("y", 0.96, False), ("x", 0.97, True), ("x", 0.99, False)]
-    assert stop_rule(a, 1, 0.95) == 1             # view 2: sure (of the wrong label)
-    assert stop_rule(a, 3, 0.95) == 3             # view 3 is unknown: view 4
-    assert stop_rule(a, 1, 0.999) == 3            # never that sure: the whole scan
     b = [("x", 0.9, False)] * 4
     lines = views_table([a, b], ["x", "x"])
     assert lines[1].split() == ["1", "100%", "0.70"]      # both "x" after one view
@@ -230,7 +232,20 @@ def test_the_scan_views_stop_rules_count_by_hand():
     full = next(ln for ln in lines if ln.startswith("the full scan"))
     assert full.split()[3:] == ["100%", "4.0", "0.0"]
     rule = next(ln for ln in lines if ln.startswith("k_min 4, c 0.90"))
-    assert rule.split()[4:] == ["100%", "4.0", "0.0"]
+    assert rule.split()[4:] == ["100%", "4.0", "0.0", "0", "0"]
+
+
+def test_the_scan_views_read_the_pile_reports_full_scans_with_their_truth():
+    from benchmarks.scan_views import report_answers
+
+    full = [[v, "lego/ell", 0.9, False] for v in (1, 2, 3)]
+    doc = dict(objects=[dict(true_label="lego/tower")], attempts=[
+        dict(held_truth=0, scan_view_answers=[full, full[:2]]),    # a full scan, a cut one
+        dict(held_truth=-1, scan_view_answers=[full])])            # the truth held nothing
+    per_scan, truths = report_answers([doc], 3)
+    assert per_scan == [[("lego/ell", 0.9, False)] * 3] and truths == ["lego/tower"]
+    # Reports from before session 18 have no per-view answers.
+    assert report_answers([dict(doc, attempts=[dict(held_truth=0)])], 3) == ([], [])
 
 
 def _episode(seed, confidence, voxels, close_lift, dropped, scan_hand=(), views=0):
