@@ -165,6 +165,31 @@ def test_a_scan_keeps_the_answer_after_each_view_and_stops_once_it_is_sure():
     assert r["view_answers"] == tuple((v, lab, c, False) for v, lab, c in answers)
 
 
+@pytest.mark.parametrize("last_view_integrated", [True, False])
+def test_a_scan_done_waits_for_its_last_view_to_reach_the_grid(planner, last_view_integrated):
+    """The sequencer is done once the depth filter completed the last view; the accumulator
+    integrates it at its next update. The planner takes the grid once the last view is in
+    it, or after decisions.LAST_VIEW_WAIT_S without it (then the scan is incomplete)."""
+    ctx = fixed_context(planner, hand_rad=0.2, scan_id=1, views=SHORT.num_poses - 1)
+    s = set_state(planner, ctx, queue=(AwaitScan(1, 100.0), Then("event", ("after",))))
+    s.cur = dict(thresholds=dec.HandThresholds(empty_rad=-0.5, blocked_rad=0.9), attempt=1)
+    ctx.get_mutable_abstract_state(0).set_value(s)
+    sim = Simulator(planner, ctx)
+    sim.AdvanceTo(0.5)
+    planner.scan_done_input.FixValue(ctx, [1.0])          # done, the last view not yet in
+    sim.AdvanceTo(0.6)
+    assert planner.status(ctx).scanning
+    if last_view_integrated:
+        planner.views_input.FixValue(ctx, [SHORT.num_poses])
+        sim.AdvanceTo(0.65)
+    else:
+        sim.AdvanceTo(0.5 + dec.LAST_VIEW_WAIT_S + 0.05)
+    assert not planner.status(ctx).scanning
+    r = planner._get(ctx).cur["scan"]
+    assert r["finished"] and r["complete"] == last_view_integrated, r
+    assert r["views"] == SHORT.num_poses - (0 if last_view_integrated else 1)
+
+
 def test_a_scan_records_its_wall_time_beside_its_robot_time(planner, monkeypatch):
     """The report's per-object scan wall s: this machine's seconds from the scan's start
     (_h_scan) to its end (_h_scanned), added over the object's scans; no decision reads it."""

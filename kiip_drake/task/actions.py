@@ -90,6 +90,8 @@ class AwaitScan:
     # The classifier's answer on the grid after each view (views, label, confidence,
     # unknown), for the report's accuracy against the number of views.
     view_answers: tuple = ()
+    # When the sequencer reported the scan done with views still to integrate, s.
+    done_s: float | None = None
 
 
 @dc.dataclass(frozen=True)

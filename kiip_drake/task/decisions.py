@@ -34,6 +34,9 @@ CONFIDENT_BIN_VOXELS = 20
 OTHER_BIN_EVIDENCE = 2.0
 # The fingers holding nothing for this long during a scan: the object slipped out, s.
 DROP_CONFIRM_S = 0.2
+# A scan the sequencer reports done is used once its last view is in the grid, or after this
+# long without it (the accumulator integrates a view at its next update, 1/30 s), s.
+LAST_VIEW_WAIT_S = 0.2
 # The fingers closing further than this while lifting: the object moved in the hand, rad.
 SLIP_RAD = 0.04
 

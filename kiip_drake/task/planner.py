@@ -429,7 +429,14 @@ class TaskPlanner(LoopHandlers, LeafSystem):
         if mine:
             a = self._answer_per_view(a, context)
         fault = self.scan_fault_input.Eval(context) if mine else ""
-        finished = mine and (self.scan_done_input.Eval(context)[0] > 0.5 or bool(fault))
+        done = mine and self.scan_done_input.Eval(context)[0] > 0.5
+        if done and not fault and self.views_input.Eval(context)[0] < self.protocol.num_poses:
+            # The sequencer is done once the depth filter has completed the last view; the
+            # accumulator integrates it at its next update (every pile scan before session 18
+            # was classified without its last view). Wait for it, a little.
+            a = dc.replace(a, done_s=t if a.done_s is None else a.done_s)
+            done = t - a.done_s >= dec.LAST_VIEW_WAIT_S
+        finished = done or bool(fault)
         stop = "" if (finished or dropped or not mine) else dec.scan_can_stop(
             a.view_answers, min_views=self.pile.stop_scan_min_views,
             min_confidence=self.pile.stop_scan_confidence, bin_labels=self._class_bins)
