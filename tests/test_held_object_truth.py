@@ -78,13 +78,14 @@ def test_squeezed_objects_from_hand_made_contacts():
 
 
 def _pair_between_fingers(on_table: bool, under_closed_fingers: bool = False,
-                          one_wide: bool = False):
+                          one_wide: bool = False, one_cube_fingers_y=None):
     """Two 2 cm compliant cubes side by side along y, pressed together, the left one against
     a left finger box and the right one against a right finger box (both welded), on a rigid
     table top or in the air; the truth system on the plant's own contact results. With
     ``under_closed_fingers``, the fingers are closed (their boxes 1 mm apart) and pressed down
     on the cubes' tops; with ``one_wide`` as well, one 3 cm wide box instead of the two cubes,
-    under both closed fingers."""
+    under both closed fingers. With ``one_cube_fingers_y``, one 2 cm cube between the two
+    finger boxes (1 cm thick), their centres at -/+ that y."""
     from pydrake.geometry import (AddCompliantHydroelasticProperties,
                                   AddRigidHydroelasticProperties, Box, ProximityProperties)
     from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, CoulombFriction
@@ -110,6 +111,8 @@ def _pair_between_fingers(on_table: bool, under_closed_fingers: bool = False,
     plant.WeldFrames(plant.world_frame(), palm.body_frame(), RigidTransform([0, 0, 0.3]))
     fingers = []
     y_finger, z_finger = (0.0055, 0.0295) if under_closed_fingers else (0.024, 0.01)
+    if one_cube_fingers_y is not None:
+        y_finger, one_wide = one_cube_fingers_y, True
     for name, y in (("left", -y_finger), ("right", y_finger)):
         f = plant.AddRigidBody(name, inertia)
         plant.WeldFrames(plant.world_frame(), f.body_frame(),
@@ -118,7 +121,7 @@ def _pair_between_fingers(on_table: bool, under_closed_fingers: bool = False,
                                         props(False))
         fingers.append(f)
     objects = []
-    cubes = ((("obj0", 0.0, 0.03),) if one_wide
+    cubes = ((("obj0", 0.0, 0.02 if one_cube_fingers_y else 0.03),) if one_wide
              else (("obj0", -0.0095, 0.02), ("obj1", 0.0095, 0.02)))
     for name, y, width in cubes:
         b = plant.AddRigidBody(name, inertia)
@@ -172,6 +175,23 @@ def test_objects_under_closed_fingers_touching_both_are_not_held():
                              .F_Ac_W().translational()) for k in range(2)]
     assert min(forces) > 1.0                          # both fingers press on it
     assert truth.squeezed(ctx) == set() and truth.held(ctx)[0] == -1
+
+
+def test_an_object_the_pads_have_sunk_deep_into_is_not_held():
+    """Pads pressing a 2 cm cube 0.5 mm deep on each side hold it; pads 3 mm apart (sunk 8.5 mm
+    into each side of its compliant surface, as pile seed 55's pads into a pyramid's edge at
+    hand_motor -0.029 rad) press through it: a rigid brick would squeeze out."""
+    from kiip_drake.station.dynamic import SQUEEZE_MIN_GAP_M, squeeze_gap_m
+
+    truth, ctx = _pair_between_fingers(on_table=False, one_cube_fingers_y=0.0145)
+    assert truth.squeezed(ctx) == {0} and truth.held(ctx)[0] == 0
+    truth, ctx = _pair_between_fingers(on_table=False, one_cube_fingers_y=0.0065)
+    assert truth.squeezed(ctx) == set() and truth.held(ctx)[0] == -1
+    # The gap is the widest along the closing axis, whatever lies across it.
+    y = np.array([0.0, 1.0, 0.0])
+    assert squeeze_gap_m([[0.1, -0.002, 0.0]], [[-0.1, 0.001, 0.3]], y) == pytest.approx(0.003)
+    gap = squeeze_gap_m([[0, -0.002, 0], [0, -0.006, 0]], [[0, 0.001, 0]], y)
+    assert gap == pytest.approx(0.007) and gap > SQUEEZE_MIN_GAP_M
 
 
 def test_the_closing_direction_comes_from_the_finger_roots_not_their_tips():

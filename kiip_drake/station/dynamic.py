@@ -75,14 +75,21 @@ GRASP_CENTER_G = np.array([0.0, 0.0, 0.065])
 HELD_RADIUS_M = 0.06
 # A finger's contact squeezes an object when the force it puts on the object points within
 # this angle of the closing direction (from that finger towards the other). Under closed
-# fingers or against their outer faces it points elsewhere, and the object is not held. (Pile
-# seed 55 at 1717c7f, where the robot reported a pyramid slipped out with hand_motor at -0.029
-# rad and the truth had it held, is not such a case: the distal pads pressed it from both
-# sides, 13 mm apart, the spring proximal joints deflected; the robot reads hand_motor only.)
+# fingers or against their outer faces it points elsewhere, and the object is not held.
 SQUEEZE_MAX_ANGLE_RAD = np.radians(60.0)
 # ... and is at least this strong, N (a held LEGO structure weighs 0.05-0.2 N; a contact
 # surface that merely grazes a finger carries ~1e-17 N).
 SQUEEZE_MIN_FORCE_N = 1e-3
+# ... and an object pressed by both fingers is squeezed only if some contact of one finger
+# lies at least this far from some contact of the other along the closing axis, m. The
+# thinnest collision part of the catalogue's LEGO structures is 9.6 mm, and no object is
+# narrower than its thinnest part in any direction; pads whose contacts are closer than this
+# have sunk more than 2 mm into each side of the object's compliant contact surface
+# (``object_hydroelastic_modulus_Pa``), which a rigid LEGO brick would not allow: it squeezes
+# out. Pile seed 55 at 1717c7f: the hand closed to hand_motor -0.029 rad on a pyramid's edge,
+# the distal pads' contact centroids 3.3 mm apart (11 mm 0.16 s before; the spring joints at
+# 0, read from the plant), and the robot reported it slipped out while the truth had it held.
+SQUEEZE_MIN_GAP_M = 0.005
 
 
 @dc.dataclass
@@ -497,6 +504,15 @@ def squeezed_objects(sides: dict, touching: set, supported: set) -> set:
     return out
 
 
+def squeeze_gap_m(left_W, right_W, towards_r_W) -> float:
+    """The widest distance along the closing axis (``towards_r_W``, a unit vector from the
+    left finger towards the right one) from a left finger's contact point to a right one's, m:
+    the width of what the pads hold between them (less what they sank into it)."""
+    left = np.asarray(left_W, float).reshape(-1, 3) @ np.asarray(towards_r_W, float)
+    right = np.asarray(right_W, float).reshape(-1, 3) @ np.asarray(towards_r_W, float)
+    return float(right.max() - left.min())
+
+
 class HeldObjectTruth(LeafSystem):
     """Ground truth for the cheat ports: which object is in the hand, and its pose in G.
 
@@ -514,7 +530,8 @@ class HeldObjectTruth(LeafSystem):
     The held object is the one squeezed between the fingers (``squeezed_objects`` on the
     plant's contact results): pressed by a link of each finger towards the other (the contact
     force on it within SQUEEZE_MAX_ANGLE_RAD of the closing axis and at least
-    SQUEEZE_MIN_FORCE_N: not an object under closed fingers or at their outer faces), or lifted
+    SQUEEZE_MIN_FORCE_N: not an object under closed fingers or at their outer faces; the two
+    fingers' contacts at least SQUEEZE_MIN_GAP_M apart: not pressed through), or lifted
     together with another, each pressed by one finger (pile seed 54 at b31e5fb: an ell and a
     tower came up together and were reported held by nothing); of several, the one whose
     origin is nearest to the grasp centre (GRASP_CENTER_G). With the contact results connected
@@ -574,11 +591,13 @@ class HeldObjectTruth(LeafSystem):
         inward = self._closing_directions_W(context)
         cos_max = np.cos(SQUEEZE_MAX_ANGLE_RAD)
         sides: dict = {}
+        points: dict = {}               # (object, side): the squeezing contacts' points in W
         touching: set = set()
         supported: set = set()
 
-        def note(a, b, f_b_W):
-            """Bodies a and b in contact; f_b_W: the contact's force on b (on a: -f_b_W)."""
+        def note(a, b, f_b_W, p_W):
+            """Bodies a and b in contact at p_W; f_b_W: the contact's force on b (on a:
+            -f_b_W)."""
             if a is None or b is None:
                 # A geometry of no known body against an object: something it rests on.
                 known = a if b is None else b
@@ -597,19 +616,25 @@ class HeldObjectTruth(LeafSystem):
                     along = float(f @ inward[side])
                     if along >= SQUEEZE_MIN_FORCE_N and along > cos_max * np.linalg.norm(f):
                         sides.setdefault(index[x], set()).add(side)
+                        points.setdefault((index[x], side), []).append(p_W)
                 elif y != int(self._G):
                     supported.add(index[x])      # the table, a bin, the floor, ...
 
         for k in range(cr.num_point_pair_contacts()):
             info = cr.point_pair_contact_info(k)
-            note(info.bodyA_index(), info.bodyB_index(), np.asarray(info.contact_force()))
+            note(info.bodyA_index(), info.bodyB_index(), np.asarray(info.contact_force()),
+                 np.asarray(info.contact_point()))
         for k in range(cr.num_hydroelastic_contacts()):
             info = cr.hydroelastic_contact_info(k)
             surface = info.contact_surface()
             # F_Ac_W is the force on the body of geometry M.
             note(self._geometry_bodies.get(surface.id_M()),
                  self._geometry_bodies.get(surface.id_N()),
-                 -np.asarray(info.F_Ac_W().translational()))
+                 -np.asarray(info.F_Ac_W().translational()), np.asarray(surface.centroid()))
+        for i, got in list(sides.items()):
+            if got >= {"l", "r"} and squeeze_gap_m(points[i, "l"], points[i, "r"],
+                                                   inward["l"]) < SQUEEZE_MIN_GAP_M:
+                del sides[i]                 # pressed through, not held (SQUEEZE_MIN_GAP_M)
         return squeezed_objects(sides, touching, supported)
 
     def _closing_directions_W(self, context) -> dict:
