@@ -65,3 +65,20 @@ def tiny_pile_model(directory) -> str:
                                config=TrainConfig(epochs=5, min_steps=60, seed=0,
                                                   input_frame="gripper"))
     return str(save_checkpoint(directory / "m.pt", trained))
+
+
+class PerScan:
+    """A test classifier whose answer may depend on which scan a grid belongs to:
+    ``answer(scan_index, occupancy) -> (label, confidence, unknown)``. The pile planner
+    classifies the grid after each view, and within a scan the occupied voxels only grow (the
+    counts only add up); a grid missing a voxel of the one before starts the next scan."""
+
+    def __init__(self, answer):
+        self.answer, self.scans, self._last = answer, 0, None
+
+    def __call__(self, occupancy):
+        occ = np.asarray(occupancy) > 0
+        if self._last is not None and np.any(self._last & ~occ):
+            self.scans += 1
+        self._last = occ
+        return self.answer(self.scans, occupancy)

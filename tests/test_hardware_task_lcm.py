@@ -19,7 +19,7 @@ from kiip_drake.station.lcm import LcmStationConfig
 from kiip_drake.task.hardware import RobotFault, run_on_robot
 from kiip_drake.task.report import IN_BIN_OUTCOMES
 from kiip_drake.task.sim_robot import LockstepClock, PileServer, lcm_robot_link
-from tests.helpers import tiny_pile_model
+from tests.helpers import PerScan, tiny_pile_model
 from tests.test_hardware_task_ros import PILE
 
 SEED = 3
@@ -46,14 +46,15 @@ def test_the_robot_clears_a_two_object_pile_over_lcm_and_reports_the_bins_the_tr
                         depth_period_s=1.0 / 15.0, sleeping=True)
     assert server.start().settled
     model = from_trained_model(load_checkpoint(tiny_pile_model(tmp_path)))
-    answers = []
 
-    def classify(occupancy):
+    def answer(scan, occupancy):
         # The tiny model's labels, unsure of the first scan only (one re-grasp, not one per
-        # object: each costs a set-down, a pick and a scan).
+        # object: each costs a set-down, a pick and a scan). Per scan, not per call: the
+        # planner classifies the grid after each view.
         label, conf, unknown = model(occupancy)
-        answers.append((label, 0.55 if not answers else max(conf, 0.95), False))
-        return answers[-1]
+        return label, 0.55 if scan == 0 else max(conf, 0.95), False
+
+    classify = PerScan(answer)
 
     written = []
     run = run_on_robot(dc.replace(scenario, station=config), seed=SEED, classify=classify,

@@ -12,6 +12,7 @@ import pytest
 
 from kiip_drake.task.episode import FaultInjection, run_episode
 from kiip_drake.task.report import truth_disagreements
+from tests.helpers import PerScan
 from tests.test_pile_physics import SHORT, lego_scenario
 
 
@@ -75,11 +76,9 @@ def test_an_unsure_object_is_set_down_and_picked_up_again_another_way():
     robot sets the object down on a free spot of the table, picks it up again closing along
     another axis, scans it again and sorts it on the two scans' fused answer. The truth: both
     attempts held the one object, it lay on the table in between, and it ends in its bin."""
-    answers = []
-
-    def unsure_first(occupancy):
-        answers.append(("lego/tower", 0.55 if not answers else 0.95, False))
-        return answers[-1]
+    # (Per scan, not per call: the planner classifies the grid after each view.)
+    unsure_first = PerScan(lambda scan, occupancy: ("lego/tower", 0.55 if scan == 0 else 0.95,
+                                                    False))
 
     result = run_episode(lego_scenario(1), seed=3, classify=unsure_first, protocol=SHORT,
                          log=None)
