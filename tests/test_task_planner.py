@@ -149,6 +149,11 @@ def test_a_scan_keeps_the_answer_after_each_view_and_stops_once_it_is_sure():
     s.cur = dict(thresholds=dec.HandThresholds(empty_rad=-0.5, blocked_rad=0.9), attempt=1)
     ctx.get_mutable_abstract_state(0).set_value(s)
     sim = Simulator(planner, ctx)
+    # The accumulator still holds the last scan's grid for a moment: not this scan's answer.
+    planner.views_input.FixValue(ctx, [SHORT.num_poses])
+    planner.label_input.FixValue(ctx, "lego/cross")
+    planner.confidence_input.FixValue(ctx, [1.0])
+    sim.AdvanceTo(0.1)
     answers = [(1, "lego/ell", 0.95), (2, "lego/tower", 0.92), (3, "lego/tower", 0.96)]
     for views, label, conf in answers:
         planner.views_input.FixValue(ctx, [views])

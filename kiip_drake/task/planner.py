@@ -465,10 +465,15 @@ class TaskPlanner(LoopHandlers, LeafSystem):
     def _answer_per_view(self, a: AwaitScan, context) -> AwaitScan:
         """``a`` with the classifier's answer on the grid appended once per new view (the
         classifier memoises its last grid, so the answer after the last view is the one the
-        scan ends with)."""
+        scan ends with). Only view 1 starts the list and each next view extends it: for an
+        update or two after the sequencer starts a scan, the accumulator still holds the
+        last scan's grid (it starts the new one at its next update), and the count going down
+        starts the list again."""
         views = int(self.views_input.Eval(context)[0])
-        done = a.view_answers[-1][0] if a.view_answers else 0
-        if views <= done:
+        last = a.view_answers[-1][0] if a.view_answers else 0
+        if views < last:
+            a, last = dc.replace(a, view_answers=()), 0
+        if views != last + 1:
             return a
         label = str(self.label_input.Eval(context))
         answer = (views, label, round(float(self.confidence_input.Eval(context)[0]), 4),
