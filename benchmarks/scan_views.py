@@ -53,13 +53,13 @@ RULES = [(k_min, c) for k_min in (4, 8, 10, 13, 16) for c in (0.9, 0.95, 0.99)]
 
 
 def right(answer, truth: str) -> bool:
-    label, _, unknown = answer
+    label, unknown = answer[0], answer[2]
     return label == truth and not unknown
 
 
 def stop_rule(answers, k_min: int, min_confidence: float) -> int:
     """Index (0-based) of the view after which a scan with per-view ``answers`` ((label,
-    confidence, unknown) after 1, 2, ... views) stops by the robot's rule
+    confidence, unknown[, occupied voxels]) after 1, 2, ... views) stops by the robot's rule
     (``decisions.scan_can_stop``, every label having a bin); the last view when it does not."""
     labelled = [(k + 1, *a) for k, a in enumerate(answers)]
     labels = {a[0] for a in answers if a[0]}
@@ -82,7 +82,8 @@ def report_answers(docs, num_poses: int) -> tuple[list, list]:
             for scan in a.get("scan_view_answers") or []:
                 if len(scan) == num_poses and [v for v, *_ in scan] == list(
                         range(1, num_poses + 1)):
-                    per_scan.append([(label, conf, unknown) for _, label, conf, unknown in scan])
+                    # (label, confidence, unknown[, occupied voxels, in reports since the early stop])
+                    per_scan.append([tuple(answer[1:]) for answer in scan])
                     truths.append(truth)
     return per_scan, truths
 

@@ -71,7 +71,8 @@ class PerScan:
     """A test classifier whose answer may depend on which scan a grid belongs to:
     ``answer(scan_index, occupancy) -> (label, confidence, unknown)``. The pile planner
     classifies the grid after each view, and within a scan the occupied voxels only grow (the
-    counts only add up); a grid missing a voxel of the one before starts the next scan."""
+    counts only add up); a grid missing a voxel of the one before starts the next scan. (Every
+    scan counts, a dropped or rescanned one too, not only those whose answer was used.)"""
 
     def __init__(self, answer):
         self.answer, self.scans, self._last = answer, 0, None

@@ -219,10 +219,10 @@ def test_the_scan_views_stop_rules_count_by_hand():
     from benchmarks.scan_views import stop_rule, views_table
 
     r = [("y", 0.5, False), ("y", 0.96, False), ("x", 0.97, True), ("x", 0.99, False),
-         ("x", 0.99, False)]
+         ("x", 0.99, False), ("x", 0.99, False)]
     assert stop_rule(r, 1, 0.95) == 1             # view 2: sure (of the wrong label), twice
     assert stop_rule(r, 3, 0.95) == 4             # view 3 is unknown, so is view 4's before
-    assert stop_rule(r, 1, 0.999) == 4            # never that sure: the whole scan
+    assert stop_rule(r, 1, 0.999) == 5            # never that sure: the whole scan
     a = [("x", 0.5, False), ("y", 0.96, False), ("x", 0.97, True), ("x", 0.99, False)]
     b = [("x", 0.9, False)] * 4
     lines = views_table([a, b], ["x", "x"])

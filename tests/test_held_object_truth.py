@@ -177,7 +177,7 @@ def test_objects_under_closed_fingers_touching_both_are_not_held():
     assert truth.squeezed(ctx) == set() and truth.held(ctx)[0] == -1
 
 
-def test_an_object_the_pads_have_sunk_deep_into_is_not_held():
+def test_an_object_the_pads_have_sunk_deep_into_is_not_held(monkeypatch):
     """Pads pressing a 2 cm cube 0.5 mm deep on each side hold it; pads 3 mm apart (sunk 8.5 mm
     into each side of its compliant surface, as pile seed 55's pads into a pyramid's edge at
     hand_motor -0.029 rad) press through it: a rigid brick would squeeze out."""
@@ -187,6 +187,11 @@ def test_an_object_the_pads_have_sunk_deep_into_is_not_held():
     assert truth.squeezed(ctx) == {0} and truth.held(ctx)[0] == 0
     truth, ctx = _pair_between_fingers(on_table=False, one_cube_fingers_y=0.0065)
     assert truth.squeezed(ctx) == set() and truth.held(ctx)[0] == -1
+    # It is the gap that rules it out: both fingers press it towards each other.
+    import kiip_drake.station.dynamic as dynamic
+    monkeypatch.setattr(dynamic, "SQUEEZE_MIN_GAP_M", 0.0)
+    assert truth.squeezed(ctx) == {0}
+    monkeypatch.undo()
     # The gap is the widest along the closing axis, whatever lies across it.
     y = np.array([0.0, 1.0, 0.0])
     assert squeeze_gap_m([[0.1, -0.002, 0.0]], [[-0.1, 0.001, 0.3]], y) == pytest.approx(0.003)

@@ -276,3 +276,18 @@ def test_a_scan_stops_early_only_on_a_sure_answer_that_holds_over_two_views():
     assert stop([(3, "lego/tower", 0.9, True), sure[1]]) == ""         # unknown before
     assert stop([(3, "lego/cross", 0.99, False), (4, "lego/cross", 0.99, False)]) == ""  # no bin
     assert stop([(3, "", 0.0, True), (4, "", 0.0, True)]) == ""        # nothing seen
+    # With the grids' voxels: the last view must have added some (an empty view repeats the
+    # grid, and so the answer, of the view before).
+    grew = [(3, "lego/tower", 0.93, False, 120), (4, "lego/tower", 0.97, False, 150)]
+    assert stop(grew).startswith("lego/tower at confidence 0.97")
+    assert stop([grew[0], (4, "lego/tower", 0.97, False, 120)]) == ""
+
+
+def test_a_stop_confidence_below_the_bin_or_regrasp_threshold_is_refused_by_name():
+    from kiip_drake.pile.config import PileConfig
+    PileConfig(stop_scan_min_views=13, stop_scan_confidence=0.95).validate()
+    PileConfig(stop_scan_min_views=0, stop_scan_confidence=0.1).validate()       # off
+    with pytest.raises(ValueError, match="stop_scan_confidence.*0.8"):
+        PileConfig(stop_scan_min_views=13, stop_scan_confidence=0.7).validate()
+    with pytest.raises(ValueError, match="stop_scan_min_views"):
+        PileConfig(stop_scan_min_views=-1).validate()

@@ -156,6 +156,9 @@ def test_a_scan_keeps_the_answer_after_each_view_and_stops_once_it_is_sure():
     sim.AdvanceTo(0.1)
     answers = [(1, "lego/ell", 0.95), (2, "lego/tower", 0.92), (3, "lego/tower", 0.96)]
     for views, label, conf in answers:
+        grid = np.zeros((30, 30, 30), np.uint8)
+        grid.flat[:10 * views] = 1                         # each view adds 10 voxels
+        planner.occupancy_input.FixValue(ctx, grid)
         planner.views_input.FixValue(ctx, [views])
         planner.label_input.FixValue(ctx, label)
         planner.confidence_input.FixValue(ctx, [conf])
@@ -167,7 +170,7 @@ def test_a_scan_keeps_the_answer_after_each_view_and_stops_once_it_is_sure():
     r = planner._get(ctx).cur["scan"]
     assert r["complete"] and r["finished"] and r["views"] == 3 < SHORT.num_poses, r
     assert r["stopped_early"].startswith("lego/tower at confidence 0.96 after 3 views")
-    assert r["view_answers"] == tuple((v, lab, c, False) for v, lab, c in answers)
+    assert r["view_answers"] == tuple((v, lab, c, False, 10 * v) for v, lab, c in answers)
 
 
 @pytest.mark.parametrize("last_view_integrated", [True, False])

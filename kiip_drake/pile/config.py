@@ -95,8 +95,11 @@ class PileConfig:
     max_rescans: int = 1
     # Stopping a scan early: after at least ``stop_scan_min_views`` views, the scan ends at the
     # first view whose answer names a class with a bin, not unknown, at a confidence of at
-    # least ``stop_scan_confidence``, and names the same class as the view before it
-    # (task.decisions.scan_can_stop). 0 views: every scan runs all the protocol's poses.
+    # least ``stop_scan_confidence``, the view before it naming the same class (not unknown),
+    # and the view having added voxels (task.decisions.scan_can_stop). 0 views: every scan
+    # runs all the protocol's poses. The confidence must be at least min_confidence and
+    # regrasp_below_confidence (a stop on an answer that sends the object to discard, or to a
+    # re-grasp, would save nothing).
     stop_scan_min_views: int = 0
     stop_scan_confidence: float = 0.95
     # The episode gives up after this many grasp attempts in all.
@@ -136,6 +139,11 @@ class PileConfig:
              "an integer >= 0 (0: every scan runs all its poses)")
         need(0.0 <= self.stop_scan_confidence <= 1.0, "stop_scan_confidence",
              "a number in [0, 1]")
+        floor = max(self.min_confidence,
+                    self.regrasp_below_confidence if self.max_regrasps_per_object else 0.0)
+        need(self.stop_scan_min_views == 0 or self.stop_scan_confidence >= floor,
+             "stop_scan_confidence", f"at least min_confidence and regrasp_below_confidence "
+             f"({floor}) when stop_scan_min_views is set")
         need(self.max_retry_rounds >= 0, "max_retry_rounds", "an integer >= 0")
         need(0.0 <= self.min_confidence <= 1.0, "min_confidence", "a number in [0, 1]")
         need(0.0 <= self.regrasp_below_confidence <= 1.0, "regrasp_below_confidence",

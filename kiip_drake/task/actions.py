@@ -75,9 +75,10 @@ class OpenHand:
 
 @dc.dataclass(frozen=True)
 class AwaitScan:
-    """Hands the arm to the WristSequencer for scan ``scan_id`` and waits for it to end (done
-    or fault), for the fingers to close on nothing (the object slipped out), or for
-    ``timeout_s``."""
+    """Hands the arm to the WristSequencer for scan ``scan_id`` and waits for it to end (done,
+    with its last view in the grid, or fault), for the classifier to be sure early enough
+    (decisions.scan_can_stop), for the fingers to close on nothing (the object slipped out),
+    or for ``timeout_s``."""
 
     scan_id: int
     timeout_s: float
@@ -88,7 +89,7 @@ class AwaitScan:
     hand_rad: tuple = ()
     hand_due_s: float = 0.0
     # The classifier's answer on the grid after each view (views, label, confidence,
-    # unknown), for the report's accuracy against the number of views.
+    # unknown, occupied voxels): the early stop reads it, and the report keeps it.
     view_answers: tuple = ()
     # When the sequencer reported the scan done with views still to integrate, s.
     done_s: float | None = None

@@ -147,7 +147,8 @@ def scan_outcome(*, finished: bool, complete: bool, still_held: bool, empty_view
                  num_poses: int, scans_here: int, max_rescans: int) -> str:
     """After a scan: "dropped" (the hand holds nothing), "classify", or "rescan" (more than
     half the views empty with the object still in hand, and rescans left). ``finished``: the
-    sequencer ended (done or fault); a scan cut short by a drop is not."""
+    sequencer ended (done or fault) or the planner stopped the scan early (scan_can_stop); a
+    scan cut short by a drop is not."""
     if not still_held:
         return "dropped"
     if finished and complete:
@@ -159,16 +160,22 @@ def scan_outcome(*, finished: bool, complete: bool, still_held: bool, empty_view
 
 def scan_can_stop(answers, *, min_views: int, min_confidence: float, bin_labels) -> str:
     """Why the scan may end now, before its last pose ("" to go on): ``answers`` are the
-    classifier's (views, label, confidence, unknown) after each view so far; the last one has
-    at least ``min_views`` views (``min_views`` 0: never), names a class with a bin, not
-    unknown, at ``min_confidence`` or more, and the one before it names the same class (an
-    answer that holds over two views, not a one-view flicker)."""
+    classifier's (views, label, confidence, unknown[, occupied voxels]) after each view so far;
+    the last one has at least ``min_views`` views (``min_views`` 0: never), names a class with
+    a bin, not unknown, at ``min_confidence`` or more, the one before it names the same class
+    and is not unknown either (an answer that holds over two views, not a one-view flicker),
+    and, when the answers count voxels, the last view added some (a view that adds nothing,
+    the object out of the crop, gives the same grid and so the same answer again: no
+    confirmation)."""
     if min_views <= 0 or len(answers) < 2:
         return ""
-    (views, label, conf, unknown), previous = answers[-1], answers[-2]
+    last, previous = answers[-1], answers[-2]
+    views, label, conf, unknown = last[:4]
     if views < min_views or unknown or conf < min_confidence or label not in bin_labels:
         return ""
     if previous[1] != label or previous[3]:
+        return ""
+    if len(last) > 4 and len(previous) > 4 and last[4] <= previous[4]:
         return ""
     return (f"{label} at confidence {conf:.2f} after {views} views (and {previous[2]:.2f} "
             f"after {previous[0]})")

@@ -437,9 +437,11 @@ class TaskPlanner(LoopHandlers, LeafSystem):
             a = dc.replace(a, done_s=t if a.done_s is None else a.done_s)
             done = t - a.done_s >= dec.LAST_VIEW_WAIT_S
         finished = done or bool(fault)
-        stop = "" if (finished or dropped or not mine) else dec.scan_can_stop(
-            a.view_answers, min_views=self.pile.stop_scan_min_views,
-            min_confidence=self.pile.stop_scan_confidence, bin_labels=self._class_bins)
+        # (Not while the hand reads empty: a drop is being confirmed.)
+        stop = "" if (finished or a.empty_since_s is not None or not mine) else \
+            dec.scan_can_stop(a.view_answers, min_views=self.pile.stop_scan_min_views,
+                              min_confidence=self.pile.stop_scan_confidence,
+                              bin_labels=self._class_bins)
         finished = finished or bool(stop)
         if not (dropped or finished or t - a.start_s > a.timeout_s):
             return False, a
@@ -463,21 +465,22 @@ class TaskPlanner(LoopHandlers, LeafSystem):
         return True, a
 
     def _answer_per_view(self, a: AwaitScan, context) -> AwaitScan:
-        """``a`` with the classifier's answer on the grid appended once per new view (the
-        classifier memoises its last grid, so the answer after the last view is the one the
-        scan ends with). Only view 1 starts the list and each next view extends it: for an
-        update or two after the sequencer starts a scan, the accumulator still holds the
+        """``a`` with the classifier's answer on the grid, and the grid's occupied voxels,
+        appended for each new view (the classifier memoises its last grid, so the answer
+        after the last view is the one the scan ends with). Only view 1 starts the list: for
+        an update or two after the sequencer starts a scan, the accumulator still holds the
         last scan's grid (it starts the new one at its next update), and the count going down
         starts the list again."""
         views = int(self.views_input.Eval(context)[0])
         last = a.view_answers[-1][0] if a.view_answers else 0
         if views < last:
             a, last = dc.replace(a, view_answers=()), 0
-        if views != last + 1:
+        if views <= last or (last == 0 and views != 1):
             return a
-        label = str(self.label_input.Eval(context))
-        answer = (views, label, round(float(self.confidence_input.Eval(context)[0]), 4),
-                  bool(self.unknown_input.Eval(context)[0] > 0.5))
+        voxels = int(np.count_nonzero(self.occupancy_input.Eval(context)))
+        answer = (views, str(self.label_input.Eval(context)),
+                  round(float(self.confidence_input.Eval(context)[0]), 4),
+                  bool(self.unknown_input.Eval(context)[0] > 0.5), voxels)
         return dc.replace(a, view_answers=a.view_answers + (answer,))
 
     # --- helpers for the handlers ---------------------------------------------------------

@@ -38,7 +38,7 @@ class Attempt:
     # task.memory.SCAN_HAND_SAMPLE_S apart), rad.
     scan_hand_rad: list = dc.field(default_factory=list)
     # The classifier's answer after each view of each scan (a list per scan of [views, label,
-    # confidence, unknown]): ``benchmarks.scan_views`` reads it.
+    # confidence, unknown, occupied voxels]): ``benchmarks.scan_views`` reads it.
     scan_view_answers: list = dc.field(default_factory=list)
 
 
@@ -121,7 +121,7 @@ def hand_samples(scans) -> list:
 def view_answers(scans) -> list:
     """An attempt's per-scan, per-view answers (``AttemptRecord.scan_view_answers``) for the
     JSON."""
-    return [[[int(v), str(label), float(conf), bool(unknown)] for v, label, conf, unknown in scan]
+    return [[[int(a[0]), str(a[1]), float(a[2]), bool(a[3]), *map(int, a[4:])] for a in scan]
             for scan in scans]
 
 
