@@ -302,6 +302,10 @@ def main(argv=None) -> int:
     shown = where.relative_to(ROOT) if where.is_relative_to(ROOT) else where
     n = (scenario.pile.num_objects if scenario.pile else 0) or len(scenario.objects)
     full = "full " if protocol.num_poses == 20 else ""     # KiipProtocol's default
+    pile = scenario.pile
+    if pile is not None and pile.stop_scan_min_views:
+        full = (f"early-stopping (from view {pile.stop_scan_min_views} at confidence >= "
+                f"{pile.stop_scan_confidence:.2f}) ")
     out(f"scenario {shown}: {n}-object piles, {full}{protocol.num_poses}-pose scans, dynamic "
         "fidelity (SAP, 2 ms)")
     out(f"classifier: {rows[0]['classifier']}"
