@@ -38,3 +38,10 @@ pile:                             # kiip_drake/pile/config.py (PileConfig)
   min_confidence: 0.5
   max_attempts_per_object: 3
   max_rescans: 1
+  # Stop a scan once the classifier is sure: from the 10th view, at confidence >= 0.95, the
+  # same class as after the view before (task.decisions.scan_can_stop). On the pile's own
+  # scans (python -m benchmarks.scan_views --reports, benchmarks/results/scan_views_pile.txt:
+  # 65 scans of seeds 70-81) it was right as often as the full scan (91% against 88%: none
+  # lost, two gained) at 11.9 views instead of 20, about 7.5 s less robot time per scan.
+  stop_scan_min_views: 10
+  stop_scan_confidence: 0.95
