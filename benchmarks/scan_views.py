@@ -199,7 +199,8 @@ def _from_reports(args) -> int:
                          "(reports before session 18 have none)")
     seeds = sorted({d["seed"] for d in docs})
     now = time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())
-    lines = [f"scan views of the pile's own scans ({now}): {len(per_scan)} complete {n}-view scans of objects the truth names, "
+    lines = [f"scan views of the pile's own scans ({now}): {len(per_scan)} complete {n}-view "
+             "scans of objects the truth names, "
              f"{len(docs)} episodes (seeds {', '.join(map(str, seeds))})",
              f"reports: {', '.join(p.name for p in args.reports)}", ""]
     lines += views_table(per_scan, truths)

@@ -3,6 +3,7 @@ run by hand, not by the tests, so a broken import or option would otherwise go u
 someone needs the numbers."""
 
 import importlib
+import json
 from pathlib import Path
 
 import pytest
@@ -372,3 +373,24 @@ def test_pile_scans_with_both_banks_trains_on_the_other_bank_and_the_other_half(
     assert [c for _, c, _ in rows["  + 3 pile scans of --train-bank"]] == [0.05] * 3
     assert [c for _, c, _ in rows["  + --train-bank + the other seeds' scans"]] == \
         [0.06, 0.06, 0.07]
+
+
+def test_the_scan_views_command_reads_reports_and_refuses_ones_without_answers(tmp_path):
+    from benchmarks.scan_views import main
+
+    n = 20                                            # the pile scenario's protocol
+    scan = [[v, "lego/tower", 0.99 if v >= 9 else 0.6, False, 10 * v] for v in range(1, n + 1)]
+    doc = dict(seed=5, events=[], objects=[dict(true_label="lego/tower")],
+               attempts=[dict(index=1, held_truth=0, scan_view_answers=[scan])])
+    path = tmp_path / "run.json"
+    path.write_text(json.dumps([doc]))
+    out = tmp_path / "views.txt"
+    assert main(["--reports", str(path), "--out", str(out)]) == 0
+    text = out.read_text()
+    assert "1 complete 20-view scans" in text and "seeds 5" in text
+    rule = next(ln for ln in text.splitlines() if ln.startswith("k_min 10, c 0.95"))
+    assert rule.split()[4:7] == ["100%", "10.0", "9.3"]       # stops at view 10: 10 saved
+    doc["attempts"][0].pop("scan_view_answers")
+    path.write_text(json.dumps([doc]))
+    with pytest.raises(SystemExit, match="no scan of 20 views"):
+        main(["--reports", str(path)])
