@@ -80,8 +80,7 @@ def report_answers(docs, num_poses: int) -> tuple[list, list]:
                 continue
             truth = d["objects"][a["held_truth"]]["true_label"]
             for scan in a.get("scan_view_answers") or []:
-                if len(scan) == num_poses and [v for v, *_ in scan] == list(
-                        range(1, num_poses + 1)):
+                if [v for v, *_ in scan] == list(range(1, num_poses + 1)):
                     # (label, confidence, unknown[, occupied voxels]: reports since the
                     # early stop count the voxels)
                     per_scan.append([tuple(answer[1:]) for answer in scan])

@@ -34,8 +34,7 @@ class AttemptRecord:
     scan_hand_rad: tuple = ()
     # The classifier's answer after each view of each scan (a tuple per scan of (views, label,
     # confidence, unknown, occupied voxels)): what a scan stopped after fewer views would have
-    # decided
-    # (benchmarks.scan_views reads it).
+    # decided (benchmarks.scan_views reads it).
     scan_view_answers: tuple = ()
 
 

@@ -426,11 +426,12 @@ class TaskPlanner(LoopHandlers, LeafSystem):
             a = dc.replace(a, hand_rad=a.hand_rad + (float(m.hand[0]),), hand_due_s=due)
         dropped = a.empty_since_s is not None and t - a.empty_since_s >= dec.DROP_CONFIRM_S
         mine = int(round(self.scan_id_input.Eval(context)[0])) == a.scan_id
+        views = int(self.views_input.Eval(context)[0]) if mine else 0
         if mine:
-            a = self._answer_per_view(a, context)
+            a = self._answer_per_view(a, views, context)
         fault = self.scan_fault_input.Eval(context) if mine else ""
         done = mine and self.scan_done_input.Eval(context)[0] > 0.5
-        if done and not fault and self.views_input.Eval(context)[0] < self.protocol.num_poses:
+        if done and not fault and views < self.protocol.num_poses:
             # The sequencer is done once the depth filter has completed the last view; the
             # accumulator integrates it at its next update (every pile scan before session 18
             # was classified without its last view). Wait for it, a little.
@@ -445,7 +446,6 @@ class TaskPlanner(LoopHandlers, LeafSystem):
         finished = finished or bool(stop)
         if not (dropped or finished or t - a.start_s > a.timeout_s):
             return False, a
-        views = int(self.views_input.Eval(context)[0]) if mine else 0
         empty = int(self.empty_views_input.Eval(context)[0]) if mine else 0
         n = self.protocol.num_poses
         faults = [fault] if fault else []
@@ -464,14 +464,13 @@ class TaskPlanner(LoopHandlers, LeafSystem):
         s.control, s.scan_command, s.motion, s.hold_q = PLANNER, 0, None, q
         return True, a
 
-    def _answer_per_view(self, a: AwaitScan, context) -> AwaitScan:
+    def _answer_per_view(self, a: AwaitScan, views: int, context) -> AwaitScan:
         """``a`` with the classifier's answer on the grid, and the grid's occupied voxels,
         appended for each new view (the classifier memoises its last grid, so the answer
         after the last view is the one the scan ends with). Only view 1 starts the list: for
         an update or two after the sequencer starts a scan, the accumulator still holds the
         last scan's grid (it starts the new one at its next update), and the count going down
-        starts the list again."""
-        views = int(self.views_input.Eval(context)[0])
+        starts the list again. ``views``: the accumulator's views_integrated now."""
         last = a.view_answers[-1][0] if a.view_answers else 0
         if views < last:
             a, last = dc.replace(a, view_answers=()), 0
