@@ -444,3 +444,50 @@ def test_an_object_set_down_and_picked_again_is_one_line_of_the_robot_report():
                              objects, final_locations=["table"], final_xyz=np.zeros((1, 3)))
     assert (records[0].outcome, records[0].regrasps, records[0].why) == (
         "left", 1, "re-grasp: unsure: x")
+
+
+def test_a_carried_report_is_joined_to_the_object_whose_surface_it_lies_on_at_the_look():
+    """join_report matches a carried report to the object whose surface, posed as at the look
+    before the pick, is nearest the vanished voxels' centre: here the far end of an ell 11 cm
+    long whose origin is at its other end, 10 cm away (seed 72 at 1408c5e: a 6 cm radius on
+    the origin matched nothing and the ell, carried into its bin, was reported left). The
+    final poses play no part: with the ell turned about z at the look, the same point is off
+    it and nothing is joined."""
+    from types import SimpleNamespace
+
+    from pydrake.math import RigidTransform, RotationMatrix
+
+    from kiip_drake.objects.spec import ObjectModel, Part
+    from kiip_drake.task.observer import TruthRecords
+    from kiip_drake.task.report import join_report
+
+    ell = ObjectModel("ell", [Part("box", (0.11, 0.03, 0.02), RigidTransform([0.055, 0, 0])),
+                              Part("box", (0.03, 0.05, 0.02), RigidTransform([0.095, 0.04, 0]))])
+    cube = ObjectModel("cube", [Part("box", (0.03, 0.03, 0.03))])
+    objects = [SimpleNamespace(name="obj0", label="lego/tower", model=cube),
+               SimpleNamespace(name="obj1", label="lego/ell", model=ell)]
+    m = TaskMemory()
+    m.attempts = [AttemptRecord(1, (0.40, 0.0, 0.42), "g1", success=True, checked=True)]
+    m.items = [Item(1, scans=1, scan_sim_s=9.0, predicted="lego/tower", confidence=0.9,
+                    bin="lego/tower", outcome="placed")]
+    # The ell's origin at (0.30, 0.10); the vanished voxels' centre on top of its far end.
+    look = np.array([[0.40, 0.0, 0.42], [0.30, 0.10, 0.41]])
+    m.carried = [CarriedReport(np.array([0.39, 0.14, 0.42]), 26, 1, 3, "lego/ell")]
+    kw = dict(final_locations=["bin:lego/tower", "bin:lego/ell"], final_xyz=np.zeros((2, 3)))
+    flat = np.stack([np.eye(3)] * 2)
+    truth = TruthRecords(attempt_target={1: 0}, attempt_held={1: 0}, look_positions={3: look},
+                         look_rotations={3: flat})
+    records, _ = join_report(m, truth, objects, **kw)
+    assert [(r.outcome, r.bin) for r in records] == [("placed", "lego/tower"),
+                                                     ("carried", "lego/ell")]
+    # By its origin alone (no orientations recorded), 10 cm is too far: left.
+    truth.look_rotations = {}
+    records, _ = join_report(m, truth, objects, **kw)
+    assert records[1].outcome == "left"
+    # The ell turned 180 degrees about z at the look: its far end is at (0.21, 0.06) and its
+    # nearest point 9.3 cm from the report's, which lies on nothing.
+    turned = flat.copy()
+    turned[1] = RotationMatrix.MakeZRotation(np.pi).matrix()
+    truth.look_rotations = {3: turned}
+    records, _ = join_report(m, truth, objects, **kw)
+    assert records[1].outcome == "left"

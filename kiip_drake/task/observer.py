@@ -5,7 +5,7 @@ the planner's status, and feeds nothing back).
 It records, from the planner's ``status``: the object each grasp attempt was aimed at (the
 true object origin nearest the grasp's pad centre when the attempt starts), the object in the
 hand when the attempt's outcome is known (the one squeezed by both fingers), the object
-positions at every look from home (to name what the robot saw vanish), the object held in
+positions and orientations at every look from home (to name what the robot saw vanish), the object held in
 each scan, the object each push moved and where it went; and, every period, physics checks: no object under the floor or sunk into the
 table top (tunnelling), no wild speeds.
 """
@@ -36,12 +36,15 @@ class TruthRecords:
     stability: dict = dc.field(default_factory=lambda: dict(
         min_bottom_above_floor_m=np.inf, min_bottom_above_table_m=np.inf,
         max_object_speed_m_s=0.0))
+    # The objects' orientations (N, 3, 3) at every look from home, beside look_positions.
+    look_rotations: dict = dc.field(default_factory=dict)
 
     def __deepcopy__(self, memo):
         return TruthRecords(dict(self.attempt_target), dict(self.attempt_held),
                             dict(self.look_positions), dict(self.scan_held),
                             dict(self.push_target), dict(self.push_before),
-                            dict(self.push_after), dict(self.stability))
+                            dict(self.push_after), dict(self.stability),
+                            dict(self.look_rotations))
 
 
 class TruthObserver(LeafSystem):
@@ -84,6 +87,10 @@ class TruthObserver(LeafSystem):
         poses = self.poses_input.Eval(context)
         return np.array([poses[b].translation() for b in self._bodies]).reshape(-1, 3)
 
+    def rotations(self, context) -> np.ndarray:
+        poses = self.poses_input.Eval(context)
+        return np.array([poses[b].rotation().matrix() for b in self._bodies]).reshape(-1, 3, 3)
+
     def _update(self, context, state):
         r = copy.deepcopy(self.records(context))
         status = self.status_input.Eval(context)
@@ -97,6 +104,7 @@ class TruthObserver(LeafSystem):
                 r.attempt_held[k] = held
         if status.home_looks and status.home_looks not in r.look_positions:
             r.look_positions[status.home_looks] = p
+            r.look_rotations[status.home_looks] = self.rotations(context)
         for k, xy in status.pushes:
             if k not in r.push_target:
                 r.push_target[k] = nearest_truth(p[:, :2], xy)

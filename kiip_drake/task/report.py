@@ -18,8 +18,11 @@ import numpy as np
 
 # Outcomes that put the object in the bin the report names.
 IN_BIN_OUTCOMES = ("placed", "unscanned", "carried")
-# A true object is matched to a robot-side position when its origin is within this, m.
+# A true object is matched to a robot-side position when its origin is within this, m (or,
+# where the truth has the object's pose, its surface: ``nearest_object``).
 MATCH_RADIUS_M = 0.06
+# Spacing of the surface points an object's distance is measured to, m.
+_SURFACE_SPACING_M = 0.004
 
 
 @dc.dataclass
@@ -161,6 +164,42 @@ def nearest_truth(positions, p_W, *, exclude=(), radius_m: float = MATCH_RADIUS_
     return k if d[k] < radius_m else -1
 
 
+_SURFACE_O: dict = {}
+
+
+def _surface_O(model) -> np.ndarray:
+    if model.spec not in _SURFACE_O:
+        _SURFACE_O[model.spec] = np.asarray(model.sample_surface_O(_SURFACE_SPACING_M))
+    return _SURFACE_O[model.spec]
+
+
+def nearest_object(truth, look: int, objects, p_W, *, exclude=(),
+                   radius_m: float = MATCH_RADIUS_M) -> int:
+    """Index of the true object nearest ``p_W`` at look ``look`` within ``radius_m``,
+    skipping ``exclude``; -1 if none, or if the truth has no record of that look.
+
+    With the objects' orientations at the look (``truth.look_rotations``) and their models,
+    the distance is to the object's surface. A robot-side position is a point of what the
+    camera saw of an object (the centre of the voxels that vanished with a pick, a segment's
+    centre), and an object's origin may lie far from it: seed 72's carried ell, whose origin
+    is at one end of the L (an origin 6 cm away matched nothing). Without them, the origin's
+    distance (``nearest_truth``). Only the poses at the look decide, never where the objects
+    ended, so the join cannot be made to agree with the final truth it is checked against."""
+    positions = truth.look_positions.get(look)
+    rotations = truth.look_rotations.get(look)
+    models = [getattr(o, "model", None) for o in objects]
+    if positions is None or rotations is None or any(m is None for m in models):
+        return nearest_truth(positions, p_W, exclude=exclude, radius_m=radius_m)
+    d = np.array([np.min(np.linalg.norm(
+        _surface_O(m) - np.asarray(R).T @ (np.asarray(p_W) - np.asarray(p)), axis=1))
+        for m, p, R in zip(models, positions, rotations)])
+    for i in exclude:
+        if 0 <= i < len(d):
+            d[i] = np.inf
+    k = int(np.argmin(d)) if len(d) else -1
+    return k if k >= 0 and d[k] < radius_m else -1
+
+
 # Outcomes a later robot-side finding may overwrite (an object given up on may be found on the
 # floor, one that was dropped may turn up carried into a bin, ...).
 _OPEN = ("left", "dropped", "given_up", "misplaced")
@@ -202,7 +241,7 @@ def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[
     for g in memory.given_up:
         i = truth.attempt_target.get(g.attempt, -1) if g.attempt >= 0 else -1
         if i < 0:
-            i = nearest_truth(truth.look_positions.get(g.look), g.p_W)
+            i = nearest_object(truth, g.look, objects, g.p_W)
         if i >= 0 and records[i].outcome == "left":
             records[i].outcome, records[i].why = "given_up", g.why
     for item in memory.items:
@@ -233,7 +272,7 @@ def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[
             records[i].outcome = "knocked_off"
     for c in memory.carried:
         held = truth.attempt_held.get(c.attempt, -1)
-        i = nearest_truth(truth.look_positions.get(c.look), c.p_W, exclude=(held,))
+        i = nearest_object(truth, c.look, objects, c.p_W, exclude=(held,))
         if i >= 0 and records[i].outcome in _OPEN:
             records[i].outcome = "carried" if c.bin else "misplaced"
             records[i].bin = c.bin or ""
