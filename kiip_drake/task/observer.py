@@ -5,9 +5,10 @@ the planner's status, and feeds nothing back).
 It records, from the planner's ``status``: the object each grasp attempt was aimed at (the
 true object origin nearest the grasp's pad centre when the attempt starts), the object in the
 hand when the attempt's outcome is known (the one squeezed by both fingers), the object
-positions and orientations at every look from home (to name what the robot saw vanish), the object held in
-each scan, the object each push moved and where it went; and, every period, physics checks: no object under the floor or sunk into the
-table top (tunnelling), no wild speeds.
+positions and orientations at every look from home (to name what the robot saw vanish), the
+object held in each scan, the object each push moved and where it went; and, every period,
+physics checks: no object under the floor or sunk into the table top (tunnelling), no wild
+speeds.
 """
 
 from __future__ import annotations
