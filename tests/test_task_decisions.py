@@ -265,22 +265,38 @@ def test_a_scan_stops_early_only_on_a_sure_answer_that_holds_over_two_views():
     bins = ("lego/tower", "lego/ell")
     stop = lambda answers, views=4, conf=0.9: dec.scan_can_stop(  # noqa: E731
         answers, min_views=views, min_confidence=conf, bin_labels=bins)
-    sure = [(3, "lego/tower", 0.93, False), (4, "lego/tower", 0.97, False)]
+    # The answers after each view from the first (views 1 and 2 saw the object too).
+    before = [(1, "lego/ell", 0.5, False), (2, "lego/tower", 0.6, False)]
+    sure = before + [(3, "lego/tower", 0.93, False), (4, "lego/tower", 0.97, False)]
     assert stop(sure) == "lego/tower at confidence 0.97 after 4 views (and 0.93 after 3)"
     assert stop(sure, views=0) == ""                                   # off
     assert stop(sure, views=5) == ""                                   # too few views
-    assert stop(sure[1:]) == ""                                        # one answer only
+    assert stop(sure[-1:]) == ""                                       # one answer only
     assert stop(sure, conf=0.98) == ""                                 # not sure enough
-    assert stop([(3, "lego/ell", 0.99, False), sure[1]]) == ""         # changed its mind
-    assert stop([sure[0], (4, "lego/tower", 0.97, True)]) == ""        # unknown
-    assert stop([(3, "lego/tower", 0.9, True), sure[1]]) == ""         # unknown before
-    assert stop([(3, "lego/cross", 0.99, False), (4, "lego/cross", 0.99, False)]) == ""  # no bin
-    assert stop([(3, "", 0.0, True), (4, "", 0.0, True)]) == ""        # nothing seen
+    assert stop(before + [(3, "lego/ell", 0.99, False), sure[3]]) == ""   # changed its mind
+    assert stop(sure[:3] + [(4, "lego/tower", 0.97, True)]) == ""      # unknown
+    assert stop(before + [(3, "lego/tower", 0.9, True), sure[3]]) == ""   # unknown before
+    assert stop(before + [(3, "lego/cross", 0.99, False), (4, "lego/cross", 0.99, False)]
+                ) == ""                                                # no bin
+    assert stop([(k, "", 0.0, True) for k in (1, 2, 3, 4)]) == ""      # nothing seen
     # With the grids' voxels: the last view must have added some (an empty view repeats the
     # grid, and so the answer, of the view before).
-    grew = [(3, "lego/tower", 0.93, False, 120), (4, "lego/tower", 0.97, False, 150)]
+    grew = [(1, "lego/ell", 0.5, False, 30), (2, "lego/tower", 0.6, False, 70),
+            (3, "lego/tower", 0.93, False, 120), (4, "lego/tower", 0.97, False, 150)]
     assert stop(grew).startswith("lego/tower at confidence 0.97")
-    assert stop([grew[0], (4, "lego/tower", 0.97, False, 120)]) == ""
+    assert stop(grew[:3] + [(4, "lego/tower", 0.97, False, 120)]) == ""
+    # Views count from the first that saw the object: views 1 and 2 saw nothing, so view 5
+    # is the third of the object, and view 6 the fourth.
+    late = [(1, "", 0.0, False, 0), (2, "", 0.0, False, 0), (3, "lego/tower", 0.93, False, 40),
+            (4, "lego/tower", 0.97, False, 90)]
+    late += [(5, "lego/tower", 0.98, False, 130)]
+    assert stop(late) == ""
+    assert stop(late + [(6, "lego/tower", 0.98, False, 150)]) == (
+        "lego/tower at confidence 0.98 after 6 views, the first to see it 3 (and 0.98 after 5)")
+    assert stop(late, views=3).startswith("lego/tower at confidence 0.98 after 5 views, the ")
+    # Without voxel counts, the first view with a label is the first to see it.
+    assert stop([a[:4] for a in late]) == ""
+    assert stop([a[:4] for a in late], views=3) != ""
 
 
 def test_a_stop_confidence_below_the_bin_or_regrasp_threshold_is_refused_by_name():

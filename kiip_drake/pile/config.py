@@ -93,10 +93,11 @@ class PileConfig:
     # Rescans of an object still in hand whose scan had more than half its views empty (it
     # may have shifted in the fingers); a scan with fewer empty views is used as it is.
     max_rescans: int = 1
-    # Stopping a scan early: after at least ``stop_scan_min_views`` views, the scan ends at the
-    # first view whose answer names a class with a bin, not unknown, at a confidence of at
-    # least ``stop_scan_confidence``, the view before it naming the same class (not unknown),
-    # and the view having added voxels (task.decisions.scan_can_stop). 0 views: every scan
+    # Stopping a scan early: after at least ``stop_scan_min_views`` views counted from the
+    # first that saw the object, the scan ends at the first view whose answer names a class
+    # with a bin, not unknown, at a confidence of at least ``stop_scan_confidence``, the view
+    # before it naming the same class (not unknown), and the view having added voxels
+    # (task.decisions.scan_can_stop). 0 views: every scan
     # runs all the protocol's poses. The confidence must be at least min_confidence and
     # regrasp_below_confidence (a stop on an answer that sends the object to discard, or to a
     # re-grasp, would save nothing).

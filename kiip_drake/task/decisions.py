@@ -161,24 +161,35 @@ def scan_outcome(*, finished: bool, complete: bool, still_held: bool, empty_view
 def scan_can_stop(answers, *, min_views: int, min_confidence: float, bin_labels) -> str:
     """Why the scan may end now, before its last pose ("" to go on): ``answers`` are the
     classifier's (views, label, confidence, unknown[, occupied voxels]) after each view so far;
-    the last one has at least ``min_views`` views (``min_views`` 0: never), names a class with
-    a bin, not unknown, at ``min_confidence`` or more, the one before it names the same class
-    and is not unknown either (an answer that holds over two views, not a one-view flicker),
-    and, when the answers count voxels, the last view added some (a view that adds nothing,
-    the object out of the crop, gives the same grid and so the same answer again: no
-    confirmation)."""
+    at least ``min_views`` views (``min_views`` 0: never) have been taken since the first one
+    that saw the object (a grid with voxels, or a label where the answers count none), the
+    last answer names a class with a bin, not unknown, at ``min_confidence`` or more, the one
+    before it names the same class and is not unknown either (an answer that holds over two
+    views, not a one-view flicker), and, when the answers count voxels, the last view added
+    some (a view that adds nothing, the object out of the crop, gives the same grid and so the
+    same answer again: no confirmation).
+
+    Views are counted from the first that saw the object because the rule's evidence is the
+    accuracy against views on the pile's scans, where the first view saw the object in 64 of
+    65 (benchmarks/results/scan_views_pile.txt); a scan whose first views saw nothing has seen
+    less of it by view ``min_views`` (pile seeds 79 and 80 at 1408c5e: ells first seen at view
+    3 and 4, taken for towers at 1.00 from 180 and 138 voxels at view 10)."""
     if min_views <= 0 or len(answers) < 2:
         return ""
     last, previous = answers[-1], answers[-2]
     views, label, conf, unknown = last[:4]
-    if views < min_views or unknown or conf < min_confidence or label not in bin_labels:
+    first = next((a[0] for a in answers if (a[4] > 0 if len(a) > 4 else a[1])), None)
+    if first is None or views - first + 1 < min_views:
+        return ""
+    if unknown or conf < min_confidence or label not in bin_labels:
         return ""
     if previous[1] != label or previous[3]:
         return ""
     if len(last) > 4 and len(previous) > 4 and last[4] <= previous[4]:
         return ""
-    return (f"{label} at confidence {conf:.2f} after {views} views (and {previous[2]:.2f} "
-            f"after {previous[0]})")
+    seen = f", the first to see it {first}" if first > 1 else ""
+    return (f"{label} at confidence {conf:.2f} after {views} views{seen} (and "
+            f"{previous[2]:.2f} after {previous[0]})")
 
 
 def choose_bin(label: str, confidence: float, unknown: bool, *, min_confidence: float,
