@@ -211,6 +211,29 @@ def test_a_set_down_spot_must_be_seen_bare_and_clear_of_every_object():
     assert len(dec.free_spots(cands, grid, np.zeros((0, 2)))) == 4     # nothing on it
 
 
+def test_a_set_down_spot_must_be_in_the_depth_range_of_the_look():
+    """A camera 1 m above the table top's origin looking straight down: depth is the height
+    difference: a point 0.51 m below it is seen, one 0.49 m below it is too near."""
+    from pydrake.math import RigidTransform, RotationMatrix
+
+    X_WC = RigidTransform(RotationMatrix.MakeXRotation(np.pi), [0.0, 0.0, 1.4])
+    # (grid_length_m: how tall the held object stands when set down as it is held.)
+    g = np.zeros((30, 30, 30), np.uint8)
+    g[10:12, 10:20, 5:17] = 1                                  # 12 voxels along k
+    assert dec.grid_length_m(g, 0.005) == pytest.approx(0.06, abs=0.0015)
+    assert dec.grid_length_m(np.zeros_like(g), 0.005) == 0.0
+    spots = [[0.1, 0.0], [0.3, -0.2]]
+    assert len(dec.in_view_range(spots, 0.45, X_WC)) == 2                  # 0.95 m: seen
+    assert dec.in_view_range(spots, 0.91, X_WC) == []                      # 0.49 m
+    assert len(dec.in_view_range(spots, 0.89, X_WC)) == 2                  # 0.51 m
+    # Tilted 45 deg about x (looking down and along +y): depth is along the tilted axis, so
+    # of two spots at the same height the one further along +y is deeper.
+    X_WC = RigidTransform(RotationMatrix.MakeXRotation(np.pi + np.pi / 4), [0.0, 0.0, 1.0])
+    near, far = [0.0, 0.1], [0.0, 0.6]
+    # depth = (y - 0) sin 45 + (1.0 - z) cos 45, at z = 0.5: 0.42 and 0.78 m
+    assert [list(x) for x in dec.in_view_range([near, far], 0.5, X_WC)] == [far]
+
+
 def test_set_down_spots_avoid_the_bins_and_edges_and_the_height_follows_the_grid():
     from kiip_drake.pile.config import PileConfig
     from kiip_drake.protocol import KiipProtocol

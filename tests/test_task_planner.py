@@ -379,6 +379,10 @@ def test_an_unsure_answer_sets_the_object_down_on_a_free_spot_to_regrasp_it(plan
     assert len(down) == 1, s.mem.events
     xy = np.array(eval(down[0].split("down at ")[1].split(" to pick")[0]))
     assert np.linalg.norm(xy - [0.43, 0.06]) >= 0.07               # clear of the pile
+    # ... and where the look from home sees it: the grid's 8 voxels of 3.3 mm along z_G above
+    # the table are at least 0.5 m from the camera (it sees nothing nearer).
+    X_CW = planner.ik.X_WC(planner.q_perceive_home).inverse()
+    assert (X_CW @ np.array([xy[0], xy[1], P().table_height_m + 0.027]))[2] >= 0.5
     assert s.mode != "fault", s.mem.events[-1]
     assert s.motion is not None                          # on its way over the spot
     steps = [type(a).__name__ for a in s.queue]

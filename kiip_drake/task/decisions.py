@@ -244,6 +244,17 @@ def grid_extent_m(occupancy, voxel_size_m: float) -> float:
     return float(np.linalg.norm(ext) * voxel_size_m)
 
 
+def grid_length_m(occupancy, voxel_size_m: float) -> float:
+    """The extent of a grid's occupied voxels along its k axis (z_G, the approach axis: from
+    the palm past the fingertips), 2nd to 98th percentile as in ``grid_extent_m``, m; 0 for an
+    empty grid. Set down as it is held, the object stands about this tall."""
+    idx = np.argwhere(np.asarray(occupancy) > 0)
+    if len(idx) < 2:
+        return 0.0
+    return float((np.percentile(idx[:, 2], 98) - np.percentile(idx[:, 2], 2) + 1.0)
+                 * voxel_size_m)
+
+
 def more_than_one_reason(extent_m: float, max_extent_m: float) -> str:
     """Why the grid is taken to hold more than one object ("" when it is not): it is larger
     (``grid_extent_m``) than ``max_extent_m``, the largest object the robot sorts (0: no
@@ -283,6 +294,28 @@ def free_spots(candidates_xy, table_xy, objects_xy, *, clearance_m: float = 0.07
         if np.sum(np.linalg.norm(table_xy - c, axis=1) < seen_radius_m) < min_table_points:
             continue
         out.append(c)
+    return out
+
+
+# The head camera gives no depth closer than 0.5 m (the HSR Xtion's and its Gazebo plugin's
+# cut-off, ../shared/hsr_kinematics.md), along its optical axis, m.
+VIEW_MIN_RANGE_M = 0.5
+
+
+def in_view_range(spots_xy, top_z_m: float, X_WC, *, min_range_m: float = VIEW_MIN_RANGE_M
+                  ) -> list:
+    """Those of ``spots_xy`` (in their order) where a point at height ``top_z_m`` lies at least
+    ``min_range_m`` in front of the camera at ``X_WC`` (depth along its optical axis): an
+    object set down there, up to that height, is in the depth range of a look from that pose.
+    Pile seeds 78 and 86 at 1408c5e: an object set down for a re-grasp at (0.28, 0.08), its
+    top 0.49 m from the camera at home, was not seen by the next look, nor ever again, and was
+    left on the table while the robot found "nothing left" (with the torso down, the band of
+    the table nearest the robot is seen only up to 2-3 cm above its top)."""
+    X_CW = X_WC.inverse()
+    out = []
+    for xy in np.asarray(spots_xy, float).reshape(-1, 2):
+        if (X_CW @ np.array([xy[0], xy[1], top_z_m]))[2] >= min_range_m:
+            out.append(xy)
     return out
 
 

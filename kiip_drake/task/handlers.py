@@ -494,10 +494,16 @@ class LoopHandlers:
         spots = dec.free_spots(set_down_candidates(self.pile, WRIST_PLANE_Y_M),
                                look.get("table_xy", np.zeros((0, 2))),
                                look["objects_W"][:, :2])
+        occupancy = s.cur["scan"]["occupancy"]
         try:
-            h = set_down_height_m(self.protocol, s.cur["scan"]["occupancy"], g.point_G)
+            h = set_down_height_m(self.protocol, occupancy, g.point_G)
         except ValueError:
             spots = []
+        # Where the next look, from home, sees it: let go as it is held, it stands about its
+        # grid's length along the approach axis tall, and the camera sees its top from above.
+        top = self.pile.table_height_m + dec.grid_length_m(occupancy,
+                                                          self.protocol.voxel_size_m)
+        spots = dec.in_view_range(spots, top, self.ik.X_WC(self.q_perceive_home))
         for xy in spots[:MAX_SET_DOWN_SPOTS_TRIED]:
             spot = np.array([xy[0], xy[1], self.pile.table_height_m])
             a = expected_approach(spot + [0.0, 0.0, h], self.ik.X_WB())
@@ -516,7 +522,8 @@ class LoopHandlers:
             return
         label, conf, unknown = s.cur["answer"] = answer or self._classifier_answer()
         self._to_bin(s, m, label, conf, unknown, f"{why}, but no free spot on the table within "
-                     f"reach ({len(spots)} free seen): ")
+                     f"reach ({len(spots)} free seen where the look from home would see the "
+                     "object): ")
 
     def _h_set_down_done(self, s, m, spot, why, closing_W):
         k, again = s.cur["attempt"], s.cur.get("regrasp_of")
