@@ -372,8 +372,9 @@ def plot_training_curve(losses, path, *, val_losses=None, accuracy=None, val_acc
     return _save(fig, path)
 
 
-OUTCOME_COLOURS = {"placed": "tab:green", "unscanned": "tab:olive", "dropped": "tab:orange",
-                   "knocked_off": "tab:red", "given_up": "tab:purple", "left": "tab:grey"}
+OUTCOME_COLOURS = {"placed": "tab:green", "unscanned": "tab:olive", "unconfirmed": "tab:cyan",
+                   "dropped": "tab:orange", "knocked_off": "tab:red", "given_up": "tab:purple",
+                   "left": "tab:grey"}
 
 
 def plot_episode(report, path, *, title: str | None = None) -> Path:

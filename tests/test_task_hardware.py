@@ -491,3 +491,25 @@ def test_a_carried_report_is_joined_to_the_object_whose_surface_it_lies_on_at_th
     truth.look_rotations = {3: turned}
     records, _ = join_report(m, truth, objects, **kw)
     assert records[1].outcome == "left"
+
+
+def test_the_truth_check_takes_an_unconfirmed_placement_as_its_bin_or_the_floor():
+    """truth_disagreements on hand-made reports: "unconfirmed" (let go over the bin, too little
+    new seen there and nothing new on the floor) agrees with the bin it names and with the
+    floor, not with the table or another bin; "placed" agrees with its bin only."""
+    from kiip_drake.task.report import truth_disagreements
+
+    def doc(outcome, loc):
+        return dict(objects=[dict(name="obj0", outcome=outcome, bin="lego/ell",
+                                  final_location=loc)], attempts=[])
+
+    for loc in ("bin:lego/ell", "floor"):
+        assert truth_disagreements(doc("unconfirmed", loc)) == [], loc
+    assert truth_disagreements(doc("unconfirmed", "table")) == [
+        "obj0: reported unconfirmed in bin 'lego/ell', truth table"]
+    assert truth_disagreements(doc("unconfirmed", "bin:lego/tower")) == [
+        "obj0: reported unconfirmed in bin 'lego/ell', truth bin:lego/tower",
+        "obj0: reported unconfirmed, truth bin:lego/tower"]
+    assert truth_disagreements(doc("placed", "bin:lego/ell")) == []
+    assert truth_disagreements(doc("placed", "floor")) == [
+        "obj0: reported placed in bin 'lego/ell', truth floor"]

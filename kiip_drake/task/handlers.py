@@ -21,6 +21,7 @@ from kiip_drake.pile.push import push_candidates
 from kiip_drake.pile.perception import (bin_voxels, new_voxels, perceive, topmost_segment,
                                         vanished_objects)
 from kiip_drake.task import decisions as dec
+from kiip_drake.task.report import UNCONFIRMED
 from kiip_drake.task.actions import (AwaitScan, CloseHand, Look, MoveBase, OpenHand, PlayArm,
                                      Then, Wait)
 from kiip_drake.task.memory import (AttemptRecord, CarriedReport, FloorSighting, GiveUp, Item,
@@ -615,7 +616,19 @@ class LoopHandlers:
                         f"{aimed!r}; looking at the floor")
             steps += self._floor_check_from(s, q, f"after the uncertain placement of attempt "
                                             f"{k}", attempt=k)
+            steps.append(Then("placement_unconfirmed", (k,)))
         self._push(s, *steps, Then("look"))
+
+    def _h_placement_unconfirmed(self, s, m, attempt):
+        """After the floor look that checked an uncertain placement: not seen on the floor
+        either, the object is reported ``unconfirmed`` (in its bin, or where the head cannot
+        see), not placed."""
+        k = s.mem.item_index(attempt)
+        if k is not None and s.mem.items[k].outcome == "placed":
+            s.mem.update_item(attempt, outcome=UNCONFIRMED)
+            self._event(s, m, f"the placement of attempt {attempt} in bin "
+                        f"{s.mem.items[k].bin!r} is unconfirmed: too little new seen there, "
+                        "nothing new on the floor")
 
     def _account_for_pile(self, s, m, after):
         """After a placement, at the next look from home (``after``, a SceneView): what else

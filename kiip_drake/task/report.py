@@ -18,6 +18,11 @@ import numpy as np
 
 # Outcomes that put the object in the bin the report names.
 IN_BIN_OUTCOMES = ("placed", "unscanned", "carried")
+# Let go over the bin the report names, but the look at the bins saw too little new there
+# and the look at the floor nothing new: in that bin, or somewhere the robot cannot see
+# (pile seed 8 at 9afc7ce: an ell that bounced out behind the table, hidden from the head by
+# the table top, was reported placed).
+UNCONFIRMED = "unconfirmed"
 # A true object is matched to a robot-side position when its origin is within this, m (or,
 # where the truth has the object's pose, its surface: ``nearest_object``).
 MATCH_RADIUS_M = 0.06
@@ -63,8 +68,9 @@ class ObjectRecord:
     scan_wall_s: float = 0.0
     bin: str = ""
     # placed | unscanned | carried (all three: seen in ``bin``; carried: it left the pile
-    # with another object's pick, unscanned) | misplaced (dropped over a bin but not seen in
-    # one) | knocked_off | given_up | dropped | left
+    # with another object's pick, unscanned) | unconfirmed (UNCONFIRMED: perhaps in ``bin``)
+    # | misplaced (dropped over a bin but not seen in one) | knocked_off | given_up | dropped
+    # | left
     outcome: str = "left"
     final_location: str = ""   # ground truth at the end: bin:<label> | table | floor | hand
     final_xyz_m: list = dc.field(default_factory=list)   # ground truth: its origin in W at the end
@@ -131,7 +137,8 @@ def view_answers(scans) -> list:
 def truth_disagreements(doc: dict) -> list[str]:
     """Where an episode report (``EpisodeResult.to_json()``, or its JSON read back) disagrees
     with the simulator's ground truth: an object reported in a bin that is elsewhere, one
-    reported knocked off that is not on the floor, one in a bin the report does not know of,
+    reported knocked off that is not on the floor, one reported unconfirmed in a bin that is
+    neither there nor on the floor, one in a bin the report does not know of,
     one still in the hand, an attempt reported lifted that held nothing (or the reverse)."""
     bad = []
     for o in doc["objects"]:
@@ -140,7 +147,10 @@ def truth_disagreements(doc: dict) -> list[str]:
             bad.append(f"{o['name']}: reported {out} in bin {o['bin']!r}, truth {loc}")
         if out == "knocked_off" and loc != "floor":
             bad.append(f"{o['name']}: reported knocked off, truth {loc}")
-        if out not in IN_BIN_OUTCOMES and loc.startswith("bin:"):
+        if out == UNCONFIRMED and loc not in (f"bin:{o['bin']}", "floor"):
+            bad.append(f"{o['name']}: reported {out} in bin {o['bin']!r}, truth {loc}")
+        if (out not in IN_BIN_OUTCOMES and loc.startswith("bin:")
+                and not (out == UNCONFIRMED and loc == f"bin:{o['bin']}")):
             bad.append(f"{o['name']}: reported {out}, truth {loc}")
         if loc == "hand":
             bad.append(f"{o['name']}: still in the hand at the end")
@@ -202,7 +212,7 @@ def nearest_object(truth, look: int, objects, p_W, *, exclude=(),
 
 # Outcomes a later robot-side finding may overwrite (an object given up on may be found on the
 # floor, one that was dropped may turn up carried into a bin, ...).
-_OPEN = ("left", "dropped", "given_up", "misplaced")
+_OPEN = ("left", "dropped", "given_up", "misplaced", UNCONFIRMED)
 
 
 def scan_grids(memory, truth, objects) -> list[dict]:
