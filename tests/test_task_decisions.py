@@ -212,15 +212,18 @@ def test_a_set_down_spot_must_be_seen_bare_and_clear_of_every_object():
 
 
 def test_a_set_down_spot_must_be_in_the_depth_range_of_the_look():
-    """A camera 1 m above the table top's origin looking straight down: depth is the height
-    difference: a point 0.51 m below it is seen, one 0.49 m below it is too near."""
+    """A camera 1.4 m up looking straight down: depth is the height difference: a point
+    0.51 m below it is seen, one 0.49 m below it is too near."""
     from pydrake.math import RigidTransform, RotationMatrix
 
     X_WC = RigidTransform(RotationMatrix.MakeXRotation(np.pi), [0.0, 0.0, 1.4])
     # (grid_length_m: how tall the held object stands when set down as it is held.)
     g = np.zeros((30, 30, 30), np.uint8)
     g[10:12, 10:20, 5:17] = 1                                  # 12 voxels along k
-    assert dec.grid_length_m(g, 0.005) == pytest.approx(0.06, abs=0.0015)
+    assert dec.grid_length_m(g, 0.005, cut_m=0.03) == pytest.approx(0.06)
+    g[11, 11, 29] = 1                                          # one voxel at the far end
+    assert dec.grid_length_m(g, 0.005) == pytest.approx(0.125)
+    assert dec.grid_length_m(g, 0.005, cut_m=0.03) == pytest.approx(0.155)   # may go on
     assert dec.grid_length_m(np.zeros_like(g), 0.005) == 0.0
     spots = [[0.1, 0.0], [0.3, -0.2]]
     assert len(dec.in_view_range(spots, 0.45, X_WC)) == 2                  # 0.95 m: seen
@@ -320,6 +323,8 @@ def test_a_scan_stops_early_only_on_a_sure_answer_that_holds_over_two_views():
     # Without voxel counts, the first view with a label is the first to see it.
     assert stop([a[:4] for a in late]) == ""
     assert stop([a[:4] for a in late], views=3) != ""
+    # ... nor one answering "unknown" to an empty grid (a nearest-mean classifier does).
+    assert stop([(1, "unknown", 0.0, True)] + [a[:4] for a in late[1:]]) == ""
 
 
 def test_a_stop_confidence_below_the_bin_or_regrasp_threshold_is_refused_by_name():

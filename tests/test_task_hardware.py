@@ -450,9 +450,9 @@ def test_a_carried_report_is_joined_to_the_object_whose_surface_it_lies_on_at_th
     """join_report matches a carried report to the object whose surface, posed as at the look
     before the pick, is nearest the vanished voxels' centre: here the far end of an ell 11 cm
     long whose origin is at its other end, 10 cm away (seed 72 at 1408c5e: a 6 cm radius on
-    the origin matched nothing and the ell, carried into its bin, was reported left). The
-    final poses play no part: with the ell turned about z at the look, the same point is off
-    it and nothing is joined."""
+    the origin matched nothing and the ell, carried into its bin, was reported left). With the
+    ell turned about z at the look, the same point is off it and nothing is joined, wherever
+    the ell ended. A point inside an object is on it."""
     from types import SimpleNamespace
 
     from pydrake.math import RigidTransform, RotationMatrix
@@ -486,11 +486,27 @@ def test_a_carried_report_is_joined_to_the_object_whose_surface_it_lies_on_at_th
     assert records[1].outcome == "left"
     # The ell turned 180 degrees about z at the look: its far end is at (0.21, 0.06) and its
     # nearest point 9.3 cm from the report's, which lies on nothing.
+    # (The ell ending right at the report's point changes nothing: only the look counts.)
     turned = flat.copy()
     turned[1] = RotationMatrix.MakeZRotation(np.pi).matrix()
     truth.look_rotations = {3: turned}
+    kw["final_xyz"] = np.array([[0.26, 0.245, 0.41], [0.39, 0.14, 0.42]])
     records, _ = join_report(m, truth, objects, **kw)
     assert records[1].outcome == "left"
+    # A point inside an object is on it (distance 0), not 8 mm from its faces: here the
+    # centre of a 16 mm cube, 8 mm from its faces and from the face of the cube touching it
+    # (listed first), which is not taken instead.
+    small = ObjectModel("c16", [Part("box", (0.016, 0.016, 0.016))])
+    objects = [SimpleNamespace(name="obj0", label="lego/tower", model=cube),
+               SimpleNamespace(name="obj1", label="lego/cross", model=small),
+               SimpleNamespace(name="obj2", label="lego/tower", model=small)]
+    look = np.array([[0.40, 0.0, 0.42], [0.30, 0.116, 0.41], [0.30, 0.10, 0.41]])
+    m.carried = [CarriedReport(np.array([0.30, 0.10, 0.41]), 26, 1, 3, "lego/tower")]
+    truth = TruthRecords(attempt_target={1: 0}, attempt_held={1: 0}, look_positions={3: look},
+                         look_rotations={3: np.stack([np.eye(3)] * 3)})
+    records, _ = join_report(m, truth, objects, final_locations=[
+        "bin:lego/tower", "table", "bin:lego/tower"], final_xyz=np.zeros((3, 3)))
+    assert [r.outcome for r in records] == ["placed", "left", "carried"]
 
 
 def test_the_truth_check_takes_an_unconfirmed_placement_as_its_bin_or_the_floor():

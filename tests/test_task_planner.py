@@ -418,6 +418,11 @@ def test_an_unsure_answer_sets_the_object_down_on_a_free_spot_to_regrasp_it(plan
     assert s.mem.items[0].why.startswith("re-grasp: more than one object in the hand? the "
                                          "grid spans 114 mm"), s.mem.items[0].why
     assert s.cur["answer"] is None and s.queue[-1].name == "set_down_done"
+    # Its 22 voxels along z_G stand 73 mm tall: the spot is one where that top is at least
+    # 0.5 m from the camera at home (the first candidates, nearer, are not).
+    down = [e for e in s.mem.events if "setting the object down at" in e]
+    xy = np.array(eval(down[-1].split("down at ")[1].split(" to pick")[0]))
+    assert (X_CW @ np.array([xy[0], xy[1], P().table_height_m + 0.0733]))[2] >= 0.5
     s = classify(np.zeros((0, 2)))                                   # no bare table seen
     assert any("no free spot on the table" in e and "-> bin 'lego/ell'" in e
                for e in s.mem.events), s.mem.events

@@ -97,10 +97,9 @@ class PileConfig:
     # first that saw the object, the scan ends at the first view whose answer names a class
     # with a bin, not unknown, at a confidence of at least ``stop_scan_confidence``, the view
     # before it naming the same class (not unknown), and the view having added voxels
-    # (task.decisions.scan_can_stop). 0 views: every scan
-    # runs all the protocol's poses. The confidence must be at least min_confidence and
-    # regrasp_below_confidence (a stop on an answer that sends the object to discard, or to a
-    # re-grasp, would save nothing).
+    # (task.decisions.scan_can_stop). 0 views: every scan runs all the protocol's poses. The
+    # confidence must be at least min_confidence and regrasp_below_confidence (a stop on an
+    # answer that sends the object to discard, or to a re-grasp, would save nothing).
     stop_scan_min_views: int = 0
     stop_scan_confidence: float = 0.95
     # The episode gives up after this many grasp attempts in all.

@@ -162,7 +162,8 @@ def scan_can_stop(answers, *, min_views: int, min_confidence: float, bin_labels)
     """Why the scan may end now, before its last pose ("" to go on): ``answers`` are the
     classifier's (views, label, confidence, unknown[, occupied voxels]) after each view so far;
     at least ``min_views`` views (``min_views`` 0: never) have been taken since the first one
-    that saw the object (a grid with voxels, or a label where the answers count none), the
+    that saw the object (a grid with voxels, or, where the answers count none, a label other
+    than "" and UNKNOWN, the answers to an empty grid), the
     last answer names a class with a bin, not unknown, at ``min_confidence`` or more, the one
     before it names the same class and is not unknown either (an answer that holds over two
     views, not a one-view flicker), and, when the answers count voxels, the last view added
@@ -178,7 +179,8 @@ def scan_can_stop(answers, *, min_views: int, min_confidence: float, bin_labels)
         return ""
     last, previous = answers[-1], answers[-2]
     views, label, conf, unknown = last[:4]
-    first = next((a[0] for a in answers if (a[4] > 0 if len(a) > 4 else a[1])), None)
+    first = next((a[0] for a in answers
+                  if (a[4] > 0 if len(a) > 4 else a[1] not in ("", UNKNOWN))), None)
     if first is None or views - first + 1 < min_views:
         return ""
     if unknown or conf < min_confidence or label not in bin_labels:
@@ -244,15 +246,17 @@ def grid_extent_m(occupancy, voxel_size_m: float) -> float:
     return float(np.linalg.norm(ext) * voxel_size_m)
 
 
-def grid_length_m(occupancy, voxel_size_m: float) -> float:
+def grid_length_m(occupancy, voxel_size_m: float, *, cut_m: float = 0.0) -> float:
     """The extent of a grid's occupied voxels along its k axis (z_G, the approach axis: from
-    the palm past the fingertips), 2nd to 98th percentile as in ``grid_extent_m``, m; 0 for an
-    empty grid. Set down as it is held, the object stands about this tall."""
-    idx = np.argwhere(np.asarray(occupancy) > 0)
-    if len(idx) < 2:
+    the palm past the fingertips), first to last occupied layer, plus ``cut_m`` for each end
+    of the grid they reach (the object may go on past the crop), m; 0 for an empty grid. Set
+    down as it is held, the object stands about this tall."""
+    occ = np.asarray(occupancy) > 0
+    ks = np.flatnonzero(occ.any(axis=(0, 1)))
+    if not len(ks):
         return 0.0
-    return float((np.percentile(idx[:, 2], 98) - np.percentile(idx[:, 2], 2) + 1.0)
-                 * voxel_size_m)
+    cut = cut_m * ((ks[0] == 0) + (ks[-1] == occ.shape[2] - 1))
+    return float((ks[-1] - ks[0] + 1) * voxel_size_m + cut)
 
 
 def more_than_one_reason(extent_m: float, max_extent_m: float) -> str:

@@ -26,10 +26,10 @@ from kiip_drake.task.actions import (AwaitScan, CloseHand, Look, MoveBase, OpenH
                                      Then, Wait)
 from kiip_drake.task.memory import (AttemptRecord, CarriedReport, FloorSighting, GiveUp, Item,
                                     PushRecord, SetDown)
-from kiip_drake.task.motion_plan import (floor_clusters, floor_views, look_pose,
-                                         occupied_points_W, place_poses, scan_raised_q,
-                                         set_down_candidates, set_down_height_m,
-                                         set_down_poses, with_hand)
+from kiip_drake.task.motion_plan import (SET_DOWN_CUT_M, floor_clusters, floor_views,
+                                         look_pose, occupied_points_W, place_poses,
+                                         scan_raised_q, set_down_candidates,
+                                         set_down_height_m, set_down_poses, with_hand)
 
 OPEN_HAND_RAD = 1.0
 GRASP_EFFORT_NM = 1.2
@@ -502,8 +502,8 @@ class LoopHandlers:
             spots = []
         # Where the next look, from home, sees it: let go as it is held, it stands about its
         # grid's length along the approach axis tall, and the camera sees its top from above.
-        top = self.pile.table_height_m + dec.grid_length_m(occupancy,
-                                                          self.protocol.voxel_size_m)
+        top = self.pile.table_height_m + dec.grid_length_m(
+            occupancy, self.protocol.voxel_size_m, cut_m=SET_DOWN_CUT_M)
         spots = dec.in_view_range(spots, top, self.ik.X_WC(self.q_perceive_home))
         for xy in spots[:MAX_SET_DOWN_SPOTS_TRIED]:
             spot = np.array([xy[0], xy[1], self.pile.table_height_m])

@@ -174,13 +174,24 @@ def nearest_truth(positions, p_W, *, exclude=(), radius_m: float = MATCH_RADIUS_
     return k if d[k] < radius_m else -1
 
 
+# Surface samples per model, keyed by id() while the entry holds the model (ObjectModel is
+# not hashable; two models may share a spec).
 _SURFACE_O: dict = {}
 
 
 def _surface_O(model) -> np.ndarray:
-    if model.spec not in _SURFACE_O:
-        _SURFACE_O[model.spec] = np.asarray(model.sample_surface_O(_SURFACE_SPACING_M))
-    return _SURFACE_O[model.spec]
+    entry = _SURFACE_O.get(id(model))
+    if entry is None or entry[0] is not model:
+        entry = _SURFACE_O[id(model)] = (
+            model, np.asarray(model.sample_surface_O(_SURFACE_SPACING_M)))
+    return entry[1]
+
+
+def _distance_O(model, p_O) -> float:
+    """From a point in O to the object: 0 inside it, else to the nearest surface sample."""
+    if model.contains_O(p_O[None])[0]:
+        return 0.0
+    return float(np.min(np.linalg.norm(_surface_O(model) - p_O, axis=1)))
 
 
 def nearest_object(truth, look: int, objects, p_W, *, exclude=(),
@@ -189,7 +200,7 @@ def nearest_object(truth, look: int, objects, p_W, *, exclude=(),
     skipping ``exclude``; -1 if none, or if the truth has no record of that look.
 
     With the objects' orientations at the look (``truth.look_rotations``) and their models,
-    the distance is to the object's surface. A robot-side position is a point of what the
+    the distance is to the object (0 inside it, else to its surface). A robot-side position is a point of what the
     camera saw of an object (the centre of the voxels that vanished with a pick, a segment's
     centre), and an object's origin may lie far from it: seed 72's carried ell, whose origin
     is at one end of the L (an origin 6 cm away matched nothing). Without them, the origin's
@@ -200,9 +211,8 @@ def nearest_object(truth, look: int, objects, p_W, *, exclude=(),
     models = [getattr(o, "model", None) for o in objects]
     if positions is None or rotations is None or any(m is None for m in models):
         return nearest_truth(positions, p_W, exclude=exclude, radius_m=radius_m)
-    d = np.array([np.min(np.linalg.norm(
-        _surface_O(m) - np.asarray(R).T @ (np.asarray(p_W) - np.asarray(p)), axis=1))
-        for m, p, R in zip(models, positions, rotations)])
+    d = np.array([_distance_O(m, np.asarray(R).T @ (np.asarray(p_W) - np.asarray(p)))
+                  for m, p, R in zip(models, positions, rotations)])
     for i in exclude:
         if 0 <= i < len(d):
             d[i] = np.inf
