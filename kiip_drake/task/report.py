@@ -200,12 +200,13 @@ def nearest_object(truth, look: int, objects, p_W, *, exclude=(),
     skipping ``exclude``; -1 if none, or if the truth has no record of that look.
 
     With the objects' orientations at the look (``truth.look_rotations``) and their models,
-    the distance is to the object (0 inside it, else to its surface). A robot-side position is a point of what the
-    camera saw of an object (the centre of the voxels that vanished with a pick, a segment's
-    centre), and an object's origin may lie far from it: seed 72's carried ell, whose origin
-    is at one end of the L (an origin 6 cm away matched nothing). Without them, the origin's
-    distance (``nearest_truth``). Only the poses at the look decide, never where the objects
-    ended, so the join cannot be made to agree with the final truth it is checked against."""
+    the distance is to the object (0 inside it, else to its surface). A robot-side position
+    is a point of what the camera saw of an object (the centre of the voxels that vanished
+    with a pick, a segment's centre), and an object's origin may lie far from it: seed 72's
+    carried ell, whose origin is at one end of the L (an origin 6 cm away matched nothing).
+    Without them, the origin's distance (``nearest_truth``). Only the poses at the look
+    decide, never where the objects ended, so the join cannot be made to agree with the
+    final truth it is checked against."""
     positions = truth.look_positions.get(look)
     rotations = truth.look_rotations.get(look)
     models = [getattr(o, "model", None) for o in objects]
