@@ -507,6 +507,17 @@ def test_a_carried_report_is_joined_to_the_object_whose_surface_it_lies_on_at_th
     records, _ = join_report(m, truth, objects, final_locations=[
         "bin:lego/tower", "table", "bin:lego/tower"], final_xyz=np.zeros((3, 3)))
     assert [r.outcome for r in records] == ["placed", "left", "carried"]
+    # The object the report's point lies in was picked and placed by the robot itself later
+    # (an item of its own): the claim is of another object, the nearest one left within
+    # 6 cm, here the cube touching it.
+    m.attempts.append(AttemptRecord(2, (0.30, 0.10, 0.42), "g2", success=True, checked=True))
+    m.items.append(Item(2, scans=1, scan_sim_s=9.0, predicted="lego/tower", confidence=0.9,
+                        bin="lego/tower", outcome="placed"))
+    truth.attempt_target[2] = truth.attempt_held[2] = 2
+    records, _ = join_report(m, truth, objects, final_locations=[
+        "bin:lego/tower", "bin:lego/tower", "bin:lego/tower"], final_xyz=np.zeros((3, 3)))
+    assert [(r.outcome, r.bin) for r in records] == [
+        ("placed", "lego/tower"), ("carried", "lego/tower"), ("placed", "lego/tower")]
 
 
 def test_the_truth_check_takes_an_unconfirmed_placement_as_its_bin_or_the_floor():

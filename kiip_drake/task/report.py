@@ -291,9 +291,14 @@ def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[
         i = nearest_truth(final_xyz, f.p_W)
         if i >= 0 and records[i].outcome in _OPEN:
             records[i].outcome = "knocked_off"
+    # A carried report names an object the robot did not pick itself: the nearest of those
+    # its other records leave unaccounted for (seed 72: the pile's change the robot saw after
+    # pick 1 was a tower's top, which it picked and placed later; the ell that went along,
+    # 4 cm from there, was not matched and was reported left while in its bin).
     for c in memory.carried:
         held = truth.attempt_held.get(c.attempt, -1)
-        i = nearest_object(truth, c.look, objects, c.p_W, exclude=(held,))
+        done = tuple(k for k, r in enumerate(records) if r.outcome not in _OPEN)
+        i = nearest_object(truth, c.look, objects, c.p_W, exclude=(held,) + done)
         if i >= 0 and records[i].outcome in _OPEN:
             records[i].outcome = "carried" if c.bin else "misplaced"
             records[i].bin = c.bin or ""
