@@ -38,10 +38,12 @@ pile:                             # kiip_drake/pile/config.py (PileConfig)
   min_confidence: 0.5
   max_attempts_per_object: 3
   max_rescans: 1
-  # Stop a scan once the classifier is sure: from the 10th view, at confidence >= 0.95, the
-  # same class as after the view before (task.decisions.scan_can_stop). On the pile's own
-  # scans (python -m benchmarks.scan_views --reports, benchmarks/results/scan_views_pile.txt:
-  # 65 scans of seeds 70-81) it was right as often as the full scan (91% against 88%: none
-  # lost, two gained) at 11.9 views instead of 20, about 7.5 s less robot time per scan.
-  stop_scan_min_views: 10
+  # Every scan takes all 20 views. Stopping once the classifier is sure (from the 10th view
+  # at confidence >= 0.95, the same class as after the view before: stop_scan_min_views: 10,
+  # task.decisions.scan_can_stop) was right as often as the full scan on 65 scans of seeds
+  # 70-81 (benchmarks/results/scan_views_pile.txt), but on the pile, paired at one commit
+  # over seeds 0-9, 72, 78 (benchmarks/results/pile_stop_548a88c.txt and
+  # pile_fullscan_548a88c.txt), it put 49/60 in their own bin against 55/60 with full
+  # scans: ells stopped at view 10 as towers at 1.00. It saved 8 s of robot time per object.
+  stop_scan_min_views: 0
   stop_scan_confidence: 0.95
