@@ -326,33 +326,27 @@ def test_an_object_on_the_floor_after_an_uncertain_placement_is_not_counted_in_i
     the floor is taken to be the one just dropped, which is then not in its bin."""
     import kiip_drake.task.handlers as handlers
 
-    monkeypatch.setattr(handlers, "floor_clusters",
-                        lambda cloud, pile, base: [np.array([0.5, -0.34, 0.01])])
-    ctx = fixed_context(planner)
-    s = set_state(planner, ctx, queue=(Then("floor_seen", ("after the uncertain placement", 3)),))
-    s.last_look = dict(cloud=None)
-    s.mem.items.extend([Item(attempt=1, bin="lego/tower", outcome="placed"),
-                        Item(attempt=3, bin="lego/ell", outcome="placed")])
-    ctx.get_mutable_abstract_state(0).set_value(s)
-    Simulator(planner, ctx).AdvanceTo(0.02)
-    mem = planner.memory(ctx)
+    def after_floor_look(clusters, queue, first_outcome):
+        monkeypatch.setattr(handlers, "floor_clusters", lambda cloud, pile, base: clusters)
+        ctx = fixed_context(planner)
+        s = set_state(planner, ctx, queue=(Then("floor_seen",
+                                                ("after the uncertain placement", 3)),) + queue)
+        s.last_look = dict(cloud=None)
+        s.mem.items.extend([Item(attempt=1, bin="lego/tower", outcome=first_outcome),
+                            Item(attempt=3, bin="lego/ell", outcome="placed")])
+        ctx.get_mutable_abstract_state(0).set_value(s)
+        Simulator(planner, ctx).AdvanceTo(0.02)
+        return planner.memory(ctx)
+
+    mem = after_floor_look([np.array([0.5, -0.34, 0.01])], (), "placed")
     assert [it.outcome for it in mem.items] == ["placed", "misplaced"]
     assert len(mem.floor_sightings) == 1
     assert any("attempt 3 is not in bin 'lego/ell'" in e for e in mem.events)
     # Nothing new on the floor: the placement stays unconfirmed, not placed (pile seed 8 at
     # 9afc7ce: the ell had bounced out behind the table, where the head cannot see), and the
     # step after the floor look leaves an item the floor look found alone.
-    monkeypatch.setattr(handlers, "floor_clusters", lambda cloud, pile, base: [])
-    ctx = fixed_context(planner)
-    s = set_state(planner, ctx, queue=(Then("floor_seen", ("after the uncertain placement", 3)),
-                                       Then("placement_unconfirmed", (3,)),
-                                       Then("placement_unconfirmed", (1,))))
-    s.last_look = dict(cloud=None)
-    s.mem.items.extend([Item(attempt=1, bin="lego/tower", outcome="misplaced"),
-                        Item(attempt=3, bin="lego/ell", outcome="placed")])
-    ctx.get_mutable_abstract_state(0).set_value(s)
-    Simulator(planner, ctx).AdvanceTo(0.02)
-    mem = planner.memory(ctx)
+    mem = after_floor_look([], (Then("placement_unconfirmed", (3,)),
+                                Then("placement_unconfirmed", (1,))), "misplaced")
     assert [it.outcome for it in mem.items] == ["misplaced", "unconfirmed"]
     assert any("placement of attempt 3 in bin 'lego/ell' is unconfirmed" in e
                for e in mem.events), mem.events
