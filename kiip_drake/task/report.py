@@ -166,12 +166,19 @@ def nearest_truth(positions, p_W, *, exclude=(), radius_m: float = MATCH_RADIUS_
     ``radius_m``, skipping ``exclude``; -1 if none."""
     if positions is None or not len(positions):
         return -1
-    d = np.linalg.norm(np.asarray(positions) - np.asarray(p_W), axis=1)
+    return _nearest(np.linalg.norm(np.asarray(positions) - np.asarray(p_W), axis=1), exclude,
+                    radius_m)
+
+
+def _nearest(d, exclude, radius_m: float) -> int:
+    """Index of the smallest of the distances ``d`` below ``radius_m``, skipping ``exclude``;
+    -1 if none."""
+    d = np.array(d, float)
     for i in exclude:
         if 0 <= i < len(d):
             d[i] = np.inf
-    k = int(np.argmin(d))
-    return k if d[k] < radius_m else -1
+    k = int(np.argmin(d)) if len(d) else -1
+    return k if k >= 0 and d[k] < radius_m else -1
 
 
 # Surface samples per model, keyed by id() while the entry holds the model (ObjectModel is
@@ -212,13 +219,8 @@ def nearest_object(truth, look: int, objects, p_W, *, exclude=(),
     models = [getattr(o, "model", None) for o in objects]
     if positions is None or rotations is None or any(m is None for m in models):
         return nearest_truth(positions, p_W, exclude=exclude, radius_m=radius_m)
-    d = np.array([_distance_O(m, np.asarray(R).T @ (np.asarray(p_W) - np.asarray(p)))
-                  for m, p, R in zip(models, positions, rotations)])
-    for i in exclude:
-        if 0 <= i < len(d):
-            d[i] = np.inf
-    k = int(np.argmin(d)) if len(d) else -1
-    return k if k >= 0 and d[k] < radius_m else -1
+    return _nearest([_distance_O(m, np.asarray(R).T @ (np.asarray(p_W) - np.asarray(p)))
+                     for m, p, R in zip(models, positions, rotations)], exclude, radius_m)
 
 
 # Outcomes a later robot-side finding may overwrite (an object given up on may be found on the
