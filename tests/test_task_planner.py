@@ -606,7 +606,8 @@ def test_the_last_failed_attempt_at_a_place_makes_the_next_choice_there_a_push(p
 def test_a_grip_that_slips_while_lifting_is_set_down_and_gripped_again_once(planner):
     """The fingers closed 0.12 rad further while lifting (decisions.slipping): the object
     goes back down, the hand opens and closes again (the grasp action), and the same
-    attempt goes on from there; a second slip after the re-grip is accepted."""
+    attempt goes on from there. A second slip after the re-grip sets the object back down
+    where it was picked and fails the attempt, its closing axis to be avoided there."""
     import dataclasses as dc
 
     g = dc.replace(grasp(planner.q_perceive_home), hand_close_rad=-0.5)
@@ -637,5 +638,24 @@ def test_a_grip_that_slips_while_lifting_is_set_down_and_gripped_again_once(plan
     # The arm goes back down to where the pads closed.
     assert np.allclose(s.queue[0].waypoints[0][:7], g.q_grasp[:7])
     s = lifted(regrip="once already")
-    assert s.mem.attempts[0].checked and s.mem.attempts[0].success
-    assert [it.attempt for it in s.mem.items] == [1]
+    assert not s.mem.attempts[0].checked and not s.mem.items and s.mode == "regrip"
+    steps = [type(x).__name__ for x in s.queue]
+    assert steps == ["PlayArm", "OpenHand", "Wait", "PlayArm", "Then"], steps
+    assert np.allclose(s.queue[0].waypoints[0][:7], g.q_grasp[:7])     # down where picked
+    assert np.allclose(s.queue[3].waypoints[0][:7], g.q_lift[:7])      # up, hand open
+    assert s.queue[3].waypoints[0][7] == g.hand_open_rad
+    (reason,) = s.queue[-1].args
+    assert s.queue[-1].name == "attempt_failed"
+    assert reason == ("slipped again after the re-grip: the fingers closed 0.122 rad "
+                      "further while lifting (0.186 -> 0.064): the object moved between them")
+    # The failed attempt: the place's failures count it, and its axis is avoided there.
+    ctx = fixed_context(planner)
+    s.queue = (s.queue[-1],)
+    ctx.get_mutable_abstract_state(0).set_value(s)
+    Simulator(planner, ctx).AdvanceTo(0.02)
+    s = planner._get(ctx)
+    a = s.mem.attempts[0]
+    assert a.checked and not a.success and a.reason == reason
+    assert s.mem.regions[0].failures == 1
+    assert len(s.mem.regions[0].blocked) == 1
+    assert np.allclose(s.mem.regions[0].blocked[0], g.closing_W)

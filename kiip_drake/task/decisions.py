@@ -80,6 +80,11 @@ def after_lift(hand_rad: float, t: HandThresholds) -> tuple[bool, str]:
     return True, "lifted"
 
 
+# The reason of an attempt whose grip slipped while lifting after its re-grip as well
+# (handlers._h_lifted): the object is set back down and the attempt fails.
+SLIPPED_AGAIN = "slipped again after the re-grip"
+
+
 def slipping(close_rad: float, lift_rad: float) -> str:
     """Why the grip looks like slipping ("" when it does not): the fingers closed more than
     SLIP_RAD further while lifting, so the object moved between the pads (turned, or slid to

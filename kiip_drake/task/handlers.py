@@ -293,7 +293,19 @@ class LoopHandlers:
             self._push(s, Then("attempt_failed", (reason,)))
             return
         slip = dec.slipping(s.mem.attempt(k).hand_after_close_rad, h)
-        if slip and not s.mem.attempt(k).regrip:
+        if slip and s.mem.attempt(k).regrip:
+            # It slipped again after the re-grip: this grip will not hold through the scan's
+            # turns (in the kept pile reports 4 of 10 such lifts dropped the object during the
+            # scan, one off the table). Set it back down where it was picked, let go, and
+            # fail the attempt: the next one takes another grasp, not along this axis.
+            g = s.cur["grasp"]
+            s.mode = "regrip"
+            self._push(s, PlayArm((with_hand(g.q_grasp, g.hand_close_rad),)),
+                       OpenHand(g.hand_open_rad), Wait(0.3),
+                       PlayArm((with_hand(g.q_lift, g.hand_open_rad),)),
+                       Then("attempt_failed", (f"{dec.SLIPPED_AGAIN}: {slip}",)))
+            return
+        if slip:
             # Hold on: set it back down where it was picked, let go and grip it again, once,
             # before the scan's turns can shake it out.
             g = s.cur["grasp"]
@@ -328,8 +340,10 @@ class LoopHandlers:
         k, rk = s.cur["attempt"], s.cur["region"]
         s.mem.update_attempt(k, success=False, reason=reason, checked=True)
         region = s.mem.regions[rk]
+        # An axis the fingers were blocked on, or slipped along twice, is avoided here.
         blocked = region.blocked + ((np.asarray(s.cur["grasp"].closing_W, float),)
-                                    if reason.startswith("blocked") else ())
+                                    if reason.startswith(("blocked", dec.SLIPPED_AGAIN))
+                                    else ())
         s.mem.regions[rk] = region = dc.replace(region, failures=region.failures + 1,
                                                 blocked=blocked)
         self._event(s, m, f"attempt {k} failed: {reason}")
