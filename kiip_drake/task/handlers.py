@@ -295,9 +295,10 @@ class LoopHandlers:
         slip = dec.slipping(s.mem.attempt(k).hand_after_close_rad, h)
         if slip and s.mem.attempt(k).regrip:
             # It slipped again after the re-grip: this grip will not hold through the scan's
-            # turns (in the kept pile reports 4 of 10 such lifts dropped the object during the
-            # scan, one off the table). Set it back down where it was picked, let go, and
-            # fail the attempt: the next one takes another grasp, not along this axis.
+            # turns (in the pile runs of sessions 15-20, 4 of 9 such lifts dropped the object
+            # during the scan, against 7 of the 56 other second lifts). Set it back down where
+            # it was picked, let go, and fail the attempt: the next one takes another grasp,
+            # not along this axis.
             g = s.cur["grasp"]
             s.mode = "regrip"
             self._push(s, PlayArm((with_hand(g.q_grasp, g.hand_close_rad),)),
