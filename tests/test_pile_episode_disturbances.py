@@ -2,7 +2,7 @@
 run in parallel under pytest-xdist): an object knocked off the table is found on the floor, one
 carried along with a pick is accounted for, an object pushed out of reach from home is picked
 from another side of the table (a push by the robot itself: test_pile_episode.py), and a grip
-that slips while lifting is gripped again."""
+that slips while lifting is gripped again, and set down when it slips again."""
 
 from kiip_drake.task.episode import FaultInjection, run_episode
 from tests.test_pile_episode import by_label, check_against_truth
@@ -53,21 +53,31 @@ def test_an_object_out_of_reach_from_home_is_picked_from_another_side():
     assert not any("carried along" in e for e in result.events)     # no false alarm
 
 
-def test_a_grip_that_slips_while_lifting_is_gripped_again_and_holds():
+def test_a_grip_that_slips_while_lifting_is_gripped_again_and_set_down_if_it_slips_again():
     """Pile seed 2's first pick (a pyramid) closes 0.12 rad further as it is lifted: in the
     pile benchmark before the re-grip it fell out during its scan. The robot sets it back
-    down where it was picked and grips it again; the second grip holds through the scan, and
-    it is binned. One pick only (max_total_attempts 1)."""
+    down where it was picked and grips it again. The second lift closes 0.074 rad further
+    again, so the robot sets it down once more, lets go and fails the attempt (a grip that
+    slips twice will not hold through the scan's turns). The truth: the hand holds nothing
+    at the check, and the pyramid lies on the table where it was picked. One pick only
+    (max_total_attempts 1)."""
+    import numpy as np
+
     sc = lego_scenario(5, max_total_attempts=1)
     result = run_episode(sc, seed=2, classify=by_label, protocol=SHORT, log=None)
     doc = check_against_truth(result)
     (a,) = result.attempts
-    assert a.regrip.startswith("the fingers closed") and a.success, a
-    assert a.held_truth == a.target_truth >= 0
-    # The report keeps the second grip's angles (the first close's are in the reason).
+    assert a.regrip.startswith("the fingers closed 0.122 rad further"), a
+    assert not a.success and a.reason.startswith("slipped again after the re-grip: the "
+                                                 "fingers closed 0.074 rad further"), a
+    assert a.target_truth >= 0 and a.held_truth == -1
+    # The report keeps the second grip's angles (the first close's are in the regrip).
     first = float(a.regrip.split("(")[1].split(" ->")[0])
     assert abs(a.hand_after_close_rad - first) > 1e-3, a
     assert any("setting it back down to grip it again" in e for e in result.events)
-    assert not any("dropped during the scan" in e for e in result.events)
-    o = doc["objects"][a.held_truth]
-    assert o["outcome"] == "placed" and o["final_location"] == "bin:lego/tower", o
+    assert any("attempt 1 failed: slipped again after the re-grip" in e for e in result.events)
+    assert not result.scans                                  # never scanned
+    o = doc["objects"][a.target_truth]
+    assert o["true_label"] == "lego/pyramid" and o["final_location"] == "table", o
+    pad = np.array(a.grasp.split("[")[1].split("]")[0].split(", ")[:2], float)
+    assert np.linalg.norm(np.asarray(o["final_xyz_m"][:2]) - pad) < 0.04, (o, pad)
