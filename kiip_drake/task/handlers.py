@@ -293,31 +293,25 @@ class LoopHandlers:
             self._push(s, Then("attempt_failed", (reason,)))
             return
         slip = dec.slipping(s.mem.attempt(k).hand_after_close_rad, h)
-        if slip and s.mem.attempt(k).regrip:
-            # It slipped again after the re-grip: this grip will not hold through the scan's
-            # turns (in the pile runs of sessions 15-20, 4 of 9 such lifts dropped the object
-            # during the scan, against 7 of the 56 other second lifts). Set it back down where
-            # it was picked, let go, and fail the attempt: the next one takes another grasp,
-            # not along this axis.
+        if slip:
             g = s.cur["grasp"]
             s.mode = "regrip"
-            self._push(s, PlayArm((with_hand(g.q_grasp, g.hand_close_rad),)),
-                       OpenHand(g.hand_open_rad), Wait(0.3),
-                       PlayArm((with_hand(g.q_lift, g.hand_open_rad),)),
-                       Then("attempt_failed", (f"{dec.SLIPPED_AGAIN}: {slip}",)))
-            return
-        if slip:
-            # Hold on: set it back down where it was picked, let go and grip it again, once,
-            # before the scan's turns can shake it out.
-            g = s.cur["grasp"]
+            # Down to where the pads closed, and let go: the object is back on the table as
+            # it was held (let go higher, it would fall and turn).
+            down = (PlayArm((with_hand(g.q_grasp, g.hand_close_rad),)),
+                    OpenHand(g.hand_open_rad), Wait(0.3))
+            if s.mem.attempt(k).regrip:
+                # It slipped again after the re-grip: this grip will not hold through the
+                # scan's turns (in the pile runs of sessions 15-20, 4 of 9 such lifts dropped
+                # the object during the scan, against 7 of the 56 other second lifts). Fail
+                # the attempt: the next one takes another grasp, not along this axis.
+                self._push(s, *down, PlayArm((with_hand(g.q_lift, g.hand_open_rad),)),
+                           Then("attempt_failed", (f"{dec.SLIPPED_AGAIN}: {slip}",)))
+                return
+            # Hold on: grip it again, once, before the scan's turns can shake it out.
             s.mem.update_attempt(k, regrip=slip)
             self._event(s, m, f"attempt {k}: {slip}; setting it back down to grip it again")
-            s.mode = "regrip"
-            # Down to where the pads closed: the object is back on the table as it was held
-            # (let go higher, it would fall and turn).
-            self._push(s, PlayArm((with_hand(g.q_grasp, g.hand_close_rad),)),
-                       OpenHand(g.hand_open_rad), Wait(0.3), CloseHand(GRASP_EFFORT_NM),
-                       Then("closed"))
+            self._push(s, *down, CloseHand(GRASP_EFFORT_NM), Then("closed"))
             return
         s.mem.update_attempt(k, success=True, reason=reason, checked=True)
         self._event(s, m, f"attempt {k}: lifted; hand {s.mem.attempt(k).hand_after_close_rad:.3f}"
