@@ -32,18 +32,20 @@ terminal.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
 import sys
-import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 
 from benchmarks._report import write_report
 from kiip_drake.atomic import write_text_atomic
+from kiip_drake.interrupts import (Interrupted, ignore_interrupts_in_worker,
+                                   interrupts_as_exceptions, temporary_directory,
+                                   workers_born_ignoring_sigint)
 from kiip_drake.ray_backend import check_ray_address, ray_map, ray_session
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -186,14 +188,46 @@ def _run_seeds(args, spec: str, data_dir: str | None, finished) -> None:
             ray_map(run_seed, [(s, spec, data_dir, args.verbose, scenario, model)
                                for s in args.seeds], finished)
     elif args.jobs > 1:
-        with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as ex:
-            futures = [ex.submit(run_seed, s, spec, data_dir, args.verbose, args.scenario)
-                       for s in args.seeds]
-            for f in as_completed(futures):
-                finished(f.result())
+        # multiprocessing.Pool, as kiip collect uses: leaving the block terminates the workers,
+        # so a SIGINT or SIGTERM (raised here as Interrupted) stops the running episodes too.
+        # (A ProcessPoolExecutor's workers outlived a SIGTERM of this process and ran their
+        # episodes to the end.) One process per seed: pydrake never frees a Diagram that holds
+        # Python systems, and a pile episode's is large.
+        with workers_born_ignoring_sigint():
+            pool = get_context("spawn").Pool(args.jobs, maxtasksperchild=1,
+                                             initializer=ignore_interrupts_in_worker)
+        with pool:
+            for row in pool.imap_unordered(_run_seed_args, [
+                    (s, spec, data_dir, args.verbose, args.scenario) for s in args.seeds]):
+                finished(row)
     else:
         for s in args.seeds:
             finished(run_seed(s, spec, data_dir, args.verbose, args.scenario))
+
+
+def _learn_classifier(data_dir: Path, protocol, pile_scans) -> float:
+    """Collects kiip demo's training scans into ``data_dir``, trains its classifier there
+    (``MODEL``) and returns the seconds it took."""
+    from kiip_drake.learning.checkpoint import save_checkpoint
+    from kiip_drake.learning.pile_learning import learn
+
+    print("[pile] collecting the training scans (kiip demo's learn())", file=sys.stderr,
+          flush=True)
+    w = time.perf_counter()
+    _, info = learn(LEARN, data_dir, workers=max(1, min(2, os.cpu_count() or 1)),
+                    log=None, protocol=protocol, pile_scans=pile_scans)
+    bank = (f" + {info['pile_scans']} labelled pile scans of {pile_scans}"
+            if pile_scans is not None else "")
+    model = info["model"]
+    model.metrics["description"] = (
+        f"kiip demo's learn(): OL-E2E on {info['scans']} kinematic scans{bank}; "
+        f"{len(info['classes'])} classes; trained in {info['fit_s']:.0f} s")
+    save_checkpoint(data_dir / MODEL, model)
+    return time.perf_counter() - w
+
+
+def _run_seed_args(args) -> dict:
+    return run_seed(*args)
 
 
 def _backend_note(args) -> str:
@@ -233,6 +267,19 @@ def main(argv=None) -> int:
                    "kiip demo's, learning/pile_bank.py PILE_SCANS; 'none': kinematic scans "
                    "only); refused when it holds scans of a seed being run")
     args = p.parse_args(argv)
+    with interrupts_as_exceptions():
+        try:
+            return _main(p, args)
+        except Interrupted as e:
+            # The seeds that finished are already in --json (written as each one ends); the
+            # training folder went with its block, and the workers with the pool's.
+            print(f"[pile] {e}: stopped" + (f"; the finished seeds' reports are in {args.json}"
+                                            if args.json else ""), file=sys.stderr, flush=True)
+            return e.exit_code
+
+
+def _main(p, args) -> int:
+    """main() after the arguments are parsed."""
     if args.jobs < 1:
         p.error(f"--jobs {args.jobs}: expected an integer >= 1")
     if args.ray_address is not None:
@@ -248,27 +295,7 @@ def main(argv=None) -> int:
     if args.classifier == "learn" and not args.train_data:
         pile_scans = _pile_scans(p, args.pile_scans, args.seeds)
     spec = "train-data" if args.train_data else args.classifier
-    tmp = None
     data_dir = str(args.train_data) if args.train_data else None
-    learn_s = 0.0
-    if spec == "learn":
-        tmp = tempfile.TemporaryDirectory(prefix="kiip_pile_bench_")
-        data_dir = tmp.name
-        from kiip_drake.learning.pile_learning import learn
-        print("[pile] collecting the training scans (kiip demo's learn())", file=sys.stderr,
-              flush=True)
-        w = time.perf_counter()
-        _, info = learn(LEARN, Path(data_dir), workers=max(1, min(2, os.cpu_count() or 1)),
-                        log=None, protocol=protocol, pile_scans=pile_scans)
-        bank = (f" + {info['pile_scans']} labelled pile scans of {pile_scans}"
-                if pile_scans is not None else "")
-        model = info["model"]
-        model.metrics["description"] = (
-            f"kiip demo's learn(): OL-E2E on {info['scans']} kinematic scans{bank}; "
-            f"{len(info['classes'])} classes; trained in {info['fit_s']:.0f} s")
-        from kiip_drake.learning.checkpoint import save_checkpoint
-        save_checkpoint(Path(data_dir) / MODEL, model)
-        learn_s = time.perf_counter() - w
     rows = []
 
     def finished(row):
@@ -285,10 +312,14 @@ def main(argv=None) -> int:
             print(f"[pile] seed {row['seed']}: wrote {n} pile scans to {args.save_scans}",
                   file=sys.stderr, flush=True)
 
-    _run_seeds(args, spec, data_dir, finished)
+    learn_s = 0.0
+    # The training folder is removed when the block ends: also on an error or an interrupt.
+    with contextlib.ExitStack() as stack:
+        if spec == "learn":
+            data_dir = str(stack.enter_context(temporary_directory(prefix="kiip_pile_bench_")))
+            learn_s = _learn_classifier(Path(data_dir), protocol, pile_scans)
+        _run_seeds(args, spec, data_dir, finished)
     rows.sort(key=lambda r: args.seeds.index(r["seed"]))
-    if tmp is not None:
-        tmp.cleanup()
     total = time.perf_counter() - t0
 
     lines = []
