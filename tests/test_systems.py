@@ -149,30 +149,38 @@ def test_cropper_follows_the_measured_finger_angle(kin):
         assert len(cropper.crop_points(p_C.reshape(3, 1), q)) == expect
 
 
-def test_cropper_matches_a_point_by_point_reference(kin):
+@pytest.mark.parametrize("hands", [(None,), (0.05, 1.0, 0.05, None)],
+                         ids=["scan hand", "one cropper as the hand moves"])
+def test_cropper_matches_a_point_by_point_reference(kin, hands):
     # Random points around the gripper (many on the fingers and the palm) against the test
     # written out point by point: in the half-open crop box, outside every grown gripper box.
+    # The cropper keeps the boxes of the last hand angle: one cropper, the hand moving between
+    # calls (and back), must give each angle's own answer.
     cropper = make_cropper(kin)
-    kin.set_measured(Q_SCAN)
-    X_CG = kin.X_AB(CAMERA_FRAME, GRIPPER_FRAME)
-    rng = np.random.default_rng(3)
-    p_G = rng.uniform(np.asarray(P.crop_min_G) - 0.02, np.asarray(P.crop_max_G) + 0.02,
-                      (4000, 3))
-    boxes = kin.gripper_boxes_G()
-    on_box = [X_GB.multiply(rng.uniform(-1.1, 1.1, 3) * half) for X_GB, half in boxes
-              for _ in range(100)]
-    p_G = np.vstack([p_G, on_box])
-    p_C = X_CG.multiply(p_G.T)
-    expect = []
-    for p in X_CG.inverse().multiply(p_C).T:
-        in_crop = np.all(p >= P.crop_min_G) and np.all(p < P.crop_max_G)
-        on_gripper = any(np.all(np.abs(X_GB.inverse().multiply(p)) <= half + 0.004)
-                         for X_GB, half in boxes)
-        if in_crop and not on_gripper:
-            expect.append(p)
-    got = cropper.crop_points(p_C, Q_SCAN)
-    assert 1000 < len(expect) < len(p_G) - 300    # both the crop and the gripper removed some
-    np.testing.assert_allclose(got, np.array(expect), atol=1e-12)
+    for hand in hands:
+        q = Q_SCAN.copy()
+        if hand is not None:
+            q[7] = hand
+        kin.set_measured(q)
+        X_CG = kin.X_AB(CAMERA_FRAME, GRIPPER_FRAME)
+        rng = np.random.default_rng(3)
+        p_G = rng.uniform(np.asarray(P.crop_min_G) - 0.02, np.asarray(P.crop_max_G) + 0.02,
+                          (4000, 3))
+        boxes = kin.gripper_boxes_G()
+        on_box = [X_GB.multiply(rng.uniform(-1.1, 1.1, 3) * half) for X_GB, half in boxes
+                  for _ in range(100)]
+        p_G = np.vstack([p_G, on_box])
+        p_C = X_CG.multiply(p_G.T)
+        expect = []
+        for p in X_CG.inverse().multiply(p_C).T:
+            in_crop = np.all(p >= P.crop_min_G) and np.all(p < P.crop_max_G)
+            on_gripper = any(np.all(np.abs(X_GB.inverse().multiply(p)) <= half + 0.004)
+                             for X_GB, half in boxes)
+            if in_crop and not on_gripper:
+                expect.append(p)
+        got = cropper.crop_points(p_C, q)
+        assert 1000 < len(expect) < len(p_G) - 300    # both the crop and the gripper removed some
+        np.testing.assert_allclose(got, np.array(expect), atol=1e-12)
 
 
 def test_empty_crop_gives_empty_cloud(kin):

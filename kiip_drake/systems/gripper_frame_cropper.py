@@ -5,8 +5,10 @@ from pydrake.common.value import AbstractValue
 from pydrake.perception import BaseField, Fields, PointCloud
 from pydrake.systems.framework import LeafSystem
 
-from kiip_drake.robot import CAMERA_FRAME, GRIPPER_FRAME
+from kiip_drake.robot import CAMERA_FRAME, GRIPPER_FRAME, MEASURED_JOINTS
 from kiip_drake.systems.joint_state import NUM_MEASURED
+
+_HAND = MEASURED_JOINTS.index("hand_motor_joint")
 
 
 class GripperFrameCropper(LeafSystem):
@@ -41,6 +43,7 @@ class GripperFrameCropper(LeafSystem):
             raise ValueError(f"crop box [{self._lo}, {self._hi}] must be two 3-vectors with "
                              "min < max")
         self._margin = float(gripper_margin_m)
+        self._boxes = None          # (hand angle, _box_test()) of the last hand angle
         self.cloud_input = self.DeclareAbstractInputPort(
             "point_cloud_C", AbstractValue.Make(PointCloud()))
         self.joint_positions_input = self.DeclareVectorInputPort("joint_positions", NUM_MEASURED)
@@ -68,6 +71,30 @@ class GripperFrameCropper(LeafSystem):
             p_G = np.compress(~self._on_gripper(p_G), p_G, axis=1)
         return p_G.T
 
+    def _box_test(self):
+        """The gripper boxes' test at the last ``set_measured``: (axes (3B, 3): each box's axes
+        r_a as rows, centres (3B,): r_a . t, half (3B,): half extents grown by the margin,
+        lo (3,), hi (3,): a box in G holding every grown box). In G the boxes move with the
+        hand joint only, so this is computed once per hand angle (a scan holds one): the
+        FK and the box matrices cost ~0.1 ms a pose, more than the test of its points."""
+        hand = float(self._kin.q_measured[_HAND])
+        if self._boxes is not None and self._boxes[0] == hand:
+            return self._boxes[1]
+        boxes = self._kin.gripper_boxes_G()
+        X_GB = np.array([X.GetAsMatrix4() for X, _ in boxes])
+        R_BG = X_GB[:, :3, :3].transpose(0, 2, 1)
+        axes = R_BG.reshape(-1, 3)                                   # (3 boxes, 3): r_a rows
+        centres = np.matmul(R_BG, X_GB[:, :3, 3:]).reshape(-1)       # r_a . t
+        half = np.concatenate([h + self._margin for _, h in boxes])
+        # Every grown box's corners in G, for the bounding box (with 1 um to spare, so that
+        # rounding cannot put a point of a box outside it).
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        corners = np.concatenate([X_GB[b, :3, :3] @ (signs * (h + self._margin)).T
+                                  + X_GB[b, :3, 3:] for b, (_, h) in enumerate(boxes)], axis=1)
+        test = (axes, centres, half, corners.min(axis=1) - 1e-6, corners.max(axis=1) + 1e-6)
+        self._boxes = (hand, test)
+        return test
+
     def _on_gripper(self, p_G: np.ndarray) -> np.ndarray:
         """Mask of the points (3, N) in G inside a gripper box grown by the margin (closed).
 
@@ -75,20 +102,24 @@ class GripperFrameCropper(LeafSystem):
         |r_a . p - r_a . t| <= h_a on its three axes. All boxes' axes are projected in one
         matrix product, (3 boxes, 3) @ (3, N): transforming the points box by box makes large
         temporaries per box, whose allocation costs more than the arithmetic. (The same test as
-        |R_GB^T (p - t)| <= h up to rounding, i.e. for points within ~1e-16 m of a box face.)"""
-        boxes = self._kin.gripper_boxes_G()
-        X_GB = np.array([X.GetAsMatrix4() for X, _ in boxes])
-        R_BG = X_GB[:, :3, :3].transpose(0, 2, 1)
-        axes = R_BG.reshape(-1, 3)                                   # (3 boxes, 3): r_a rows
-        centres = np.matmul(R_BG, X_GB[:, :3, 3:]).reshape(-1)       # r_a . t
-        half = np.concatenate([h + self._margin for _, h in boxes])
-        excess = axes @ p_G
+        |R_GB^T (p - t)| <= h up to rounding, i.e. for points within ~1e-16 m of a box face.)
+        Only the points inside the boxes' common bounding box are tested: about half of a
+        scan's, the rest of the held object lying beyond the fingers."""
+        axes, centres, half, lo, hi = self._box_test()
+        near = ((p_G[0] >= lo[0]) & (p_G[0] <= hi[0]) & (p_G[1] >= lo[1]) & (p_G[1] <= hi[1])
+                & (p_G[2] >= lo[2]) & (p_G[2] <= hi[2]))
+        idx = np.flatnonzero(near)
+        out = np.zeros(p_G.shape[1], bool)
+        if not len(idx):
+            return out
+        excess = axes @ np.take(p_G, idx, axis=1)
         excess -= centres[:, None]
         np.abs(excess, out=excess)
         excess -= half[:, None]
-        excess = excess.reshape(len(boxes), 3, -1)
+        excess = excess.reshape(len(half) // 3, 3, -1)
         worst = np.maximum(np.maximum(excess[:, 0], excess[:, 1]), excess[:, 2])
-        return np.any(worst <= 0.0, axis=0)
+        out[idx] = np.any(worst <= 0.0, axis=0)
+        return out
 
     def _calc_cloud(self, context, output):
         cloud_C = self.cloud_input.Eval(context)
