@@ -38,14 +38,12 @@ import os
 import platform
 import sys
 import time
-from multiprocessing import get_context
 from pathlib import Path
 
 from benchmarks._report import write_report
 from kiip_drake.atomic import write_text_atomic
-from kiip_drake.interrupts import (Interrupted, ignore_interrupts_in_worker,
-                                   interrupts_as_exceptions, temporary_directory,
-                                   workers_born_ignoring_sigint)
+from kiip_drake.interrupts import (Interrupted, interrupts_as_exceptions, spawn_pool,
+                                   temporary_directory)
 from kiip_drake.ray_backend import check_ray_address, ray_map, ray_session
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -193,10 +191,7 @@ def _run_seeds(args, spec: str, data_dir: str | None, finished) -> None:
         # (A ProcessPoolExecutor's workers outlived a SIGTERM of this process and ran their
         # episodes to the end.) One process per seed: pydrake never frees a Diagram that holds
         # Python systems, and a pile episode's is large.
-        with workers_born_ignoring_sigint():
-            pool = get_context("spawn").Pool(args.jobs, maxtasksperchild=1,
-                                             initializer=ignore_interrupts_in_worker)
-        with pool:
+        with spawn_pool(args.jobs, maxtasksperchild=1) as pool:
             for row in pool.imap_unordered(_run_seed_args, [
                     (s, spec, data_dir, args.verbose, args.scenario) for s in args.seeds]):
                 finished(row)

@@ -21,7 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from kiip_drake.interrupts import ignore_interrupts_in_worker, workers_born_ignoring_sigint
+from kiip_drake.interrupts import spawn_pool
 from kiip_drake.scanfile import ScanFileError, file_sha256, load_scan, save_scan
 
 MANIFEST = "manifest.json"
@@ -157,16 +157,10 @@ def _run_local(todo, scenario_yaml, out_dir, workers, on_done):
             on_done(scan_item(item, scenario_yaml, out_dir))
         return
     workers = min(workers, len(todo))   # no idle processes (a typo of 100000 would start them)
-    import multiprocessing as mp
-    # spawn, not fork: each worker gets fresh Drake/VTK state. multiprocessing.Pool, not
-    # concurrent.futures: ProcessPoolExecutor(max_tasks_per_child=...) deadlocks on Python 3.11
-    # when it replaces a worker (seen here: a collect stalled at 32 of 80 scans).
-    ctx = mp.get_context("spawn")
-    # Workers ignore Ctrl-C: the parent stops them (Pool.terminate as the block unwinds).
-    with workers_born_ignoring_sigint():
-        pool = ctx.Pool(workers, maxtasksperchild=SCANS_PER_WORKER_PROCESS,
-                        initializer=ignore_interrupts_in_worker)
-    with pool:
+    # multiprocessing.Pool, not concurrent.futures: ProcessPoolExecutor(max_tasks_per_child=...)
+    # deadlocks on Python 3.11 when it replaces a worker (seen here: a collect stalled at 32 of
+    # 80 scans). Workers ignore Ctrl-C: the parent stops them as the block unwinds.
+    with spawn_pool(workers, maxtasksperchild=SCANS_PER_WORKER_PROCESS) as pool:
         args = [(item, scenario_yaml, out_dir) for item in todo]
         for relpath in pool.imap_unordered(_scan_item_args, args):
             on_done(relpath)

@@ -19,6 +19,7 @@ swallows it.
 from __future__ import annotations
 
 import contextlib
+import multiprocessing as mp
 import shutil
 import signal
 import tempfile
@@ -89,6 +90,16 @@ def ignore_interrupts_in_worker():
     group) and leave stopping to the parent, which terminates the pool as its ``with`` block
     unwinds. Without it every worker prints its own KeyboardInterrupt traceback."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def spawn_pool(workers: int, *, maxtasksperchild: int | None = None):
+    """A ``multiprocessing.Pool`` of ``workers`` spawned processes (spawn, not fork: each
+    gets fresh Drake/VTK state) that ignore SIGINT from birth (``workers_born_ignoring_sigint``,
+    ``ignore_interrupts_in_worker``). Use it as ``with spawn_pool(n) as pool:``: leaving the
+    block terminates the workers, so an ``Interrupted`` in the parent stops them too."""
+    with workers_born_ignoring_sigint():
+        return mp.get_context("spawn").Pool(workers, maxtasksperchild=maxtasksperchild,
+                                            initializer=ignore_interrupts_in_worker)
 
 
 @contextlib.contextmanager

@@ -10,11 +10,12 @@ from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
 from pydrake.systems.sensors import PixelType
 
-from kiip_drake.robot import CAMERA_FRAME, GRIPPER_FRAME, HsrKinematics
+from kiip_drake.robot import CAMERA_FRAME, GRIPPER_FRAME, MEASURED_JOINTS, HsrKinematics
 from kiip_drake.systems.classifier import Classifier
 from kiip_drake.systems.crop_window import CropWindow
 from kiip_drake.systems.depth_window_to_cloud import DepthWindowToPointCloud
 from kiip_drake.systems.gripper_frame_cropper import GripperFrameCropper
+from kiip_drake.systems import joint_state
 from kiip_drake.systems.joint_state import make_state, split_state
 from kiip_drake.systems.voxel_accumulator import VoxelAccumulator, voxel_counts
 from kiip_drake.systems.wrist_sequencer import WristSequencer
@@ -97,6 +98,14 @@ def test_window_cloud_names_a_bad_window():
         to_cloud.deproject(np.ones((2, 3), np.float32), (2, 1, 4, 3))
     with pytest.raises(ValueError, match=r"roi_px \[6, 0, 9, 2\] is not a window"):
         to_cloud.deproject(np.ones((2, 3), np.float32), (6, 0, 9, 2))
+
+
+def test_joint_state_indices_name_their_joints():
+    assert joint_state.NUM_MEASURED == len(MEASURED_JOINTS)
+    for index, name in ((joint_state.WRIST_FLEX, "wrist_flex_joint"),
+                        (joint_state.WRIST_ROLL, "wrist_roll_joint"),
+                        (joint_state.HAND, "hand_motor_joint")):
+        assert MEASURED_JOINTS[index] == name
 
 
 # --- GripperFrameCropper ---

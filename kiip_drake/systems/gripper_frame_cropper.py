@@ -5,10 +5,8 @@ from pydrake.common.value import AbstractValue
 from pydrake.perception import BaseField, Fields, PointCloud
 from pydrake.systems.framework import LeafSystem
 
-from kiip_drake.robot import CAMERA_FRAME, GRIPPER_FRAME, MEASURED_JOINTS
-from kiip_drake.systems.joint_state import NUM_MEASURED
-
-_HAND = MEASURED_JOINTS.index("hand_motor_joint")
+from kiip_drake.robot import CAMERA_FRAME, GRIPPER_FRAME
+from kiip_drake.systems.joint_state import HAND, NUM_MEASURED
 
 
 class GripperFrameCropper(LeafSystem):
@@ -73,11 +71,11 @@ class GripperFrameCropper(LeafSystem):
 
     def _box_test(self):
         """The gripper boxes' test at the last ``set_measured``: (axes (3B, 3): each box's axes
-        r_a as rows, centres (3B,): r_a . t, half (3B,): half extents grown by the margin,
-        lo (3,), hi (3,): a box in G holding every grown box). In G the boxes move with the
-        hand joint only, so this is computed once per hand angle (a scan holds one): the
-        FK and the box matrices cost ~0.1 ms a pose, more than the test of its points."""
-        hand = float(self._kin.q_measured[_HAND])
+        r_a as rows, centres (3B,): r_a . t, half (3B,): half extents grown by the margin).
+        In G the boxes move with the hand joint only, so this is computed once per hand angle
+        (a scan holds one): the FK and the box matrices cost ~0.1 ms a pose, a third of the
+        whole gripper test."""
+        hand = float(self._kin.q_measured[HAND])
         if self._boxes is not None and self._boxes[0] == hand:
             return self._boxes[1]
         boxes = self._kin.gripper_boxes_G()
@@ -86,14 +84,8 @@ class GripperFrameCropper(LeafSystem):
         axes = R_BG.reshape(-1, 3)                                   # (3 boxes, 3): r_a rows
         centres = np.matmul(R_BG, X_GB[:, :3, 3:]).reshape(-1)       # r_a . t
         half = np.concatenate([h + self._margin for _, h in boxes])
-        # Every grown box's corners in G, for the bounding box (with 1 um to spare, so that
-        # rounding cannot put a point of a box outside it).
-        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
-        corners = np.concatenate([X_GB[b, :3, :3] @ (signs * (h + self._margin)).T
-                                  + X_GB[b, :3, 3:] for b, (_, h) in enumerate(boxes)], axis=1)
-        test = (axes, centres, half, corners.min(axis=1) - 1e-6, corners.max(axis=1) + 1e-6)
-        self._boxes = (hand, test)
-        return test
+        self._boxes = (hand, (axes, centres, half))
+        return self._boxes[1]
 
     def _on_gripper(self, p_G: np.ndarray) -> np.ndarray:
         """Mask of the points (3, N) in G inside a gripper box grown by the margin (closed).
@@ -103,23 +95,16 @@ class GripperFrameCropper(LeafSystem):
         matrix product, (3 boxes, 3) @ (3, N): transforming the points box by box makes large
         temporaries per box, whose allocation costs more than the arithmetic. (The same test as
         |R_GB^T (p - t)| <= h up to rounding, i.e. for points within ~1e-16 m of a box face.)
-        Only the points inside the boxes' common bounding box are tested: about half of a
-        scan's, the rest of the held object lying beyond the fingers."""
-        axes, centres, half, lo, hi = self._box_test()
-        near = ((p_G[0] >= lo[0]) & (p_G[0] <= hi[0]) & (p_G[1] >= lo[1]) & (p_G[1] <= hi[1])
-                & (p_G[2] >= lo[2]) & (p_G[2] <= hi[2]))
-        idx = np.flatnonzero(near)
-        out = np.zeros(p_G.shape[1], bool)
-        if not len(idx):
-            return out
-        excess = axes @ np.take(p_G, idx, axis=1)
+        No bounding-box prefilter: 89% of a held object's cropped points lie inside the boxes'
+        common bounding box (between the fingers), and the prefilter cost more than it saved."""
+        axes, centres, half = self._box_test()
+        excess = axes @ p_G
         excess -= centres[:, None]
         np.abs(excess, out=excess)
         excess -= half[:, None]
         excess = excess.reshape(len(half) // 3, 3, -1)
         worst = np.maximum(np.maximum(excess[:, 0], excess[:, 1]), excess[:, 2])
-        out[idx] = np.any(worst <= 0.0, axis=0)
-        return out
+        return np.any(worst <= 0.0, axis=0)
 
     def _calc_cloud(self, context, output):
         cloud_C = self.cloud_input.Eval(context)

@@ -12,6 +12,7 @@ NUM_BODY = 7
 STATE_SIZE = 2 * NUM_MEASURED + 1
 WRIST_FLEX = 3  # index of wrist_flex_joint in MEASURED_JOINTS
 WRIST_ROLL = 4  # index of wrist_roll_joint in MEASURED_JOINTS
+HAND = 7  # index of hand_motor_joint in MEASURED_JOINTS
 
 
 def split_state(state: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
