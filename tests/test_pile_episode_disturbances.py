@@ -40,13 +40,15 @@ def test_knocked_off_and_carried_along_objects_are_found_and_the_rest_is_cleared
 def test_an_object_out_of_reach_from_home_is_picked_from_another_side():
     """An object pushed to the table's far right corner (0.57 m in front of home, where the
     arm cannot come down on it): the base drives round the table to its right side, the
-    robot picks it from there, drives home with it, scans it and bins it."""
+    robot picks it from there, drives back with it (to the scan's place beside home), scans
+    it and bins it."""
     sc = lego_scenario(1)
     result = run_episode(sc, seed=3, classify=by_label, protocol=SHORT,
                          faults=FaultInjection(move_to={1: (0, (0.57, -0.15))}), log=None)
     doc = check_against_truth(result)
     assert any("the table's right side" in e for e in result.events), result.events
-    assert any("base back at home with the object" in e for e in result.events)
+    assert any("base back at the scan's place ([0.0, 0.06] m from home) with the object" in e
+               for e in result.events)
     (o,) = doc["objects"]
     assert o["outcome"] == "placed" and o["final_location"] == "bin:lego/tower", o
     assert o["attempts"] == 1 and o["scans"] == 1

@@ -21,7 +21,7 @@ from kiip_drake.systems.joint_state import make_state
 from kiip_drake.task import decisions as dec
 from kiip_drake.task.actions import AwaitScan, MoveBase, Then
 from kiip_drake.task.memory import AttemptRecord, Item, PushRecord, Region
-from kiip_drake.task.planner import PLANNER, SEQUENCER, TaskPlanner
+from kiip_drake.task.planner import PLANNER, SEQUENCER, Measured, TaskPlanner
 
 SHORT = KiipProtocol(roll_count=3, pitch_poses_deg=[[0.0, 40.0]])
 
@@ -659,3 +659,80 @@ def test_a_grip_that_slips_while_lifting_is_set_down_and_gripped_again_once(plan
     assert s.mem.regions[0].failures == 1
     assert len(s.mem.regions[0].blocked) == 1
     assert np.allclose(s.mem.regions[0].blocked[0], g.closing_W)
+
+
+def _scan_steps(planner, *, base_goal, scans_here):
+    """The steps _h_to_scan plans for the grasp held from the home look pose."""
+    ctx = fixed_context(planner, hand_rad=0.2, odometry=base_goal)
+    s = copy.deepcopy(planner._get(ctx))
+    s.queue, s.base_pose = (), np.asarray(base_goal, float)
+    s.cur = dict(grasp=grasp(planner.q_perceive_home), scans_here=scans_here)
+    saved = planner._base_goal
+    planner._base_goal = np.asarray(base_goal, float)
+    try:
+        planner._h_to_scan(s, None)
+    finally:
+        planner._base_goal = saved
+    return s
+
+
+def _after_scan(planner, *, base_goal, empty):
+    ctx = fixed_context(planner, hand_rad=0.2, odometry=base_goal)
+    s = copy.deepcopy(planner._get(ctx))
+    s.queue, s.base_pose = (), np.asarray(base_goal, float)
+    s.cur = dict(attempt=1, scans_here=1)
+    s.mem.items.append(Item(attempt=1))
+    s.mem.attempts.append(AttemptRecord(1, (0.4, 0.05, 0.42), "g1", success=True))
+    s.cur["scan"] = dict(sim_s=18.7, hand_rad=(0.2,), occupancy=None, complete=empty == 0,
+                         finished=True, held=True, dropped=False, empty=empty, faults=[],
+                         views=SHORT.num_poses)
+    m = Measured(t=5.0, q=np.zeros(8), v=np.zeros(8), stamp_s=5.0,
+                 odometry=np.asarray(base_goal, float), hand=np.array([0.2, 0.0]))
+    saved = planner._base_goal
+    planner._base_goal = np.asarray(base_goal, float)
+    try:
+        planner._h_scanned(s, m)
+    finally:
+        planner._base_goal = saved
+    return s.queue
+
+
+def test_the_scan_is_taken_with_the_base_slid_along_the_table_then_home_again(planner):
+    """PileConfig.scan_base_shift_m (default [0, 0.06]): the object is raised over the robot,
+    the base slides 6 cm to the left, the scan starts; after it the base drives home before
+    anything else (the carry is planned from home). A rescan stays where it is."""
+    from kiip_drake.task.actions import PlayArm
+
+    assert planner.pile.scan_base_shift_m == [0.0, 0.06]
+    up, slide, first, then = _scan_steps(planner, base_goal=(0, 0, 0), scans_here=0).queue
+    assert isinstance(up, PlayArm) and len(up.waypoints) == 2        # up, then in
+    assert isinstance(slide, MoveBase) and np.allclose(slide.path[-1], [0.0, 0.06, 0.0])
+    assert np.allclose(slide.path[0], 0.0) and len(slide.path) == 2  # a straight slide
+    assert isinstance(first, PlayArm) and np.allclose(first.waypoints[0][:7], planner.scan_q0[:7])
+    assert then == Then("scan")
+    # After the scan: home first, then the classification.
+    home, classify = _after_scan(planner, base_goal=(0, 0.06, 0), empty=0)
+    assert isinstance(home, MoveBase) and np.allclose(home.path[-1], 0.0)
+    assert classify == Then("classify")
+    # More than half the views empty: a rescan from where the base is.
+    (rescan,) = _after_scan(planner, base_goal=(0, 0.06, 0), empty=SHORT.num_poses)
+    assert rescan == Then("to_scan")
+    again, then = _scan_steps(planner, base_goal=(0, 0.06, 0), scans_here=1).queue
+    assert isinstance(again, PlayArm) and len(again.waypoints) == 2 and then == Then("scan")
+
+
+def test_with_no_scan_slide_the_scan_is_at_home_as_before():
+    from kiip_drake.task.actions import PlayArm
+
+    q0, _ = scan_start_q(SHORT, HsrKinematics(), 0.5)
+    p = TaskPlanner(pile=PileConfig(scan_base_shift_m=[0.0, 0.0]), protocol=SHORT,
+                    camera_info=camera_info_of(head_camera_config()), scan_q0=q0)
+    way, then = _scan_steps(p, base_goal=(0, 0, 0), scans_here=0).queue
+    assert isinstance(way, PlayArm) and len(way.waypoints) == 3 and then == Then("scan")
+    assert _after_scan(p, base_goal=(0, 0, 0), empty=0) == (Then("classify"),)
+
+
+@pytest.mark.parametrize("shift", [[0.0], [0.0, 0.2], [float("nan"), 0.0]])
+def test_a_bad_scan_slide_is_named(shift):
+    with pytest.raises(ValueError, match="scan_base_shift_m"):
+        PileConfig(scan_base_shift_m=shift).validate()

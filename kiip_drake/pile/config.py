@@ -102,6 +102,14 @@ class PileConfig:
     # answer that sends the object to discard, or to a re-grasp, would save nothing).
     stop_scan_min_views: int = 0
     stop_scan_confidence: float = 0.95
+    # Where the base stands for a scan: this (x, y) slide from home, m, in the base frame at
+    # home (no turn). The scan's poses are the same relative to the robot (so are the grids),
+    # but they hold the crop over the table and not over its edge: with the default table, at
+    # home the roll poses hold the crop's centre at y -0.14, 6 cm inside the table's -y edge,
+    # and an object that fell from the hand during its scan bounced off onto the floor (6 of
+    # 13 such drops in 40 benchmark piles, sessions 20-21). The base slides back home before
+    # the object is carried, set down or looked for. [0, 0]: the scan at home.
+    scan_base_shift_m: list[float] = dc.field(default_factory=lambda: [0.0, 0.06])
     # The episode gives up after this many grasp attempts in all.
     max_total_attempts: int = 25
     # Simulation shortcut, never seen by the robot (task.episode.PileParking): while an object
@@ -131,6 +139,10 @@ class PileConfig:
              "extents in metres in [0.05, 3]")
         need(0.05 <= self.table_height_m <= 1.2, "table_height_m", "metres in [0.05, 1.2]")
         need(0.0 <= self.drop_spread_m <= 0.2, "drop_spread_m", "metres in [0, 0.2]")
+        need(len(self.scan_base_shift_m) == 2
+             and all(math.isfinite(x) and abs(x) <= 0.15 for x in self.scan_base_shift_m),
+             "scan_base_shift_m", "[x, y] in metres, each within +-0.15 (a slide beside the "
+             "table, not a drive round it)")
         need(0.0 < self.drop_height_m <= 0.5, "drop_height_m", "metres in (0, 0.5]")
         need(self.max_attempts_per_object >= 1, "max_attempts_per_object", "an integer >= 1")
         need(self.max_pushes >= 0, "max_pushes", "an integer >= 0 (0: no pushes)")

@@ -378,21 +378,38 @@ class LoopHandlers:
         g = s.cur["grasp"]
         q_up = g.q_lift.copy()
         q_up[0] = min(q_up[0] + 0.12, self.ik.q_upper[0])      # straight up, then over
-        raised = scan_raised_q(self.ik, self.scan_q0)
-        first = self.scan_q0
         hand = g.hand_close_rad
+        up, raised = with_hand(q_up, hand), with_hand(scan_raised_q(self.ik, self.scan_q0), hand)
+        first = with_hand(self.scan_q0, hand)
+        goal = self.scan_base_pose
         first_scan = s.cur["scans_here"] == 0
-        if not self.base_home:
-            # Up and in, clear of the table, then home with it.
-            steps = [PlayArm((with_hand(q_up, hand), with_hand(raised, hand))),
-                     *self._base_steps(s, np.zeros(3), holding=True),
-                     Then("event", ("base back at home with the object",)),
-                     PlayArm((with_hand(first, hand),))]
+        if not first_scan and np.allclose(self._base_goal, goal, atol=1e-6):
+            steps = [PlayArm((raised, first))]                   # a rescan: still there
+        elif not self.base_home:
+            # Picked away from home: up and in, clear of the table, then to the scan's place
+            # with it.
+            s.q_perceive = self.q_perceive_home
+            steps = [PlayArm((up, raised)), self._drive(s, goal),
+                     Then("event", (f"base back {self._scan_place} with the object",)),
+                     PlayArm((first,))]
+        elif np.allclose(goal, 0.0, atol=1e-6):
+            steps = [PlayArm(((up,) if first_scan else ()) + (raised, first))]
         else:
-            way = ([with_hand(q_up, hand)] if first_scan else []) + [with_hand(raised, hand),
-                                                                     with_hand(first, hand)]
-            steps = [PlayArm(tuple(way))]
+            # Up and in over the robot first: the slide along the table moves the hand too.
+            steps = [PlayArm(((up,) if first_scan else ()) + (raised,)),
+                     self._drive(s, goal), PlayArm((first,))]
         self._push(s, *steps, Then("scan"))
+
+    @property
+    def scan_base_pose(self) -> np.ndarray:
+        """Where the base stands for a scan (PileConfig.scan_base_shift_m; W, no turn)."""
+        return np.array([*self.pile.scan_base_shift_m, 0.0], float)
+
+    @property
+    def _scan_place(self) -> str:
+        shift = self.pile.scan_base_shift_m
+        return "at home" if not np.any(shift) else \
+            f"at the scan's place ({np.round(shift, 3).tolist()} m from home)"
 
     def _h_scan(self, s, m):
         s.scan_id += 1
@@ -440,6 +457,10 @@ class LoopHandlers:
             if not r["complete"]:
                 self._event(s, m, f"using the scan with {r['empty']} empty views")
             self._push(s, Then("classify"))
+        if what != "rescan" and not self.base_home:
+            # Home first, holding the scan's last pose: every step after a scan (the carry, a
+            # set-down, the look for a dropped object) is planned from home.
+            self._push(s, self._drive(s, np.zeros(3)))
 
     # --- classify, carry, drop, verify ------------------------------------------------------
     def _h_classify(self, s, m):
@@ -695,9 +716,7 @@ class LoopHandlers:
     def _base_steps(self, s, goal, *, look_at=None, holding=False):
         """Steps: drive the base to ``goal`` round the table (``reach.base_path``), then (not
         ``holding``) the look pose there (at home: the pile view)."""
-        path = reach.base_path(np.array(s.base_pose, float), np.asarray(goal, float),
-                               self.pile)
-        steps = [MoveBase(tuple(np.asarray(p, float) for p in path))]
+        steps = [self._drive(s, goal)]
         at_home = bool(np.allclose(goal, 0.0, atol=1e-6))
         if at_home:
             q = self.q_perceive_home
@@ -713,6 +732,12 @@ class LoopHandlers:
         if not holding:
             steps.append(PlayArm((self._open_q(q),), settle_s=0.1))
         return steps
+
+    def _drive(self, s, goal) -> MoveBase:
+        """The base from where it is to ``goal`` round the table (``reach.base_path``)."""
+        path = reach.base_path(np.array(s.base_pose, float), np.asarray(goal, float),
+                               self.pile)
+        return MoveBase(tuple(np.asarray(p, float) for p in path))
 
     def _base_goal_for(self, seg, tried):
         """Where to drive the base to pick ``seg`` from when nothing reaches it from home
