@@ -1,6 +1,8 @@
 """Dynamic station and pile physics: coarse collision geometry, the robot holding still under
-PD control, a seeded pile that settles on the table without tunnelling or exploding, and the
-mimic couplings enforced by SAP."""
+PD control, a seeded pile that settles on the table without tunnelling or exploding, the
+mimic couplings enforced by SAP, and the pile parked out of the contact simulation in a scan."""
+
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -79,3 +81,64 @@ def test_physics_stays_stable_and_the_robot_holds_still(settled_world):
     j = lambda n: plant.GetJointByName(n).GetOnePosition(ctx)  # noqa: E731
     assert j("torso_lift_joint") == pytest.approx(0.5 * j("arm_lift_joint"), abs=1e-4)
     assert j("hand_l_proximal_joint") == pytest.approx(j("hand_motor_joint"), abs=2e-3)
+
+
+class _Scripted:
+    """The settled world with the planner's scanning flag and the truth's held object set by
+    the test (PileParking reads only these of them besides the plant)."""
+
+    def __init__(self, world):
+        self._world, self.scanning, self.held = world, False, -1
+
+    def __getattr__(self, name):
+        return getattr(self._world, name)
+
+    def status(self):
+        return SimpleNamespace(scanning=self.scanning)
+
+    def held_truth(self):
+        return self.held
+
+
+def test_the_pile_is_parked_for_a_scan_and_put_back_when_it_ends_or_the_object_falls(
+        settled_world):
+    """PileParking: the objects away from the hand leave the contact simulation when a scan
+    starts, not the held one; they are back exactly where they rested when the held object
+    leaves the hand (a drop falls onto the pile), and stay back until that scan's end; the
+    next scan parks them again, and its end puts them back."""
+    from kiip_drake.task.episode import PileParking
+
+    world, _, _ = settled_world
+    w = _Scripted(world)
+    rested = [X.translation().copy() for X in world.station.object_poses(world.context)]
+    events = []
+    parking = PileParking(world, True)
+    assert not parking.due(w)
+    w.scanning, w.held = True, 2
+    assert parking.due(w)
+    parking.apply(w, events.append)
+    assert parking.active and 2 not in parking.saved and len(parking.saved) == 4
+    assert world.systems.observer.parked == set(parking.saved)
+    away = [X.translation() for X in world.station.object_poses(world.context)]
+    assert all(away[i][2] == 500.0 for i in parking.saved) and away[2][2] < 1.0
+    assert not parking.due(w)                         # held: parked on
+    w.held = -1                                       # it left the fingers
+    assert parking.due(w)
+    parking.apply(w, events.append)
+    back = [X.translation() for X in world.station.object_poses(world.context)]
+    assert np.allclose(back, rested) and world.systems.observer.parked == set()
+    assert events[-1].endswith("(the held object left the hand)"), events
+    assert not parking.due(w)                         # not parked again in this scan
+    w.scanning = False
+    assert not parking.due(w)
+    w.scanning, w.held = True, 2                      # the next scan
+    assert parking.due(w)
+    parking.apply(w, events.append)
+    w.scanning = False                                # ... ends with the object held
+    assert parking.due(w)
+    parking.apply(w, events.append)
+    assert np.allclose([X.translation() for X in world.station.object_poses(world.context)],
+                       rested)
+    assert events[-1].endswith("where they rested"), events
+    # Disabled: never due.
+    assert not PileParking(world, False).due(w)

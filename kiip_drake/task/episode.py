@@ -243,35 +243,47 @@ class PileParking:
     objects resting away from the hand -- origin more than PARK_CLEARANCE_M from the
     gripper's, and not the one squeezed between the fingers -- are taken out of the contact
     simulation (put in free fall far away) and put back exactly where they rested, at rest,
-    when the scan ends. A 19 s scan is ~10^4 steps, and the pile's resting contacts are most
-    of a step's cost. Nothing on the robot's side reads it (the camera's crop during a scan
-    holds only the hand and what it holds); the ground-truth observer skips the parked
-    objects' physics checks meanwhile."""
+    when the scan ends, or as soon as the held object leaves the fingers (truth): a dropped
+    object falls onto the pile as it is, not onto a bare table with the pile put back into
+    it afterwards. A 19 s scan is ~10^4 steps, and the pile's resting contacts are most of a
+    step's cost. Nothing on the robot's side reads it (the camera's crop during a scan holds
+    only the hand and what it holds); the ground-truth observer skips the parked objects'
+    physics checks meanwhile."""
 
     def __init__(self, world: TaskWorld, enabled: bool):
         self.enabled = enabled
         self.active = False
         self.saved: dict = {}
+        self.held = -1               # the object held when the pile was parked
+        self._fell = False           # put back during this scan: it stays so until its end
         self._gripper = world.station.plant.GetBodyByName("hand_palm_link")
 
     def due(self, world: TaskWorld) -> bool:
-        return self.enabled and world.status().scanning != self.active
+        if not self.enabled:
+            return False
+        scanning = world.status().scanning
+        if self.active:
+            return not scanning or (self.held >= 0 and world.held_truth() != self.held)
+        self._fell = self._fell and scanning
+        return scanning and not self._fell
 
     def apply(self, world: TaskWorld, event) -> None:
         observer = world.systems.observer
         if self.active:
             for i, X in self.saved.items():
                 world.put_object(i, X)
+            self._fell = world.status().scanning
             if self.saved:
                 event(f"(simulation) {len(self.saved)} objects back in the contact "
-                      "simulation where they rested")
+                      "simulation where they rested"
+                      + (" (the held object left the hand)" if self._fell else ""))
             self.saved, self.active = {}, False
             observer.parked = set()
             return
         plant = world.station.plant
         p_WG = plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(world.context),
                                          self._gripper).translation()
-        held = world.held_truth()
+        self.held = held = world.held_truth()
         for i, X in enumerate(world.station.object_poses(world.context)):
             if i == held or np.linalg.norm(X.translation() - p_WG) < PARK_CLEARANCE_M:
                 continue
