@@ -661,40 +661,39 @@ def test_a_grip_that_slips_while_lifting_is_set_down_and_gripped_again_once(plan
     assert np.allclose(s.mem.regions[0].blocked[0], g.closing_W)
 
 
-def _scan_steps(planner, *, base_goal, scans_here):
-    """The steps _h_to_scan plans for the grasp held from the home look pose."""
+def _handle(planner, name, *, base_goal, cur, m=None, mem=()):
+    """The planner's state after its handler ``name`` ran once with the base at (and last
+    sent to) ``base_goal``, ``s.cur`` = ``cur``; returns the plan it made."""
     ctx = fixed_context(planner, hand_rad=0.2, odometry=base_goal)
     s = copy.deepcopy(planner._get(ctx))
-    s.queue, s.base_pose = (), np.asarray(base_goal, float)
-    s.cur = dict(grasp=grasp(planner.q_perceive_home), scans_here=scans_here)
+    s.queue, s.base_pose, s.cur = (), np.asarray(base_goal, float), cur
+    for item in mem:
+        (s.mem.items if isinstance(item, Item) else s.mem.attempts).append(item)
     saved = planner._base_goal
     planner._base_goal = np.asarray(base_goal, float)
     try:
-        planner._h_to_scan(s, None)
-    finally:
-        planner._base_goal = saved
-    return s
-
-
-def _after_scan(planner, *, base_goal, empty):
-    ctx = fixed_context(planner, hand_rad=0.2, odometry=base_goal)
-    s = copy.deepcopy(planner._get(ctx))
-    s.queue, s.base_pose = (), np.asarray(base_goal, float)
-    s.cur = dict(attempt=1, scans_here=1)
-    s.mem.items.append(Item(attempt=1))
-    s.mem.attempts.append(AttemptRecord(1, (0.4, 0.05, 0.42), "g1", success=True))
-    s.cur["scan"] = dict(sim_s=18.7, hand_rad=(0.2,), occupancy=None, complete=empty == 0,
-                         finished=True, held=True, dropped=False, empty=empty, faults=[],
-                         views=SHORT.num_poses)
-    m = Measured(t=5.0, q=np.zeros(8), v=np.zeros(8), stamp_s=5.0,
-                 odometry=np.asarray(base_goal, float), hand=np.array([0.2, 0.0]))
-    saved = planner._base_goal
-    planner._base_goal = np.asarray(base_goal, float)
-    try:
-        planner._h_scanned(s, m)
+        getattr(planner, name)(s, m)
     finally:
         planner._base_goal = saved
     return s.queue
+
+
+def _scan_steps(planner, *, base_goal, scans_here):
+    """The steps _h_to_scan plans for the grasp held from the home look pose."""
+    return _handle(planner, "_h_to_scan", base_goal=base_goal,
+                   cur=dict(grasp=grasp(planner.q_perceive_home), scans_here=scans_here))
+
+
+def _after_scan(planner, *, base_goal, empty):
+    scan = dict(sim_s=18.7, hand_rad=(0.2,), occupancy=None, complete=empty == 0,
+                finished=True, held=True, dropped=False, empty=empty, faults=[],
+                views=SHORT.num_poses)
+    m = Measured(t=5.0, q=np.zeros(8), v=np.zeros(8), stamp_s=5.0,
+                 odometry=np.asarray(base_goal, float), hand=np.array([0.2, 0.0]))
+    return _handle(planner, "_h_scanned", base_goal=base_goal, m=m,
+                   cur=dict(attempt=1, scans_here=1, scan=scan),
+                   mem=(Item(attempt=1), AttemptRecord(1, (0.4, 0.05, 0.42), "g1",
+                                                       success=True)))
 
 
 def test_the_scan_is_taken_with_the_base_slid_along_the_table_then_home_again(planner):
@@ -704,7 +703,7 @@ def test_the_scan_is_taken_with_the_base_slid_along_the_table_then_home_again(pl
     from kiip_drake.task.actions import PlayArm
 
     assert planner.pile.scan_base_shift_m == [0.0, 0.06]
-    up, slide, first, then = _scan_steps(planner, base_goal=(0, 0, 0), scans_here=0).queue
+    up, slide, first, then = _scan_steps(planner, base_goal=(0, 0, 0), scans_here=0)
     assert isinstance(up, PlayArm) and len(up.waypoints) == 2        # up, then in
     assert isinstance(slide, MoveBase) and np.allclose(slide.path[-1], [0.0, 0.06, 0.0])
     assert np.allclose(slide.path[0], 0.0) and len(slide.path) == 2  # a straight slide
@@ -717,7 +716,7 @@ def test_the_scan_is_taken_with_the_base_slid_along_the_table_then_home_again(pl
     # More than half the views empty: a rescan from where the base is.
     (rescan,) = _after_scan(planner, base_goal=(0, 0.06, 0), empty=SHORT.num_poses)
     assert rescan == Then("to_scan")
-    again, then = _scan_steps(planner, base_goal=(0, 0.06, 0), scans_here=1).queue
+    again, then = _scan_steps(planner, base_goal=(0, 0.06, 0), scans_here=1)
     assert isinstance(again, PlayArm) and len(again.waypoints) == 2 and then == Then("scan")
 
 
@@ -727,7 +726,7 @@ def test_with_no_scan_slide_the_scan_is_at_home_as_before():
     q0, _ = scan_start_q(SHORT, HsrKinematics(), 0.5)
     p = TaskPlanner(pile=PileConfig(scan_base_shift_m=[0.0, 0.0]), protocol=SHORT,
                     camera_info=camera_info_of(head_camera_config()), scan_q0=q0)
-    way, then = _scan_steps(p, base_goal=(0, 0, 0), scans_here=0).queue
+    way, then = _scan_steps(p, base_goal=(0, 0, 0), scans_here=0)
     assert isinstance(way, PlayArm) and len(way.waypoints) == 3 and then == Then("scan")
     assert _after_scan(p, base_goal=(0, 0, 0), empty=0) == (Then("classify"),)
 
