@@ -6,6 +6,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from pydrake.math import RigidTransform
 
 from kiip_drake.objects.catalogue import get_object
 from kiip_drake.pile import scene as pscene
@@ -103,14 +104,16 @@ class _Scripted:
 def test_the_pile_is_parked_for_a_scan_and_put_back_when_it_ends_or_the_object_falls(
         settled_world):
     """PileParking: the objects away from the hand leave the contact simulation when a scan
-    starts, not the held one; they are back exactly where they rested when the held object
-    leaves the hand (a drop falls onto the pile), and stay back until that scan's end; the
-    next scan parks them again, and its end puts them back."""
-    from kiip_drake.task.episode import PileParking
+    starts, not the held one; they are back exactly where they rested as soon as the held
+    object is 3 cm further from the gripper than it was (it falls: the drop lands on the
+    pile), and stay back until that scan's end; the next scan parks them again, and its end
+    puts them back."""
+    from kiip_drake.task.episode import LEFT_HAND_M, PileParking
 
     world, _, _ = settled_world
     w = _Scripted(world)
-    rested = [X.translation().copy() for X in world.station.object_poses(world.context)]
+    poses = world.station.object_poses(world.context)
+    rested = [X.translation().copy() for X in poses]
     events = []
     parking = PileParking(world, True)
     assert not parking.due(w)
@@ -121,17 +124,22 @@ def test_the_pile_is_parked_for_a_scan_and_put_back_when_it_ends_or_the_object_f
     assert world.systems.observer.parked == set(parking.saved)
     away = [X.translation() for X in world.station.object_poses(world.context)]
     assert all(away[i][2] == 500.0 for i in parking.saved) and away[2][2] < 1.0
-    assert not parking.due(w)                         # held: parked on
-    w.held = -1                                       # it left the fingers
-    assert parking.due(w)
+    assert not parking.due(w)                         # held where it was: parked on
+    # Object 2 moves away from the gripper, by less and then by more than LEFT_HAND_M.
+    p_WG = parking._p_WG(world)
+    out = (rested[2] - p_WG) / np.linalg.norm(rested[2] - p_WG)
+    for step, due in ((0.5 * LEFT_HAND_M, False), (1.5 * LEFT_HAND_M, True)):
+        world.put_object(2, RigidTransform(poses[2].rotation(), rested[2] + step * out))
+        assert parking.due(w) == due
     parking.apply(w, events.append)
+    world.put_object(2, poses[2])
     back = [X.translation() for X in world.station.object_poses(world.context)]
     assert np.allclose(back, rested) and world.systems.observer.parked == set()
-    assert events[-1].endswith("(the held object left the hand)"), events
+    assert events[-1].endswith("(an object left the hand)"), events
     assert not parking.due(w)                         # not parked again in this scan
     w.scanning = False
     assert not parking.due(w)
-    w.scanning, w.held = True, 2                      # the next scan
+    w.scanning = True                                 # the next scan
     assert parking.due(w)
     parking.apply(w, events.append)
     w.scanning = False                                # ... ends with the object held

@@ -35,6 +35,10 @@ from kiip_drake.task.report import EpisodeResult, join_report, push_reports, sca
 # Objects whose origin is this close to the gripper's stay in the simulation during a scan
 # (PileParking): the held object and anything that came up with it, m.
 PARK_CLEARANCE_M = 0.15
+# An object left in the contact simulation during a scan that is this much further from the
+# gripper than at the scan's start has left the hand (PileParking), m: a held object moves
+# with the gripper, and one falling from it has gone this far in about 0.08 s.
+LEFT_HAND_M = 0.03
 # How often the episode's monitor looks at the planner's status (its update period), s.
 STATUS_PERIOD_S = 1.0 / 30.0
 # The longest an episode may take, s of robot time.
@@ -243,18 +247,19 @@ class PileParking:
     objects resting away from the hand -- origin more than PARK_CLEARANCE_M from the
     gripper's, and not the one squeezed between the fingers -- are taken out of the contact
     simulation (put in free fall far away) and put back exactly where they rested, at rest,
-    when the scan ends, or as soon as the held object leaves the fingers (truth): a dropped
-    object falls onto the pile as it is, not onto a bare table with the pile put back into
-    it afterwards. A 19 s scan is ~10^4 steps, and the pile's resting contacts are most of a
-    step's cost. Nothing on the robot's side reads it (the camera's crop during a scan holds
-    only the hand and what it holds); the ground-truth observer skips the parked objects'
-    physics checks meanwhile."""
+    when the scan ends, or as soon as an object left in the simulation moves LEFT_HAND_M
+    further from the gripper than it was when the scan began (it is falling out of the hand):
+    a dropped object falls onto the pile as it is, not onto a bare table with the pile put
+    back into it afterwards. A 19 s scan is ~10^4 steps, and the pile's resting contacts are
+    most of a step's cost. Nothing on the robot's side reads it (the camera's crop during a
+    scan holds only the hand and what it holds); the ground-truth observer skips the parked
+    objects' physics checks meanwhile."""
 
     def __init__(self, world: TaskWorld, enabled: bool):
         self.enabled = enabled
         self.active = False
         self.saved: dict = {}
-        self.held = -1               # the object held when the pile was parked
+        self.kept: dict = {}         # object index -> its distance from the gripper at parking
         self._fell = False           # put back during this scan: it stays so until its end
         self._gripper = world.station.plant.GetBodyByName("hand_palm_link")
 
@@ -263,9 +268,22 @@ class PileParking:
             return False
         scanning = world.status().scanning
         if self.active:
-            return not scanning or (self.held >= 0 and world.held_truth() != self.held)
+            return not scanning or self._left_hand(world)
         self._fell = self._fell and scanning
         return scanning and not self._fell
+
+    def _p_WG(self, world):
+        plant = world.station.plant
+        return plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(world.context),
+                                         self._gripper).translation()
+
+    def _left_hand(self, world) -> bool:
+        # (Positions, not the truth's held object: a grip the contact results do not show as
+        # squeezed, by one finger and the palm, is often the one that lets go.)
+        p_WG = self._p_WG(world)
+        poses = world.station.object_poses(world.context)
+        return any(np.linalg.norm(poses[i].translation() - p_WG) > d + LEFT_HAND_M
+                   for i, d in self.kept.items())
 
     def apply(self, world: TaskWorld, event) -> None:
         observer = world.systems.observer
@@ -276,16 +294,16 @@ class PileParking:
             if self.saved:
                 event(f"(simulation) {len(self.saved)} objects back in the contact "
                       "simulation where they rested"
-                      + (" (the held object left the hand)" if self._fell else ""))
-            self.saved, self.active = {}, False
+                      + (" (an object left the hand)" if self._fell else ""))
+            self.saved, self.kept, self.active = {}, {}, False
             observer.parked = set()
             return
-        plant = world.station.plant
-        p_WG = plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(world.context),
-                                         self._gripper).translation()
-        self.held = held = world.held_truth()
+        p_WG = self._p_WG(world)
+        held = world.held_truth()
         for i, X in enumerate(world.station.object_poses(world.context)):
-            if i == held or np.linalg.norm(X.translation() - p_WG) < PARK_CLEARANCE_M:
+            d = float(np.linalg.norm(X.translation() - p_WG))
+            if i == held or d < PARK_CLEARANCE_M:
+                self.kept[i] = d
                 continue
             self.saved[i] = X
             world.put_object(i, RigidTransform([50.0 + 2.0 * i, 50.0, 500.0]))
