@@ -735,3 +735,22 @@ def test_with_no_scan_slide_the_scan_is_at_home_as_before():
 def test_a_bad_scan_slide_is_named(shift):
     with pytest.raises(ValueError, match="scan_base_shift_m"):
         PileConfig(scan_base_shift_m=shift).validate()
+
+
+def test_the_base_drives_to_a_side_only_if_the_home_look_shows_a_grasp_from_there(planner):
+    """_base_goal_for: a tower at the table's far right corner, out of reach from home, is
+    reached from a side; the same tower walled in by four taller blocks 12 mm away still has
+    a side the arm reaches (the IK alone), but no grasp from there in the home look's cloud
+    (the open hand would hit the walls from every side): no trip."""
+    from tests.test_pile_push import box_points, scene
+
+    tower = box_points(0.57, -0.15, 0.008, 0.008, 0.038)
+    seg, view = scene(tower)
+    side, pose = planner._base_goal_for(seg, [], view=view)
+    assert side in ("right", "far") and np.linalg.norm(pose[:2]) > 0.1
+    walls = [box_points(0.57 + dx, -0.15 + dy, hx, hy, 0.05)
+             for dx, dy, hx, hy in ((0.024, 0, 0.004, 0.03), (-0.024, 0, 0.004, 0.03),
+                                    (0, 0.024, 0.03, 0.004), (0, -0.024, 0.03, 0.004))]
+    seg, view = scene(tower, *walls)
+    assert planner._base_goal_for(seg, []) is not None
+    assert planner._base_goal_for(seg, [], view=view) is None

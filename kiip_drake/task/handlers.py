@@ -163,7 +163,10 @@ class LoopHandlers:
         if cands:
             self._begin_attempt(s, m, cands[0], k)
             return
-        goal = self._base_goal_for(seg, s.mem.base_moves) if self.base_home else None
+        goal = self._base_goal_for(seg, s.mem.base_moves, view=view, region=region,
+                                   unlike=list(region.blocked)
+                                   + ([again.closing_W] if again is not None else [])) \
+            if self.base_home else None
         why = "; ".join(sorted({r for _, r in rejected}))[:300] or "no candidate axis"
         kw = dict(base_home=self.base_home, base_goal=goal, failures_here=region.failures,
                   max_attempts_per_object=self.pile.max_attempts_per_object)
@@ -739,10 +742,17 @@ class LoopHandlers:
                                self.pile)
         return MoveBase(tuple(np.asarray(p, float) for p in path))
 
-    def _base_goal_for(self, seg, tried):
+    def _base_goal_for(self, seg, tried, *, view=None, region=None, unlike=()):
         """Where to drive the base to pick ``seg`` from when nothing reaches it from home
         (``reach.reach_poses`` not yet tried here, at most two per place, that the IK
-        confirms). Returns (side, pose) or None."""
+        confirms, and -- given the home look's ``view`` -- where ``grasp_candidates`` on that
+        look finds a grasp from there). Returns (side, pose) or None.
+
+        The home look's cloud shows less of the scene than the look from the side will (what
+        the pile hides from home is missing), so a grasp it turns down for the scene in the
+        way is turned down from the side as well, and the trip is not made: in the pile
+        benchmark's reports of sessions 20-21, 14 of 55 trips (40 s of robot time each) found
+        no grasp from the side."""
         top = seg.p_W[np.argmax(seg.p_W[:, 2])]
         done = [side for xy, side in tried if np.linalg.norm(xy - top[:2]) < 0.03]
         if len(done) >= 2:
@@ -750,9 +760,25 @@ class LoopHandlers:
         for side, pose in reach.reach_poses(top[:2], self.pile, max_shift_m=MAX_BASE_SHIFT_M):
             if side in done or (side == "near" and abs(pose[1]) <= MIN_BASE_SHIFT_M):
                 continue
-            if self._can_reach_from(pose, top - [0.0, 0.0, 0.01]):
+            if self._can_reach_from(pose, top - [0.0, 0.0, 0.01]) and (
+                    view is None or self._grasps_from(pose, seg, view, region, unlike)):
                 return side, pose
         return None
+
+    def _grasps_from(self, base_pose, seg, view, region, unlike) -> bool:
+        """Whether ``grasp_candidates`` finds a grasp of ``seg`` in ``view`` with the base at
+        ``base_pose`` (the arm seeded at the look pose there, as it will be)."""
+        saved = np.array(self.ik.base_pose, float)
+        self.ik.base_pose = np.asarray(base_pose, float)
+        try:
+            top = seg.p_W[np.argmax(seg.p_W[:, 2])]
+            q = look_pose(self.ik, self.q_perceive_home,
+                          [top[0], top[1], self.pile.table_height_m])
+            return bool(grasp_candidates(
+                seg, view, self.ik, q, config=self.grasp_config,
+                skip=list(region.tried) if region is not None else [], unlike=list(unlike)))
+        finally:
+            self.ik.base_pose = saved
 
     def _can_reach_from(self, base_pose, p_W) -> bool:
         """Whether the arm, with the base at ``base_pose``, reaches a top-down grasp at
