@@ -503,9 +503,9 @@ def _push_scene():
                  box_points(0.43, 0.14, 0.03, 0.008, 0.019))
 
 
-def _choose(planner, *, home_looks=1, region=None, pushes=0, pushed=()):
+def _choose(planner, *, home_looks=1, region=None, pushes=0, pushed=(), seg_view=None):
     ctx = fixed_context(planner, hand_rad=1.0)
-    seg, view = _push_scene()
+    seg, view = seg_view or _push_scene()
     s = set_state(planner, ctx, queue=(Then("choose_grasp"),), home_looks=home_looks)
     s.cur = dict(seg=seg, view=view, from_home=True, regrasp_of=None)
     if region is not None:
@@ -516,6 +516,24 @@ def _choose(planner, *, home_looks=1, region=None, pushes=0, pushed=()):
     ctx.get_mutable_abstract_state(0).set_value(s)
     Simulator(planner, ctx).AdvanceTo(0.02)
     return planner._get(ctx)
+
+
+def test_a_place_is_known_again_by_its_top_face_not_its_highest_point(planner):
+    """A tower lying on its side (60 x 16 mm, 16 mm tall) whose highest point, by 0.5 mm of
+    depth noise, is at its far end, 2.8 cm from its middle: the attempt is counted in the
+    record of the place already kept at the top face's middle, where the grasps tried and
+    the blocked axes are, not in a new one."""
+    from tests.test_pile_push import box_points, scene
+    lying = box_points(0.43, 0.06, 0.03, 0.008, 0.016)
+    lying[np.argmin(np.linalg.norm(lying - [0.458, 0.06, 9.0], axis=1)), 2] += 0.0005
+    seg, view = scene(lying)
+    assert np.linalg.norm(seg.p_W[np.argmax(seg.p_W[:, 2]), :2] - [0.43, 0.06]) > 0.025
+    assert np.allclose(seg.top_face_xy(), [0.43, 0.06], atol=0.002)
+    s = _choose(planner, region=Region(np.array([0.43, 0.06]), failures=1),
+                seg_view=(seg, view))
+    assert s.mode == "approach", s.mem.events
+    assert len(s.mem.regions) == 1 and s.cur["region"] == 0
+    assert s.mem.regions[0].failures == 1 and len(s.mem.regions[0].tried) == 1
 
 
 @pytest.fixture(scope="module")

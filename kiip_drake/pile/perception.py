@@ -195,6 +195,10 @@ def _fit_table(pts, nominal_z):
     return float(np.median(inl[:, 2]))
 
 
+# Points this far below a segment's top are its top face (grasp centres, Segment.top_face_xy).
+TOP_FACE_M = 0.012
+
+
 @dc.dataclass
 class Segment:
     """The topmost object's points (``p_W``, normals ``n_W``), its cluster index, the height
@@ -205,6 +209,16 @@ class Segment:
     cluster: int
     top_z_m: float
     mask: np.ndarray | None = None
+
+    def top_face_xy(self) -> np.ndarray:
+        """(x, y) centroid of the points within TOP_FACE_M below ``top_z_m``: the top face's
+        middle, where the grasps are centred. It is where the object is from one look to
+        the next; the highest point is not (on a flat top, such as a tower lying on its
+        side, the depth noise puts it anywhere along the face)."""
+        top = self.p_W[self.p_W[:, 2] > self.top_z_m - TOP_FACE_M]
+        if len(top) == 0:       # top_z_m above every point (a hand-made segment)
+            top = self.p_W[[int(np.argmax(self.p_W[:, 2]))]]
+        return top[:, :2].mean(axis=0)
 
 
 def topmost_segment(view: SceneView, config: PerceptionConfig | None = None, *,

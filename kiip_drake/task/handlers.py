@@ -141,7 +141,11 @@ class LoopHandlers:
         s.mode = "choose_grasp"
         seg, view = s.cur["seg"], s.cur["view"]
         top_xy = seg.p_W[np.argmax(seg.p_W[:, 2]), :2]
-        k = s.mem.region_of(top_xy)
+        # The place's record (failures, grasps tried, blocked axes) is keyed by the top face's
+        # middle, not the highest point: on seed 125 of sessions 22's benchmark the highest
+        # point of a tower lying on its side moved along it between looks, a new record was
+        # started, and a blocked grasp was tried again as it was.
+        k = s.mem.region_of(seg.top_face_xy())
         region = s.mem.regions[k]
         if region.push_due:
             # The grasp attempts here ran out: a push instead of giving up, if there is one.
