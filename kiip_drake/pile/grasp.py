@@ -250,7 +250,10 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
     # The top face's principal axes: boxy objects squeezed off them turn in the hand.
     d = top_region[:, :2] - c0
     _, axes = np.linalg.eigh(d.T @ d)
-    cloud = np.concatenate([view.p_W, view.objects_W])
+    # The bins' walls are in the way too: until session 23 they were not in the cloud, and 12
+    # of the 15 grasps planned within 4 cm of a bin in the benchmark reports were blocked, a
+    # finger coming down on a wall.
+    cloud = np.concatenate([view.p_W, view.objects_W, view.bins_W])
     near = PointIndex(cloud[np.linalg.norm(cloud[:, :2] - c0, axis=1) < 0.12])
     seg_keys = _dilated_keys(seg.p_W, 0.003)
     raw, penalised = [], set()

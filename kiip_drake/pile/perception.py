@@ -58,6 +58,10 @@ class SceneView:
     # what the camera could not see (space behind the observed surfaces) is known from it.
     depth: np.ndarray | None = None
     intrinsics: tuple | None = None
+    # What the camera saw above the table over the bins (their walls and what lies in them):
+    # not objects to pick, and not in ``p_W`` (no set-down spot or table point there), but
+    # in the way of a hand or a push beside a bin (grasp_candidates, push_candidates).
+    bins_W: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 3)))
 
     def occluded(self, p_W: np.ndarray, margin_m: float = 0.003):
         """For points (N, 3): a mask of those behind the observed surface (hidden from the
@@ -136,25 +140,31 @@ def perceive(p_W: np.ndarray, X_WC: RigidTransform, pile: PileConfig,
     height; points over the table top (minus ``table_margin_m``) from ``above_table_m`` to
     ``max_height_m`` above it, not over a bin or inside ``ignore_boxes_W`` ((lo, hi) pairs),
     are the objects. They get normals (Open3D, oriented to the camera) and DBSCAN clusters.
-    ``depth`` (the median image) and ``camera_info`` let the view tell hidden space apart."""
+    ``depth`` (the median image) and ``camera_info`` let the view tell hidden space apart.
+    The points over the bins (and ``bin_margin_m`` round them) above the table are kept
+    apart, as ``bins_W``."""
     cfg = config or PerceptionConfig()
     intr = None if camera_info is None else (camera_info.focal_x(), camera_info.focal_y(),
                                              camera_info.center_x(), camera_info.center_y())
     c, s = np.asarray(pile.table_center_m), np.asarray(pile.table_size_m)
     inside = np.all(np.abs(p_W[:, :2] - c) <= s / 2 - cfg.table_margin_m, axis=1)
+    over_bin = np.zeros(len(p_W), bool)
     for b in pile.bins:
         bc, bs = np.asarray(b.center_m), np.asarray(b.inner_size_m)
-        inside &= ~np.all(np.abs(p_W[:, :2] - bc) <= bs / 2 + b.wall_thickness_m
-                          + cfg.bin_margin_m, axis=1)
+        over_bin |= np.all(np.abs(p_W[:, :2] - bc) <= bs / 2 + b.wall_thickness_m
+                           + cfg.bin_margin_m, axis=1)
+    band = ((p_W[:, 2] > pile.table_height_m - 0.05)
+            & (p_W[:, 2] < pile.table_height_m + cfg.max_height_m))
+    inside &= ~over_bin
     for lo, hi in ignore_boxes_W:
         inside &= ~np.all((p_W >= lo) & (p_W <= hi), axis=1)
-    pts = p_W[inside & (p_W[:, 2] > pile.table_height_m - 0.05)
-              & (p_W[:, 2] < pile.table_height_m + cfg.max_height_m)]
+    pts = p_W[inside & band]
     table_z = _fit_table(pts, pile.table_height_m)
     above = pts[pts[:, 2] > table_z + cfg.above_table_m]
+    bins = p_W[over_bin & band & (p_W[:, 2] > table_z + cfg.above_table_m)]
     if len(above) < cfg.cluster_min_points:
         return SceneView(pts, above, np.zeros_like(above), np.full(len(above), -1), table_z,
-                         X_WC, depth, intr)
+                         X_WC, depth, intr, bins)
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(above))
     pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(cfg.normal_radius_m, 30))
     pcd.orient_normals_towards_camera_location(X_WC.translation())
@@ -164,7 +174,8 @@ def perceive(p_W: np.ndarray, X_WC: RigidTransform, pile: PileConfig,
         if np.sum(labels == k) < cfg.min_object_points:
             labels[labels == k] = -1
     labels = _relabel(labels)
-    return SceneView(pts, above, np.asarray(pcd.normals), labels, table_z, X_WC, depth, intr)
+    return SceneView(pts, above, np.asarray(pcd.normals), labels, table_z, X_WC, depth, intr,
+                     bins)
 
 
 def _relabel(labels):

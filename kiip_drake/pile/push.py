@@ -211,7 +211,9 @@ def push_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, pile: Pile
     others = rest[(np.linalg.norm(rest[:, :2] - c, axis=1) < 0.2) & (rest[:, 2] > z_high)]
     others = others[~np.isin(_xy_keys(others[:, :2], cfg.footprint_voxel_m), own)]
     # (Indexed: the collision counts below query them a few hundred times.)
-    scene = PointIndex(view.p_W[np.linalg.norm(view.p_W[:, :2] - c, axis=1) < 0.2])
+    # (With the bins' walls: the fingers' start and descent beside a bin must miss them.)
+    around = np.concatenate([view.p_W, view.bins_W])
+    scene = PointIndex(around[np.linalg.norm(around[:, :2] - c, axis=1) < 0.2])
     # What the fingers themselves must not run into along the push: every other object.
     obstacles = PointIndex(rest[np.linalg.norm(rest[:, :2] - c, axis=1) < 0.2])
     near = others[np.linalg.norm(others[:, :2] - c, axis=1) < 0.1]
