@@ -169,6 +169,10 @@ def test_a_placement_on_little_evidence_is_uncertain():
     assert dec.placement_uncertain({"a": 19, "b": 0}, "a", "a")
     assert not dec.placement_uncertain({"a": 20, "b": 0}, "a", "a")
     assert not dec.placement_uncertain({"a": 0, "b": 30}, "a", "b")    # seen elsewhere
+    # Seed 4 at ecb5569: aimed at the tower bin, 7 new voxels in the ell bin only (seen
+    # there), and the tower on the floor: as little evidence in another bin is doubted too.
+    assert dec.placement_seen({"a": 0, "b": 7}, "a") == "b"
+    assert dec.placement_uncertain({"a": 0, "b": 7}, "a", "b")
     assert not dec.placement_uncertain({"a": 0, "b": 0}, "a", None)    # failed: floor anyway
 
 

@@ -349,10 +349,12 @@ def placement_seen(new_voxels_by_bin: dict, aimed: str) -> str | None:
 
 
 def placement_uncertain(new_voxels_by_bin: dict, aimed: str, seen: str | None) -> bool:
-    """Whether a placement that ``placement_seen`` put in the aimed bin rests on too little
-    evidence to be sure: fewer than CONFIDENT_BIN_VOXELS new voxels there. The object may have
-    bounced out: the robot looks at the floor before it counts the object as placed."""
-    return seen == aimed and new_voxels_by_bin.get(aimed, 0) < CONFIDENT_BIN_VOXELS
+    """Whether a placement that ``placement_seen`` put in a bin (the aimed one or another)
+    rests on too little evidence to be sure: fewer than CONFIDENT_BIN_VOXELS new voxels there.
+    The object may have bounced out: the robot looks at the floor before it counts the object
+    as placed. (Until session 23 only the aimed bin's evidence was doubted: seed 4 at ecb5569
+    reported a tower in the ell bin on 7 new voxels there; it lay on the floor.)"""
+    return seen is not None and new_voxels_by_bin.get(seen, 0) < CONFIDENT_BIN_VOXELS
 
 
 def base_arrived(odometry_xyt, goal_xyt, *, position_tol_m: float = 0.02,

@@ -649,8 +649,8 @@ class LoopHandlers:
         if where is None:
             steps += self._floor_check_from(s, q, "after a failed placement")
         elif dec.placement_uncertain(new, aimed, where):
-            self._event(s, m, f"placement uncertain: only {new[aimed]} new voxels in bin "
-                        f"{aimed!r}; looking at the floor")
+            self._event(s, m, f"placement uncertain: only {new[where]} new voxels in bin "
+                        f"{where!r}; looking at the floor")
             steps += self._floor_check_from(s, q, f"after the uncertain placement of attempt "
                                             f"{k}", attempt=k)
             steps.append(Then("placement_unconfirmed", (k,)))
