@@ -407,6 +407,15 @@ def test_two_objects_picked_together_into_discard_are_both_joined_to_the_truth()
     records, _ = join_report(m, truth, objects, final_locations=[
         "bin:discard", "bin:discard", "table"], final_xyz=np.zeros((3, 3)))
     assert records[1].outcome == "left"
+    # The bridge lifted from the table by a later attempt (and dropped during its scan, on
+    # the floor) was not carried along with pick 1: the claim is not joined to it.
+    m.attempts.append(AttemptRecord(2, (0.43, 0.02, 0.42), "g2", success=True, checked=True))
+    m.items.append(Item(2, scans=1, scan_sim_s=9.0, outcome="dropped"))
+    truth = TruthRecords(attempt_target={1: 0, 2: 1}, attempt_held={1: 0, 2: 1},
+                         look_positions={5: look})
+    records, _ = join_report(m, truth, objects, final_locations=[
+        "bin:discard", "floor", "table"], final_xyz=np.zeros((3, 3)))
+    assert [r.outcome for r in records] == ["placed", "knocked_off", "left"]
 
 
 def test_an_object_set_down_and_picked_again_is_one_line_of_the_robot_report():

@@ -297,10 +297,14 @@ def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[
     # its other records leave unaccounted for (seed 72: the pile's change the robot saw after
     # pick 1 was a tower's top, which it picked and placed later; the ell that went along,
     # 4 cm from there, was not matched and was reported left while in its bin).
+    # Nor one that a later attempt lifted from the table (seed 8 at ecb5569: a claim at pick 2
+    # was joined to the ell picked at attempt 4 and dropped during its scan, as "carried").
     for c in memory.carried:
         held = truth.attempt_held.get(c.attempt, -1)
         done = tuple(k for k, r in enumerate(records) if r.outcome not in _OPEN)
-        i = nearest_object(truth, c.look, objects, c.p_W, exclude=(held,) + done)
+        later = tuple(truth.attempt_held.get(a.index, -1) for a in memory.attempts
+                      if a.index > c.attempt)
+        i = nearest_object(truth, c.look, objects, c.p_W, exclude=(held,) + done + later)
         if i >= 0 and records[i].outcome in _OPEN:
             records[i].outcome = "carried" if c.bin else "misplaced"
             records[i].bin = c.bin or ""
