@@ -110,7 +110,7 @@ def test_learn_adds_the_bank_and_refuses_a_bad_one_before_collecting(tmp_path, m
         class_names, input_frame = ["lego/ell", "lego/tower"], "canonical"
         metrics = dict(train_seconds=0.0, train_accuracy=1.0)
 
-    def fit(scans):
+    def fit(scans, threads=None):
         calls.append([s["label"] for s in scans])
         return "classify", Model()
 

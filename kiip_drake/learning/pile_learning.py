@@ -62,15 +62,16 @@ def usable_training_scans(scans):
             or int((d["occupancy"] > 0).sum()) >= MIN_TRAINING_VOXELS]
 
 
-def fit_classifier(scans, *, steps: int = PILE_TRAINING_STEPS):
+def fit_classifier(scans, *, steps: int = PILE_TRAINING_STEPS, threads: int | None = None):
     """OL-E2E (kiip_drake.learning; input frame chosen from the scans) trained on labelled
     scan dicts for at least ``steps`` optimizer steps, its open-set margin the pile's
-    (``PILE_OPENSET_MARGIN``), the scans' crop recorded. Returns (classify callable for the
-    episode, TrainedModel)."""
+    (``PILE_OPENSET_MARGIN``), the scans' crop recorded. ``threads``: torch's CPU threads
+    (None: ``train.auto_threads``, which depends on the load; the trained weights depend on
+    the thread count). Returns (classify callable for the episode, TrainedModel)."""
     grids, labels, names = grids_and_labels(scans)
     model = train_classifier("ol-e2e", grids, labels, names,
                              config=TrainConfig(openset_margin=PILE_OPENSET_MARGIN,
-                                                min_steps=steps))
+                                                min_steps=steps, threads=threads))
     model.crop = crop_of_scans(scans)
     return from_trained_model(model), model
 
@@ -117,7 +118,7 @@ def collect_training_scans(scenario, data_dir, *, workers=2, log=sys.stderr):
 
 def learn(learn_scenario_path, data_dir, *, scans_per_object=8, workers=2, log=sys.stderr,
           grasp_selection: str | None = PILE_GRASPS, seed: int | None = None, protocol=None,
-          pile_scans=None):
+          pile_scans=None, threads: int | None = None):
     """Collects ``scans_per_object`` scans of each object of the learning scenario into
     ``data_dir`` (resumable) and trains OL-E2E on them. Returns (classifier, info dict).
     ``grasp_selection``: how the training grasps are drawn (default ``PILE_GRASPS``, top-down
@@ -126,14 +127,15 @@ def learn(learn_scenario_path, data_dir, *, scans_per_object=8, workers=2, log=s
     (other grasps and noise). ``protocol``: the pile scenario's (its crop and grid), so that
     the training scans are the grids the pile's scans will be (see ``learning_scenario``).
     ``pile_scans``: a bank folder of the robot's labelled pile scans (learning/pile_bank.py,
-    e.g. its ``PILE_SCANS``) learned from as well, checked before the collection starts."""
+    e.g. its ``PILE_SCANS``) learned from as well, checked before the collection starts.
+    ``threads``: as ``fit_classifier``'s."""
     scenario = learning_scenario(learn_scenario_path, scans_per_object, grasp_selection, seed,
                                  protocol)
     extra = (pile_training_scans(pile_scans, scenario.protocol,
                                  {scenario.label_of(o) for o in scenario.objects})
              if pile_scans is not None else [])
     scans, t_collect = collect_training_scans(scenario, data_dir, workers=workers, log=log)
-    clf, model = fit_classifier(scans + extra)
+    clf, model = fit_classifier(scans + extra, threads=threads)
     return clf, dict(model=model, scans=len(scans), pile_scans=len(extra),
                      classes=model.class_names,
                      collect_s=t_collect,
