@@ -771,16 +771,22 @@ class LoopHandlers:
 
     def _grasps_from(self, base_pose, seg, view, region, unlike) -> bool:
         """Whether ``grasp_candidates`` finds a grasp of ``seg`` in ``view`` with the base at
-        ``base_pose`` (the arm seeded at the look pose there, as it will be)."""
+        ``base_pose`` (the arm seeded at the look pose there, as it will be), or turns one
+        down for want of an IK solution: the segment seen from home gives other grasp centres
+        and axes than the look from the side will, and only the scene in the way is the same
+        from there (a bridge at the table's far right corner: every candidate from the right
+        side without IK from home, picked from there at once after the look there)."""
         saved = np.array(self.ik.base_pose, float)
         self.ik.base_pose = np.asarray(base_pose, float)
+        rejected = []
         try:
             top = seg.p_W[np.argmax(seg.p_W[:, 2])]
             q = look_pose(self.ik, self.q_perceive_home,
                           [top[0], top[1], self.pile.table_height_m])
             return bool(grasp_candidates(
                 seg, view, self.ik, q, config=self.grasp_config,
-                skip=list(region.tried) if region is not None else [], unlike=list(unlike)))
+                skip=list(region.tried) if region is not None else [], unlike=list(unlike),
+                rejected=rejected)) or any(why.startswith("no IK") for _, why in rejected)
         finally:
             self.ik.base_pose = saved
 
