@@ -19,7 +19,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from kiip_drake.motion import HAND, HsrIk
 from kiip_drake.objects.grasp import max_grasp_width_m
 from kiip_drake.pile.grasp_config import PAD_HALF, GraspConfig, pad_center_G
-from kiip_drake.pile.perception import TOP_FACE_M, SceneView, Segment
+from kiip_drake.pile.perception import SceneView, Segment
 
 @dc.dataclass
 class GraspCandidate:
@@ -245,7 +245,7 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
     cfg = config or GraspConfig()
     kin = ik.kin
     max_w = max_grasp_width_m(kin)
-    top_region = seg.p_W[seg.p_W[:, 2] > seg.top_z_m - TOP_FACE_M]
+    top_region = seg.top_face()
     c0 = top_region[:, :2].mean(axis=0)
     # The top face's principal axes: boxy objects squeezed off them turn in the hand.
     d = top_region[:, :2] - c0

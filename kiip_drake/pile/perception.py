@@ -221,15 +221,18 @@ class Segment:
     top_z_m: float
     mask: np.ndarray | None = None
 
-    def top_face_xy(self) -> np.ndarray:
-        """(x, y) centroid of the points within TOP_FACE_M below ``top_z_m``: the top face's
-        middle, where the grasps are centred. It is where the object is from one look to
-        the next; the highest point is not (on a flat top, such as a tower lying on its
-        side, the depth noise puts it anywhere along the face)."""
+    def top_face(self) -> np.ndarray:
+        """The points within TOP_FACE_M below ``top_z_m`` (at least the highest one, when
+        ``top_z_m`` is above them all, as in a hand-made segment)."""
         top = self.p_W[self.p_W[:, 2] > self.top_z_m - TOP_FACE_M]
-        if len(top) == 0:       # top_z_m above every point (a hand-made segment)
-            top = self.p_W[[int(np.argmax(self.p_W[:, 2]))]]
-        return top[:, :2].mean(axis=0)
+        return top if len(top) else self.p_W[[int(np.argmax(self.p_W[:, 2]))]]
+
+    def top_face_xy(self) -> np.ndarray:
+        """(x, y) centroid of ``top_face``: the top face's middle, where the grasps are
+        centred. It is where the object is from one look to the next; the highest point is
+        not (on a flat top, such as a tower lying on its side, the depth noise puts it
+        anywhere along the face)."""
+        return self.top_face()[:, :2].mean(axis=0)
 
 
 def topmost_segment(view: SceneView, config: PerceptionConfig | None = None, *,

@@ -156,11 +156,11 @@ class LoopHandlers:
             return
         rejected = []
         again = s.cur.get("regrasp_of")
+        unlike = list(region.blocked) + ([again.closing_W] if again is not None else [])
         forced = s.home_looks in self.forced_no_grasp and self.base_home
         cands = [] if forced else grasp_candidates(
             seg, view, self.ik, m.q, config=self.grasp_config, skip=list(region.tried),
-            rejected=rejected, unlike=list(region.blocked)
-            + ([again.closing_W] if again is not None else []))
+            rejected=rejected, unlike=unlike)
         if forced:
             rejected.append(("every axis", "the open hand would hit the scene at every depth "
                                            "(forced for this look)"))
@@ -168,9 +168,7 @@ class LoopHandlers:
             self._begin_attempt(s, m, cands[0], k)
             return
         goal = self._base_goal_for(seg, s.mem.base_moves, view=view, region=region,
-                                   unlike=list(region.blocked)
-                                   + ([again.closing_W] if again is not None else [])) \
-            if self.base_home else None
+                                   unlike=unlike) if self.base_home else None
         why = "; ".join(sorted({r for _, r in rejected}))[:300] or "no candidate axis"
         kw = dict(base_home=self.base_home, base_goal=goal, failures_here=region.failures,
                   max_attempts_per_object=self.pile.max_attempts_per_object)
