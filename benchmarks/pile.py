@@ -213,8 +213,9 @@ def _learn_classifier(data_dir: Path, protocol, pile_scans) -> float:
     # load-dependent choice (train.auto_threads) gave runs different classifiers (seed 127 at
     # d3add1c and 8eac89f: the same events up to a 538-voxel scan, answered at 0.83 by one and
     # 0.70 by the other). With it, runs at two commits are judged by the same classifier when
-    # their training scans are the same. (On 2 cores one thread is as fast: 32 s, against
-    # 59 s with two threads beside a busy core.)
+    # their training scans are the same. (On 2 cores one thread is not slower: the training
+    # took 32 s in pile_ecb5569.txt, on one thread, and 59 s in
+    # pile_unseen_precheck_8eac89f.txt, thread count not recorded in its table.)
     _, info = learn(LEARN, data_dir, workers=max(1, min(2, os.cpu_count() or 1)),
                     log=None, protocol=protocol, pile_scans=pile_scans, threads=1)
     bank = (f" + {info['pile_scans']} labelled pile scans of {pile_scans}"
