@@ -228,3 +228,41 @@ def test_an_object_whose_sides_are_seen_on_another_is_pushed_well_over_it(ik, q0
     (plan,) = push_candidates(seg, view, ik, q0, PILE)
     low = _lowest_finger(ik, plan.q_start)
     assert low > TZ + 0.02 + 0.004, (low - TZ, plan.describe())
+
+
+def nest(y_front=0.082):
+    """A 16 mm tower hemmed in on three sides by bricks 4 mm away (+x, -x, and +y at
+    ``y_front``): every way out runs into a brick or starts the fingers on one."""
+    return scene(box_points(0.43, 0.06, 0.008, 0.008, 0.038),
+                 box_points(0.452, 0.08, 0.008, 0.03, 0.019),
+                 box_points(0.408, 0.08, 0.008, 0.03, 0.019),
+                 box_points(0.43, y_front, 0.012, 0.008, 0.019))
+
+
+def test_a_nest_gets_no_push_but_a_spreading_one_into_the_neighbours(ik, q0):
+    seg, view = nest()
+    rejected = []
+    assert push_candidates(seg, view, ik, q0, PILE, rejected=rejected) == []
+    assert any("points of other objects in the way" in r for _, r in rejected)
+    (plan,) = push_candidates(seg, view, ik, q0, PILE, spread=True)
+    # Into the brick ahead (+y), the fingers coming down on the open side behind the tower.
+    assert plan.direction_W[1] > 0.8, plan.describe()
+    assert plan.swept > PushConfig().max_swept_points
+    assert plan.start_W[1] < 0.06 - 0.008
+    check_plan(plan, ik, seg, view)
+
+
+def test_a_spreading_push_does_not_shove_a_neighbour_into_a_bin(ik, q0):
+    """The same nest 4 cm from the pyramid bin's wall: the tower pushed 5 cm towards it stays
+    3 cm inside the table's free part, but the bricks beside it, 2 cm longer, would go over
+    the wall."""
+    b = PILE.bins[1]
+    wall_y = b.center_m[1] - b.inner_size_m[1] / 2 - b.wall_thickness_m
+    shift = wall_y - 0.15
+    seg, view = scene(*(p + [0.0, shift, 0.0] for p in (
+        box_points(0.43, 0.06, 0.008, 0.008, 0.038), box_points(0.452, 0.08, 0.008, 0.03, 0.019),
+        box_points(0.408, 0.08, 0.008, 0.03, 0.019), box_points(0.43, 0.082, 0.012, 0.008, 0.019))))
+    rejected = []
+    plans = push_candidates(seg, view, ik, q0, PILE, spread=True, rejected=rejected)
+    assert all(p.direction_W[1] < 0.5 for p in plans), [p.describe() for p in plans]
+    assert ("90 deg", "it would push other objects off the table or into a bin") in rejected

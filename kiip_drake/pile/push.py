@@ -43,6 +43,9 @@ MIN_UNDER_POINTS = 10
 MIN_SIDE_POINTS = 5
 # The fingers' face (as the IK has the hand) at most this far from where the plan has it, m.
 FRONT_TOL_M = 0.006
+# A spreading push (``push_candidates(spread=True)``): the other objects' points this near the
+# pushed object's centre, m, are taken as shoved along with it.
+SPREAD_SHOVED_M = 0.06
 _GROW = np.array([[a, b] for a in (-1, 0, 1) for b in (-1, 0, 1)], float)
 
 
@@ -75,6 +78,11 @@ class PushConfig:
     footprint_voxel_m: float = 0.005  # the swept footprint's grid
     table_margin_m: float = 0.03      # the pushed footprint stays this far inside the table
     max_swept_points: int = 15        # other objects' points the pushed footprint may meet
+    # A spreading push (``push_candidates(spread=True)``, the last resort before giving up on
+    # a nest): the pushed footprint may meet this many of the other objects' points, about
+    # two LEGO structures' worth seen from above (150-350 points each); they are pushed along
+    # with it and must stay on the table, clear of the bins.
+    max_spread_swept_points: int = 600
     collision_margin_m: float = 0.002
     max_collision_points: int = 8
     max_ik_tries: int = 6
@@ -149,13 +157,23 @@ def on_table(xy: np.ndarray, pile: PileConfig, margin_m: float) -> bool:
 
 
 def push_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, pile: PileConfig, *,
-                    config: PushConfig | None = None, tried=(),
+                    config: PushConfig | None = None, tried=(), spread: bool = False,
                     rejected: list | None = None) -> list[PushPlan]:
     """The best reachable push of the segment's object, as a list of one (empty when none;
     directions are tried best first, up to ``max_ik_tries`` of them). ``tried``:
     directions (unit, W) already pushed at this place (not again within 30 deg);
-    ``rejected`` collects (direction in degrees, reason) of the directions turned down."""
+    ``rejected`` collects (direction in degrees, reason) of the directions turned down.
+
+    ``spread``: a push into the neighbours, for a nest where every way out runs into another
+    object (seeds 200 and 203 of session 24: the topmost segment hemmed in on all sides, no
+    grasp and no push, three objects left on the table). The pushed footprint may then meet
+    up to ``max_spread_swept_points`` of the other objects' points, which it pushes along:
+    those and whatever else lies within SPREAD_SHOVED_M of the object, moved as far, must stay
+    on the table and off the bins. The fingers must still come down clear of the scene, but
+    along the push they may run into the neighbours (in a nest they are within a finger's
+    width of the object)."""
     cfg = config or PushConfig()
+    max_swept = cfg.max_spread_swept_points if spread else cfg.max_swept_points
     rejected = [] if rejected is None else rejected
     kin = ik.kin
     hand = kin.hand_motor_for_width(PUSH_GAP_M)
@@ -219,6 +237,9 @@ def push_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, pile: Pile
     near = others[np.linalg.norm(others[:, :2] - c, axis=1) < 0.1]
     toward = (near[:, :2] - c) / np.maximum(np.linalg.norm(near[:, :2] - c, axis=1),
                                             1e-6)[:, None]
+    # A spreading push shoves the neighbours too, with the object and with the fingers: what
+    # lies within SPREAD_SHOVED_M of the object must stay on the table, pushed as far as it.
+    shoved = others[np.linalg.norm(others[:, :2] - c, axis=1) < SPREAD_SHOVED_M]
     raw = []
     for k in range(cfg.num_directions):
         a = 2 * math.pi * k / cfg.num_directions
@@ -231,8 +252,11 @@ def push_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, pile: Pile
             rejected.append((deg, "it would go off the table or over a bin"))
             continue
         n_swept = swept_hits(seg_xy, others[:, :2], d, cfg.distance_m, cfg.footprint_voxel_m)
-        if n_swept > cfg.max_swept_points:
+        if n_swept > max_swept:
             rejected.append((deg, f"{n_swept} points of other objects in the way"))
+            continue
+        if spread and not on_table(shoved[:, :2] + cfg.distance_m * d[:2], pile, 0.0):
+            rejected.append((deg, "it would push other objects off the table or into a bin"))
             continue
         e_lo = float(np.percentile((seg_xy - c) @ d[:2], 1))
         found, n_hit = None, 0
@@ -270,8 +294,10 @@ def push_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, pile: Pile
     for tries, plan in enumerate(raw):
         if out or tries >= cfg.max_ik_tries:
             break
-        if _solve_path(plan, ik, q_seed, scene, obstacles, table_z, seg.top_z_m, cfg,
-                       rejected):
+        # A spreading push's fingers run into the neighbours by design (a nest's are within
+        # a finger's width): only their descent must be clear.
+        if _solve_path(plan, ik, q_seed, scene, None if spread else obstacles, table_z,
+                       seg.top_z_m, cfg, rejected):
             out.append(plan)
     return out
 
@@ -303,7 +329,7 @@ def _solve_path(plan: PushPlan, ik: HsrIk, q_seed, scene, obstacles, table_z: fl
     the difference and solved again, and the fingers' face at the object's height must stay
     within FRONT_TOL_M of where the plan has it (else the push would start too near or too far,
     or meet the object high). Along the push the fingers must not run into ``obstacles`` (the
-    other objects' points)."""
+    other objects' points; None: not checked)."""
     d, closing = plan.direction_W, plan.closing_W
     point_G = pad_center_G(ik.kin, plan.hand_rad)
     deg = f"{math.degrees(math.atan2(d[1], d[0])):.0f} deg"
@@ -359,7 +385,7 @@ def _solve_path(plan: PushPlan, ik: HsrIk, q_seed, scene, obstacles, table_z: fl
         rejected.append((deg, f"the IK tilts the hand: its face at the object's height is "
                               f"{(front - plan.front_m) * 1000:+.0f} mm off the plan"))
         return False
-    for q in qs[1:2 + n]:
+    for q in qs[1:2 + n] if obstacles is not None else ():
         n_hit = _collisions(ik, q, obstacles, cfg.collision_margin_m)
         if n_hit > cfg.max_collision_points:
             rejected.append((deg, f"the fingers would run into {n_hit} points of other "

@@ -149,8 +149,9 @@ class LoopHandlers:
         region = s.mem.regions[k]
         if region.push_due:
             # The grasp attempts here ran out: a push instead of giving up, if there is one.
-            if not (self._pushes_left(s) and self._try_push(
-                    s, m, seg, view, k, f"{region.failures} failed attempts")):
+            why = f"{region.failures} failed attempts"
+            if not (self._try_push(s, m, seg, view, k, why)
+                    or self._try_push(s, m, seg, view, k, why, spread=True)):
                 self._give_up(s, m, seg, f"{region.failures} failed attempts, and no push")
                 self._push(s, Then("look"))
             return
@@ -195,6 +196,8 @@ class LoopHandlers:
         self._event(s, m, f"no reachable collision-free grasp on the topmost object at "
                     f"{np.round(top_xy, 3).tolist()} ({len(seg.p_W)} points): {why}")
         if what == "give_up":
+            if self._try_push(s, m, seg, view, k, f"no grasp and no push: {why}", spread=True):
+                return
             self._give_up(s, m, seg, "no grasp")
         self._push(s, Then("look"))
 
@@ -214,17 +217,23 @@ class LoopHandlers:
                 return True
         return False
 
-    def _try_push(self, s, m, seg, view, k, why) -> bool:
+    def _try_push(self, s, m, seg, view, k, why, *, spread: bool = False) -> bool:
         """Plans a push of ``seg``'s object (``pile.push``) and puts its steps, then a look, in
-        the plan; False (with the reasons in the log) when there is none."""
+        the plan; False (with the reasons in the log) when there is none or no push is left.
+        ``spread``: a push into the neighbours (``push_candidates(spread=True)``), the last
+        thing tried before giving up on an object hemmed in on every side."""
+        if not self._pushes_left(s):
+            return False
         region = s.mem.regions[k]
         rejected = []
         plans = push_candidates(seg, view, self.ik, m.q, self.pile, tried=region.pushed,
-                                rejected=rejected)
+                                spread=spread, rejected=rejected)
         if not plans:
             reasons = "; ".join(sorted({r for _, r in rejected}))[:300] or "no direction left"
-            self._event(s, m, f"no push either ({reasons})")
+            self._event(s, m, f"no {'spreading push' if spread else 'push'} either ({reasons})")
             return False
+        if spread:
+            why = f"spreading the nest, into {plans[0].swept} points of other objects: {why}"
         plan = plans[0]
         index = len(s.mem.pushes) + 1
         s.mem.pushes.append(PushRecord(index, tuple(round(float(v), 4) for v in plan.object_xy),
