@@ -6,7 +6,7 @@
     python -m benchmarks.pile_scans /tmp/bank --figure f.png --before /tmp/old_bank
     python -m benchmarks.pile_scans /tmp/bank --train-seeds 0 1 --add-pile-scans
     python -m benchmarks.pile_scans /tmp/bank --steps 200 1600 --train-bank data/pile_scans/lego_clutter
-    python -m benchmarks.pile_scans data/pile_scans/lego_clutter_58_69 --add-pile-scans \
+    python -m benchmarks.pile_scans data/pile_scans/lego_clutter_200_209 --add-pile-scans \
         --train-bank data/pile_scans/lego_clutter      # + a row on both banks
 
 A bank is the grids a pile episode's robot classified, each with the true label of what it held

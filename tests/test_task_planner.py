@@ -593,6 +593,31 @@ def test_the_attempts_at_a_place_run_out_into_a_push_or_else_a_give_up(planner):
     assert any("no push either" in e for e in s.mem.events)
 
 
+def test_a_nest_whose_attempts_ran_out_gets_a_spreading_push_before_a_give_up(planner):
+    """The tower hemmed in on three sides (tests/test_pile_push.py's nest), its attempts run
+    out: no push leads out of the nest, so the robot pushes it into the neighbours (one of
+    its pushes) instead of giving up; with pushes already tried every way it gives up."""
+    import math
+
+    from tests.test_pile_push import nest
+
+    seg, view = nest()
+    top = seg.top_face_xy()
+    s = _choose(planner, region=Region(top, failures=3, push_due=True), seg_view=(seg, view))
+    (push,) = s.mem.pushes
+    assert push.why.startswith("spreading the nest, into ") and push.why.endswith(
+        "points of other objects: 3 failed attempts"), push.why
+    assert push.direction_W[1] > 0.8 and not s.mem.given_up and s.mode == "push"
+    assert any("no push either" in e for e in s.mem.events)
+    every = tuple(np.array([math.cos(a), math.sin(a), 0.0])
+                  for a in np.radians(np.arange(0, 360, 15)))
+    s = _choose(planner, region=Region(top, failures=3, push_due=True, pushed=every),
+                seg_view=(seg, view))
+    assert not s.mem.pushes and [g.why for g in s.mem.given_up] == [
+        "3 failed attempts, and no push"]
+    assert any("no spreading push either" in e for e in s.mem.events)
+
+
 def test_the_last_failed_attempt_at_a_place_makes_the_next_choice_there_a_push(planner):
     """The third failure at a place (max_attempts_per_object): with pushes left the region
     is marked for a push and nothing is given up yet; with none left, the give-up follows

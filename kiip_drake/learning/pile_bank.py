@@ -25,8 +25,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 
 # The shipped bank: the robot's labelled scans of the piles of scenarios/lego_clutter.yaml
-# seeds 20-35 (not the benchmark's seeds 0-9, nor 10-16 where the crop was studied), made with
-# `python -m benchmarks.pile --seeds ... --save-scans DIR` (data/pile_scans/README.md).
+# seeds 20-35, 58-69 and 70-81 (200 grids; not the benchmark's seeds 0-9 and 120-129, nor 10-16
+# where the crop was studied), made with `python -m benchmarks.pile --seeds ... --save-scans
+# DIR` (data/pile_scans/README.md).
 PILE_SCANS = ROOT / "data" / "pile_scans" / "lego_clutter"
 
 _FIELDS = ("occupancy", "true_label", "predicted", "confidence", "unknown", "seed", "attempt",
