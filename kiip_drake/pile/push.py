@@ -232,14 +232,18 @@ def push_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, pile: Pile
     # (With the bins' walls: the fingers' start and descent beside a bin must miss them.)
     around = np.concatenate([view.p_W, view.bins_W])
     scene = PointIndex(around[np.linalg.norm(around[:, :2] - c, axis=1) < 0.2])
-    # What the fingers themselves must not run into along the push: every other object.
-    obstacles = PointIndex(rest[np.linalg.norm(rest[:, :2] - c, axis=1) < 0.2])
+    # What the fingers themselves must not run into along the push: every other object (not
+    # for a spreading push, whose fingers run into the neighbours by design: a nest's are
+    # within a finger's width; only their descent must be clear).
+    obstacles = None if spread else PointIndex(rest[np.linalg.norm(rest[:, :2] - c, axis=1)
+                                                    < 0.2])
     near = others[np.linalg.norm(others[:, :2] - c, axis=1) < 0.1]
     toward = (near[:, :2] - c) / np.maximum(np.linalg.norm(near[:, :2] - c, axis=1),
                                             1e-6)[:, None]
     # A spreading push shoves the neighbours too, with the object and with the fingers: what
     # lies within SPREAD_SHOVED_M of the object must stay on the table, pushed as far as it.
-    shoved = others[np.linalg.norm(others[:, :2] - c, axis=1) < SPREAD_SHOVED_M]
+    shoved = others[np.linalg.norm(others[:, :2] - c, axis=1) < SPREAD_SHOVED_M] if spread \
+        else None
     raw = []
     for k in range(cfg.num_directions):
         a = 2 * math.pi * k / cfg.num_directions
@@ -294,10 +298,8 @@ def push_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, pile: Pile
     for tries, plan in enumerate(raw):
         if out or tries >= cfg.max_ik_tries:
             break
-        # A spreading push's fingers run into the neighbours by design (a nest's are within
-        # a finger's width): only their descent must be clear.
-        if _solve_path(plan, ik, q_seed, scene, None if spread else obstacles, table_z,
-                       seg.top_z_m, cfg, rejected):
+        if _solve_path(plan, ik, q_seed, scene, obstacles, table_z, seg.top_z_m, cfg,
+                       rejected):
             out.append(plan)
     return out
 
