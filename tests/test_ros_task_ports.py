@@ -544,9 +544,13 @@ def test_live_joint_states_stopping_is_the_stamp_matchers_fault_on_station_fault
     st.run(0.3)
     robot.joint_states = False
     took = st.run_until_fault(2.0)
+    # The fault counts from the last joint state received (its age, 1.0x s, is in the
+    # message), not from when the publisher stopped: under load the station's clock can run
+    # ahead of rospy's delivery (on CI the last state before the stop had come 0.25 s
+    # earlier, and the fault came 0.75 s after the stop).
     assert st.out(STATION_FAULT).startswith("station (ros): no joint state on "
                                             "/hsrb/joint_states for 1.0")
-    assert 1.0 <= took < 1.3, took
+    assert took < 1.3, took
 
 
 # --- the station against the simulated robot's transports -------------------------------------
