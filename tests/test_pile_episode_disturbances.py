@@ -1,7 +1,8 @@
 """Pile episodes with world disturbances (split from test_pile_episode.py so that the two files
 run in parallel under pytest-xdist): an object knocked off the table is found on the floor, one
 carried along with a pick is accounted for, an object pushed out of reach from home is picked
-from another side of the table (a push by the robot itself: test_pile_episode.py), and a grip
+from another side of the table (a push by the robot itself: test_pile_episode.py), one nearer
+the robot than the look from home sees is found from the bins view, and a grip
 that slips while lifting is gripped again, and set down when it slips again."""
 
 from kiip_drake.task.episode import FaultInjection, run_episode
@@ -53,6 +54,24 @@ def test_an_object_out_of_reach_from_home_is_picked_from_another_side():
     assert o["outcome"] == "placed" and o["final_location"] == "bin:lego/tower", o
     assert o["attempts"] == 1 and o["scans"] == 1
     assert not any("carried along" in e for e in result.events)     # no false alarm
+
+
+def test_an_object_nearer_the_robot_than_the_home_look_sees_is_found_and_binned():
+    """An object pushed to 2.5 cm from the table's near edge, where from home it lies nearer
+    than the depth camera's 0.5 m (pile seed 201 at 05d222d left an ell there): the look from
+    home sees nothing, the look at the whole table from the bins view finds it, and the
+    robot picks it, scans it and bins it; then both looks see nothing, and the episode
+    ends."""
+    sc = lego_scenario(1)
+    result = run_episode(sc, seed=3, classify=by_label, protocol=SHORT,
+                         faults=FaultInjection(move_to={1: (0, (0.245, 0.06))}), log=None)
+    doc = check_against_truth(result)
+    seen = [e for e in result.events if "the look at the whole table from the bins view "
+            "shows an object at" in e]
+    assert len(seen) == 1, result.events
+    (o,) = doc["objects"]
+    assert o["outcome"] == "placed" and o["final_location"] == "bin:lego/tower", o
+    assert any("nothing left on the table" in e for e in result.events)
 
 
 def test_a_grip_that_slips_while_lifting_is_gripped_again_and_set_down_if_it_slips_again():

@@ -317,7 +317,60 @@ def test_places_given_up_on_are_looked_at_again_once_the_pile_has_changed(planne
     assert type(s.queue[0]).__name__ == "Look"           # the next look has begun
     s = segment(items_picked=0)         # the pile is as it was when the robot gave up
     assert s.mem.retry_rounds == 0 and len(s.mem.ignore_boxes) == 1
-    assert any("nothing left on the table" in e for e in s.mem.events)
+    # Nothing to retry: the whole table is looked at from the bins view before the end.
+    assert [type(a).__name__ for a in s.queue] == ["PlayArm", "Look", "Then"], s.queue
+    assert s.queue[1].purpose == "table" and s.queue[2].name == "table_checked"
+
+
+def _table_check(planner, cloud_W, X_WC, *, queue, home_looks=2, table_check_look=-1):
+    ctx = fixed_context(planner, hand_rad=1.0)
+    s = set_state(planner, ctx, queue=queue, home_looks=home_looks,
+                  table_check_look=table_check_look)
+    s.last_look = dict(cloud=cloud_W, X_WC=X_WC, depth=None)
+    ctx.get_mutable_abstract_state(0).set_value(s)
+    Simulator(planner, ctx).AdvanceTo(0.02)
+    return planner._get(ctx)
+
+
+def test_a_home_look_that_sees_nothing_is_followed_by_a_look_at_the_whole_table(planner):
+    """From home the table's near band lies nearer than the depth camera's 0.5 m: a tower
+    (16 x 16 mm, 38 mm tall) 2.5 cm from the near edge is not in range there (so the home
+    look shows only the table), but it is from the bins view. After the home look the robot
+    looks from the bins view, finds the tower and goes back to the pile view to choose a
+    grasp on it; with an empty table from there too, the episode ends with its floor check.
+    The whole table is looked at once per home look."""
+    from tests.test_pile_push import TABLE, TZ, box_points
+
+    near = (0.245, 0.06)
+    X_home = planner.ik.X_WC(planner.q_perceive_home)
+    X_bins = planner.ik.X_WC(planner.q_bins_view)
+    assert dec.in_view_range([near], TZ, X_home) == []
+    assert len(dec.in_view_range([near], TZ + 0.038, X_bins)) == 1
+    table = np.vstack([TABLE, [[x, y, TZ] for x in np.arange(0.23, 0.25, 0.005)
+                               for y in np.arange(-0.15, 0.28, 0.005)]])
+    s = _table_check(planner, table, X_home, queue=(Then("segment"),))
+    assert [type(a).__name__ for a in s.queue] == ["PlayArm", "Look", "Then"], s.queue
+    assert np.allclose(s.queue[0].waypoints[-1][:7], planner.q_bins_view[:7])
+    assert s.table_check_look == s.home_looks == 3 and not s.mem.events   # this look's
+    # The bins view shows the tower: it becomes the object to grasp, as one seen from home.
+    tower = box_points(*near, 0.008, 0.008, 0.038, step=0.001)
+    s = _table_check(planner, np.vstack([table, tower]), X_bins,
+                     queue=(Then("table_checked"),), table_check_look=2)
+    assert any("nothing seen from home, but the look at the whole table from the bins view "
+               "shows an object at [0.245, 0.06]" in e for e in s.mem.events), s.mem.events
+    assert np.allclose(s.cur["seg"].p_W.mean(axis=0)[:2], near, atol=0.003)
+    assert s.cur["from_home"] and not any("nothing left" in e for e in s.mem.events)
+    assert [type(a).__name__ for a in s.queue] == ["PlayArm", "Then"]
+    assert s.queue[1].name == "choose_grasp"
+    assert np.allclose(s.queue[0].waypoints[-1][:7], planner.q_perceive_home[:7])
+    # Nothing from the bins view either: the end, after the floor check.
+    s = _table_check(planner, table, X_bins, queue=(Then("table_checked"),),
+                     table_check_look=3)
+    assert any("nothing left on the table" in e for e in s.mem.events), s.mem.events
+    assert s.queue[-1].name == "finish", s.queue
+    # A home look that sees nothing again after its table check is the end at once.
+    s = _table_check(planner, table, X_home, queue=(Then("segment"),), table_check_look=3)
+    assert any("nothing left on the table" in e for e in s.mem.events), s.mem.events
 
 
 def test_an_object_on_the_floor_after_an_uncertain_placement_is_not_counted_in_its_bin(

@@ -123,14 +123,47 @@ class LoopHandlers:
             s.mem.ignore_boxes, s.mem.regions = [], []
             self._push(s, Then("look"))
             return
+        if seg is None and s.table_check_look != s.home_looks:
+            # Nothing seen from home: first a look at the whole table from the bins view. From
+            # home, with the torso down, the table's band nearest the robot lies nearer than
+            # the depth camera's 0.5 m (decisions.in_view_range): pile seed 201 at 05d222d left
+            # an ell 3.6 cm from the table's near edge there, and found "nothing left".
+            s.table_check_look, s.mode = s.home_looks, "look"
+            self._push(s, PlayArm((self._open_q(self.q_bins_view),)),
+                       Look(self.perception.frames, "table"), Then("table_checked"))
+            return
         if seg is None:
-            self._event(s, m, "nothing left on the table")
-            self._push(s, *self._floor_check_from(s, self._open_q(s.q_perceive), "at the end"),
-                       Then("finish"))
+            self._nothing_left(s, m)
             return
         s.cur = dict(seg=seg, view=view, from_home=home, regrasp_of=regrasp,
                      target_from_home=s.cur.get("target_from_home") if not home else None)
         self._push(s, Then("choose_grasp"))
+
+    def _nothing_left(self, s, m):
+        self._event(s, m, "nothing left on the table")
+        self._push(s, *self._floor_check_from(s, self._open_q(s.q_perceive), "at the end"),
+                   Then("finish"))
+
+    def _h_table_checked(self, s, m):
+        """The look at the whole table from the bins view (the torso raised) after the look
+        from home saw nothing: an object it shows is picked as one seen from home (the arm
+        back in the pile view first, where the grasp's motion starts)."""
+        s.mode = "segment"
+        look = s.last_look
+        view = perceive(look["cloud"], look["X_WC"], self.pile, self.perception,
+                        ignore_boxes_W=s.mem.ignore_boxes, depth=look["depth"],
+                        camera_info=self.camera_info)
+        seg = topmost_segment(view, self.perception)
+        if seg is None:
+            self._nothing_left(s, m)
+            return
+        xy = [round(float(v), 3) for v in seg.top_face_xy()]
+        self._event(s, m, f"nothing seen from home, but the look at the whole table from the "
+                    f"bins view shows an object at {xy} "
+                    f"({len(seg.p_W)} points)")
+        s.cur = dict(seg=seg, view=view, from_home=True, regrasp_of=None,
+                     target_from_home=None)
+        self._push(s, PlayArm((self._open_q(s.q_perceive),)), Then("choose_grasp"))
 
     def _h_finish(self, s, m):
         s.mode = "done"

@@ -94,6 +94,8 @@ class PlannerState:
     q_perceive: np.ndarray | None = None
     looks: int = 0
     home_looks: int = 0
+    # The home look after which the whole table was last looked at from the bins view.
+    table_check_look: int = -1
     base_for_target: bool = False
     target_xy: np.ndarray | None = None
     near_target: bool = False
