@@ -394,3 +394,23 @@ def test_the_scan_views_command_reads_reports_and_refuses_ones_without_answers(t
     path.write_text(json.dumps([doc]))
     with pytest.raises(SystemExit, match="no scan of 20 views"):
         main(["--reports", str(path)])
+
+
+def test_the_placement_table_counts_a_grid_held_over_the_wall(tmp_path, capsys):
+    """One shipped pile grid (an ell that the release without its grid held 10.7 mm beyond the
+    bin's inner wall; tests/test_pile_bin_walls.py): the table's ell row counts it beyond the
+    walls before, inside with the grid, turned."""
+    import shutil
+
+    from benchmarks.placement import main
+
+    bank = tmp_path / "bank"
+    bank.mkdir()
+    root = Path(__file__).resolve().parent.parent
+    shutil.copy(root / "data" / "pile_scans" / "lego_clutter" / "seed77_attempt5.npz", bank)
+    assert main(["--banks", str(bank), "--out", "-"]) == 0
+    rows = [r for r in capsys.readouterr().out.splitlines() if r.startswith("| lego/ell ")]
+    assert len(rows) == 1
+    cells = [c.strip() for c in rows[0].split("|")[1:-1]]
+    assert cells[1:4] == ["1", "100%", "0%"] and cells[4].startswith("10.7 / 0.0"), cells
+    assert cells[7] == "100%", cells                                   # turned

@@ -27,8 +27,8 @@ from kiip_drake.task.actions import (AwaitScan, CloseHand, Look, MoveBase, OpenH
 from kiip_drake.task.memory import (AttemptRecord, CarriedReport, FloorSighting, GiveUp, Item,
                                     PushRecord, SetDown)
 from kiip_drake.task.motion_plan import (SET_DOWN_CUT_M, floor_clusters, floor_views,
-                                         look_pose, occupied_points_W, place_poses,
-                                         scan_raised_q, set_down_candidates,
+                                         look_pose, occupied_points_G, occupied_points_W,
+                                         place_poses, scan_raised_q, set_down_candidates,
                                          set_down_height_m, set_down_poses, with_hand)
 
 OPEN_HAND_RAD = 1.0
@@ -622,9 +622,11 @@ class LoopHandlers:
         g = s.cur["grasp"]
         b = self.pile.bin_for(label)
         s.cur["bin"] = label
+        occupancy = s.cur.get("scan", {}).get("occupancy")
+        held_G = None if occupancy is None else occupied_points_G(self.protocol, occupancy)
         try:
-            carry, release = place_poses(self.ik, self.pile, b, g.point_G, self.scan_q0,
-                                         g.hand_close_rad)
+            placing = place_poses(self.ik, self.pile, b, g.point_G, self.scan_q0,
+                                  g.hand_close_rad, held_G=held_G)
         except MotionError as e:
             self._event(s, m, f"cannot place: {e}; letting go here")
             s.cur["placed"] = False
@@ -632,6 +634,12 @@ class LoopHandlers:
                        PlayArm((self._open_q(self.q_bins_view),)), Then("verify"))
             return
         s.cur["placed"] = True
+        if placing.room_m is not None:
+            self._event(s, m, f"placing: the grid's footprint leaves {placing.room_m * 1e3:.0f} "
+                        f"mm on its tightest side in bin {label!r}, the pads moved by "
+                        f"{np.round(np.multiply(placing.shift_m, 1e3)).astype(int).tolist()} mm"
+                        + (", the wrist turned for room" if placing.turned else ""))
+        carry, release = placing.carry, placing.release
         self._push(s, PlayArm((self._raised_after_scan(m, g), carry, release)),
                    Then("release", (carry, release)))
 

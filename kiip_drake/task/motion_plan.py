@@ -13,6 +13,7 @@ from pydrake.math import RigidTransform
 
 from kiip_drake.motion import HAND, HsrIk, MotionError
 from kiip_drake.pile.config import PileConfig
+from kiip_drake.pile.scene import bin_boxes
 
 # The robot's pose for looking at the pile: arm up and to the right, out of the camera's view.
 PERCEIVE_ARM = [0.0, 0.0, -1.57, -1.57, 0.0]
@@ -157,35 +158,241 @@ def scan_raised_q(ik: HsrIk, scan_q, raise_m: float = 0.3) -> np.ndarray:
     return q
 
 
-def place_poses(ik: HsrIk, pile: PileConfig, b, point_G, scan_q0, hand_rad) -> tuple:
-    """(carry, release) joint poses over bin ``b``: the held object 20 cm and 2.5 cm over its
-    walls, the hand leaning towards the bin. Raises MotionError when out of reach."""
+# The held object's footprint at the release (its grid's voxels as the release pose holds
+# them) is centred in the bin's inner box; when it leaves less than this on a side there, m,
+# the release's closing direction is chosen among every PLACE_TURN_STEP_DEG about the approach
+# axis for the most room.
+PLACE_MIN_ROOM_M = 0.01
+PLACE_TURN_STEP_DEG = 30.0
+PLACE_CENTRING_STEPS = 3
+# ... and the gripper's boxes (the hand closed on the object, half open, open) may then go no
+# deeper into a bin's wall than at the release without the grid, or this deep, m. (Without
+# the grid the finger boxes, 40 mm along the closing axis from the pads, already reach into
+# the walls' top by up to 8 mm: 248 pile grids' releases, hand-run.)
+PLACE_WALL_TOL_M = 0.003
+# ... raising the release by up to this, m, to keep them clear of it.
+PLACE_MAX_RAISE_M = 0.015
+
+
+@dc.dataclass(frozen=True)
+class Placement:
+    """Joint poses over a bin: ``carry`` 20 cm over its walls, ``release`` 2.5 cm over them.
+    ``room_m``: the least room the held object's footprint leaves in the bin's inner box at
+    the release (None without a grid); ``shift_m``: how far the pads were moved from over the
+    bin's centre to centre the footprint (x, y); ``turned``: the closing direction was chosen
+    for room; ``raised_m``: how much higher than 2.5 cm the release holds the pads, to keep
+    the gripper off the walls."""
+
+    carry: np.ndarray
+    release: np.ndarray
+    room_m: float | None = None
+    shift_m: tuple = (0.0, 0.0)
+    turned: bool = False
+    raised_m: float = 0.0
+
+
+def place_poses(ik: HsrIk, pile: PileConfig, b, point_G, scan_q0, hand_rad,
+                held_G=None, open_rad: float = 1.0) -> Placement:
+    """The carry and release poses over bin ``b``: the pad centre ``point_G`` 20 cm and
+    2.5 cm over its walls, the hand leaning towards the bin. Raises MotionError when out of
+    reach. With ``held_G`` (the held object's voxel centres in G, from its scan's grid), when
+    the object's footprint at that release comes nearer than PLACE_MIN_ROOM_M to the bin's
+    inner walls: the wrist is turned about the approach axis for the most room, the pads are
+    moved to centre the footprint, and the release is raised as far as keeps the gripper's
+    boxes no deeper in a wall than before (``_Fit``). Why: held as the release held them
+    before (pads over the bin's centre, any closing direction), 38% of the ells among the
+    shipped banks' 248 pile grids had voxels beyond the inner walls, up to 11 mm, their lowest
+    voxel at about the walls' top (median 3.7 cm above the bin floor; the walls are 4 cm): the
+    object came down on a wall, and could fall either side of it (pile seed 6 at 2432e2f: an
+    ell reported in its bin lay in the next one). With the grid none of the ells, 1% of all
+    (``python -m benchmarks.placement``, benchmarks/results/placement.txt)."""
     top = pile.table_height_m + b.wall_height_m
     side = 1.0 if b.center_m[1] >= 0.078 else -1.0
     a = np.array([0.0, 0.6 * side, -0.8])
     seed = with_hand(np.r_[[0.45, -1.8, 0.0, -1.0, 0.0], np.asarray(scan_q0)[5:7], 0.0],
                      hand_rad)
     over = np.array([b.center_m[0], b.center_m[1], top])
-    return _held_poses(ik, [over + [0, 0, dz] for dz in (0.20, 0.025)], a, point_G, seed,
-                       hand_rad, 1.0, lambda k: f"bin {b.label!r} at {b.center_m} is out of "
-                       f"reach ({(0.20, 0.025)[k]:.2f} m over its walls)")
+    dzs = (0.20, 0.025)
+
+    def unreachable(k):
+        return f"bin {b.label!r} at {b.center_m} is out of reach ({dzs[k]:.2f} m over its walls)"
+
+    carry, release = _held_poses(ik, [over + [0, 0, dz] for dz in dzs], a, point_G, seed,
+                                 hand_rad, 1.0, unreachable)
+    if held_G is None or not len(held_G):
+        return Placement(carry, release)
+    fit = _Fit(ik, pile, b, np.asarray(held_G, float), point_G, a, over, dzs, hand_rad,
+               (hand_rad, 0.5 * (hand_rad + open_rad), open_rad))
+    fit.tol = max(fit.wall_depth(release), PLACE_WALL_TOL_M)
+    best = (carry, release, 0.0)
+    turned = False
+    if fit.room(release)[0] < PLACE_MIN_ROOM_M:
+        a_n = a / np.linalg.norm(a)
+        e1 = np.cross(a_n, [1.0, 0.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(a_n, e1)
+        for th in np.radians(np.arange(0.0, 360.0, PLACE_TURN_STEP_DEG)):
+            got = fit.poses(np.zeros(2), np.cos(th) * e1 + np.sin(th) * e2, 0.2, seed)
+            if got is not None and fit.room(got[1])[0] > fit.room(best[1])[0] + 1e-4:
+                best, turned = got, True
+    # Centred, unless it is PLACE_MIN_ROOM_M clear of the walls already: the pads moved by the
+    # footprint's offset from the bin's centre, again from where that put it (the IK's wrist
+    # moves with the target), at most PLACE_CENTRING_STEPS times (half a step where the whole
+    # one is not clear); the closing direction kept.
+    shift = np.zeros(2)
+    for _ in range(PLACE_CENTRING_STEPS if fit.margin(best[1]) < PLACE_MIN_ROOM_M else 0):
+        q = best[1]
+        err = np.asarray(b.center_m, float) - fit.room(q)[1]
+        if np.linalg.norm(err) < 0.002:
+            break
+        c_W = ik.X_WG(q).rotation().matrix()[:, 1]
+        for step in (err, 0.5 * err):
+            got = fit.poses(shift + step, c_W, 0.3, q)
+            if got is not None:
+                break
+        if got is None or fit.margin(got[1]) <= fit.margin(q):
+            break
+        shift, best = shift + step, got
+    carry, release, raised = best
+    return Placement(carry, release, fit.room(release)[0], (float(shift[0]), float(shift[1])),
+                     turned, raised)
+
+
+@dc.dataclass
+class _Fit:
+    """place_poses' search for a release that holds the object's footprint (``held_G``) in
+    bin ``b`` with the gripper no deeper in a wall than ``tol``."""
+
+    ik: HsrIk
+    pile: PileConfig
+    b: object
+    held_G: np.ndarray
+    point_G: np.ndarray
+    approach_W: np.ndarray
+    over: np.ndarray
+    dzs: tuple
+    hand_rad: float
+    hands: tuple
+    tol: float = np.inf
+
+    def __post_init__(self):
+        self.walls = _wall_boxes(self.pile)
+
+    def room(self, q) -> tuple:
+        return _footprint_room(self.ik.X_WG(q), self.held_G, self.b)
+
+    def margin(self, q) -> float:
+        return _footprint_margin(self.ik.X_WG(q), self.held_G, self.b)
+
+    def wall_depth(self, q) -> float:
+        return _gripper_wall_depth(self.ik, q, self.hands, self.walls)
+
+    def poses(self, shift, closing_W, closing_tol_rad, q_seed):
+        """(carry, release, raised) with the pads moved by ``shift`` (x, y), y_G within
+        ``closing_tol_rad`` of ``closing_W``, the release raised (up to PLACE_MAX_RAISE_M)
+        until the gripper is no deeper in a wall than ``tol``; None if out of reach or not
+        clear."""
+        raised = 0.0
+        for _ in range(2):
+            pts = [self.over + [shift[0], shift[1], dz] for dz in (self.dzs[0],
+                                                                   self.dzs[1] + raised)]
+            got = _release_then_carry(self.ik, pts, self.approach_W, self.point_G, q_seed,
+                                      self.hand_rad, closing_W, closing_tol_rad)
+            if got is None:
+                return None
+            depth = self.wall_depth(got[1])
+            if depth <= self.tol:
+                return (*got, raised)
+            raised += depth - self.tol + 0.001
+            if raised > PLACE_MAX_RAISE_M:
+                return None
+        return None
+
+
+def _wall_boxes(pile: PileConfig) -> list:
+    """(centre, half extents) of every bin wall (pile.scene.bin_boxes: what the scene has)."""
+    return [(np.asarray(w.center_W, float), np.asarray(w.size, float) / 2)
+            for b in pile.bins for w in bin_boxes(b, pile.table_height_m)]
+
+
+def _gripper_wall_depth(ik: HsrIk, q, hand_rads, walls, step_m: float = 0.003) -> float:
+    """How far below a bin wall's top the gripper's collision boxes reach into the wall, m,
+    with the arm at ``q`` and the hand at each of ``hand_rads`` (the boxes sampled on a
+    ``step_m`` lattice; 0 when none is in a wall)."""
+    deepest = 0.0
+    for h in hand_rads:
+        X_WG = ik.X_WG(with_hand(q, h))
+        for X_GB, half in ik.kin.gripper_boxes_G():
+            axes = [np.arange(-e, e + 1e-9, step_m) if e > step_m else np.zeros(1) for e in half]
+            p = X_WG.multiply(X_GB.multiply(
+                np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3).T)).T
+            for c, e in walls:
+                inside = np.all(np.abs(p - c) <= e, axis=1)
+                if inside.any():
+                    deepest = max(deepest, float(c[2] + e[2] - p[inside, 2].min()))
+    return deepest
+
+
+def _release_then_carry(ik: HsrIk, points_W, approach_W, point_G, q_seed, hand_rad, c_W,
+                        closing_tol_rad):
+    """(carry, release) holding the pads at ``points_W`` (carry's, release's), the release
+    solved first from ``q_seed`` with y_G within ``closing_tol_rad`` of ``c_W``, the carry
+    from the release with that closing too where it reaches that way, else with any; None
+    when the release is out of reach."""
+    seed = with_hand(q_seed, hand_rad)
+    r = ik.solve_grasp(np.asarray(points_W[1], float), approach_W, c_W, q_seed=seed,
+                       point_G=point_G, angle_tol_rad=1.0, closing_tol_rad=closing_tol_rad,
+                       symmetric_closing=False)
+    if r is None:
+        return None
+    release = with_hand(r.q, hand_rad)
+    for tol in (closing_tol_rad, 1.6):
+        c = ik.solve_grasp(np.asarray(points_W[0], float), approach_W, c_W, q_seed=release,
+                           point_G=point_G, angle_tol_rad=1.0, closing_tol_rad=tol,
+                           symmetric_closing=tol > 1.5)
+        if c is not None:
+            return with_hand(c.q, hand_rad), release
+    return None
+
+
+def _footprint_room(X_WG: RigidTransform, held_G, b) -> tuple:
+    """(the least room, m, the held points' x-y bounding box would leave in bin ``b``'s inner
+    box centred in it; the box's centre, x y) with the gripper at ``X_WG``."""
+    p = X_WG.multiply(held_G.T).T[:, :2]
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    return float(np.min(np.asarray(b.inner_size_m) - (hi - lo)) / 2), (lo + hi) / 2
+
+
+def _footprint_margin(X_WG: RigidTransform, held_G, b) -> float:
+    """The least distance, m, from the held points (x, y) to bin ``b``'s inner walls with the
+    gripper at ``X_WG``: negative when some lie beyond them."""
+    p = X_WG.multiply(held_G.T).T[:, :2]
+    return float(np.min(np.asarray(b.inner_size_m) / 2 - np.abs(p - np.asarray(b.center_m))))
 
 
 def _held_poses(ik: HsrIk, points_W, approach_W, point_G, seed, hand_rad, angle_tol_rad,
-                unreachable) -> tuple:
+                unreachable, *, closing_W=(1.0, 0.0, 0.0), closing_tol_rad=1.6) -> tuple:
     """Joint poses that hold the pad centre ``point_G`` at each of ``points_W`` in turn (z_G
-    within ``angle_tol_rad`` of ``approach_W``, any closing direction), each IK seeded by the
-    last. Raises MotionError(``unreachable(k)``) at the first point k out of reach."""
+    within ``angle_tol_rad`` of ``approach_W``, y_G within ``closing_tol_rad`` of
+    ``closing_W``: by default any closing direction), each IK seeded by the last. Raises
+    MotionError(``unreachable(k)``) at the first point k out of reach."""
     poses = []
     for k, p in enumerate(points_W):
-        r = ik.solve_grasp(np.asarray(p, float), approach_W, np.array([1.0, 0.0, 0.0]),
+        r = ik.solve_grasp(np.asarray(p, float), approach_W, np.asarray(closing_W, float),
                            q_seed=seed, point_G=point_G, angle_tol_rad=angle_tol_rad,
-                           closing_tol_rad=1.6)
+                           closing_tol_rad=closing_tol_rad,
+                           symmetric_closing=closing_tol_rad > 1.5)
         if r is None:
             raise MotionError(unreachable(k))
         seed = with_hand(r.q, hand_rad)
         poses.append(seed)
     return tuple(poses)
+
+
+def occupied_points_G(protocol, occupancy) -> np.ndarray:
+    """The centres of a scan's occupied voxels in the gripper frame G."""
+    idx = np.argwhere(np.asarray(occupancy) > 0)
+    return protocol.grid_origin_G + (idx + 0.5) * protocol.voxel_size_m
 
 
 # Set-down spots for a re-grasp: a grid over the table top this far apart, m, at least
@@ -248,6 +455,5 @@ def set_down_poses(ik: HsrIk, spot_W, height_m: float, point_G, approach_W, hand
 
 def occupied_points_W(protocol, occupancy, X_WG: RigidTransform) -> np.ndarray:
     """The centres of a scan's occupied voxels (gripper frame G) put in W by X_WG."""
-    idx = np.argwhere(np.asarray(occupancy) > 0)
-    p_G = protocol.grid_origin_G + (idx + 0.5) * protocol.voxel_size_m
+    p_G = occupied_points_G(protocol, occupancy)
     return X_WG.multiply(p_G.T).T if len(p_G) else np.zeros((0, 3))
