@@ -158,17 +158,17 @@ def scan_raised_q(ik: HsrIk, scan_q, raise_m: float = 0.3) -> np.ndarray:
     return q
 
 
-# The held object's footprint at the release (its grid's voxels as the release pose holds
-# them) is centred in the bin's inner box; when it leaves less than this on a side there, m,
-# the release's closing direction is chosen among every PLACE_TURN_STEP_DEG about the approach
-# axis for the most room.
+# When the held object's footprint at the release (its grid's voxels as the release pose
+# holds them) comes nearer than this to the bin's inner walls, m, the release's closing
+# direction is chosen among every PLACE_TURN_STEP_DEG about the approach axis for the most
+# room, and the footprint is centred (PLACE_CENTRING_STEPS moves of the pads at most).
 PLACE_MIN_ROOM_M = 0.01
 PLACE_TURN_STEP_DEG = 30.0
 PLACE_CENTRING_STEPS = 3
 # ... and the gripper's boxes (the hand closed on the object, half open, open) may then go no
 # deeper into a bin's wall than at the release without the grid, or this deep, m. (Without
 # the grid the finger boxes, 40 mm along the closing axis from the pads, already reach into
-# the walls' top by up to 8 mm: 248 pile grids' releases, hand-run.)
+# the walls' top by up to 5 mm: benchmarks.placement.)
 PLACE_WALL_TOL_M = 0.003
 # ... raising the release by up to this, m, to keep them clear of it.
 PLACE_MAX_RAISE_M = 0.015
