@@ -1,6 +1,8 @@
 """The task planner's decisions on hand-made inputs (no physics): each rule of the loop, and
 the planner system itself driven through a grasp and a scan with fixed inputs."""
 
+import dataclasses as dc
+
 import numpy as np
 import pytest
 
@@ -339,3 +341,21 @@ def test_a_stop_confidence_below_the_bin_or_regrasp_threshold_is_refused_by_name
         PileConfig(stop_scan_min_views=13, stop_scan_confidence=0.7).validate()
     with pytest.raises(ValueError, match="stop_scan_min_views"):
         PileConfig(stop_scan_min_views=-1).validate()
+
+
+def test_a_places_record_follows_its_object_as_blocked_grasps_shove_it():
+    """Pile seed 2 at d7ef9f5: each blocked attempt shoved a pyramid 1 cm on (pad centres at
+    x = 0.453, 0.441, 0.433, 0.423, ...). The place's record follows it, so its failures add
+    up (and the push due after three comes); an object 5 cm away has its own record, and of
+    two records within reach the nearer one is used."""
+    from kiip_drake.task.memory import TaskMemory
+
+    mem = TaskMemory()
+    for x in (0.453, 0.441, 0.433, 0.423, 0.413, 0.403):
+        k = mem.region_of((x, 0.036))
+        mem.regions[k] = dc.replace(mem.regions[k], failures=mem.regions[k].failures + 1)
+    assert len(mem.regions) == 1 and mem.regions[0].failures == 6
+    assert np.allclose(mem.regions[0].xy, [0.403, 0.036])
+    assert mem.region_of((0.353, 0.036)) == 1                 # 5 cm on: another object
+    assert mem.region_of((0.385, 0.036)) == 0                 # 1.8 cm from 0, 3.2 cm from 1
+    assert mem.region_of((0.365, 0.036)) == 1 and len(mem.regions) == 2

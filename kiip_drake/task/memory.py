@@ -185,11 +185,19 @@ class TaskMemory:
         return len(self.items) + len(self.pushes)
 
     def region_of(self, xy, radius_m: float = 0.025) -> int:
-        """Index of the region within ``radius_m`` of ``xy`` (a new one if none)."""
-        for k, r in enumerate(self.regions):
-            if np.linalg.norm(r.xy - np.asarray(xy)) < radius_m:
-                return k
-        self.regions.append(Region(np.asarray(xy, float)))
+        """Index of the region nearest ``xy`` within ``radius_m`` of it, moved to ``xy`` (a new
+        one if none). The record follows its object: fingers that come down on an object
+        shove it, and pile seed 2 at d7ef9f5 had a pyramid blocked seven times running, each
+        attempt shoving it 1 cm on, so that after three the place was more than 2.5 cm from
+        where its record was kept; every later attempt started a new record, and the push
+        due after three failures never came."""
+        xy = np.asarray(xy, float)
+        d = [np.linalg.norm(r.xy - xy) for r in self.regions]
+        if d and min(d) < radius_m:
+            k = int(np.argmin(d))
+            self.regions[k] = dc.replace(self.regions[k], xy=xy)
+            return k
+        self.regions.append(Region(xy))
         return len(self.regions) - 1
 
 
