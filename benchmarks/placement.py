@@ -89,8 +89,9 @@ def table(ik, pile, rows) -> str:
                 f"| {max(a[:, 0].max(), 0) * 1e3:.1f} / {max(a[:, 1].max(), 0) * 1e3:.1f} | "
                 + " / ".join(f"{a[:, k].max() * 1e3:.1f}" for k in (2, 3, 4)) + " | "
                 + " / ".join(f"{a[:, k].max() * 1e3:.1f}" for k in (5, 6, 7))
-                + f" | {np.mean(a[:, 8]):.0%} | {np.mean(a[:, 9]):.0%} | {np.mean(a[:, 10] > 0):.0%}"
-                f" ({raised.mean() * 1e3 if len(raised) else 0:.1f}) |")
+                + f" | {np.mean(a[:, 8]):.0%} | {np.mean(a[:, 9]):.0%} "
+                f"| {np.mean(a[:, 10] > 0):.0%} "
+                f"({raised.mean() * 1e3 if len(raised) else 0:.1f}) |")
 
     lines += [row(lab, stats[lab]) for lab in labels]
     lines.append(row("all", [x for lab in labels for x in stats[lab]]))
@@ -109,8 +110,9 @@ def main(argv=None) -> int:
             ap.error(f"--banks: {bank} is not a folder")
     t0 = time.perf_counter()
     ik, pile, rows = releases(args.banks, args.scenario)
-    text = (f"# python -m benchmarks.placement: {len(rows)} pile grids of "
-            f"{', '.join(str(b.relative_to(ROOT)) if b.is_relative_to(ROOT) else str(b) for b in args.banks)}"
+    names = ", ".join(str(b.relative_to(ROOT)) if b.is_relative_to(ROOT) else str(b)
+                      for b in args.banks)
+    text = (f"# python -m benchmarks.placement: {len(rows)} pile grids of {names}"
             f", each held as the release over its predicted label's bin holds it "
             f"(hand {HAND_RAD} rad), {time.perf_counter() - t0:.0f} s\n\n" + table(ik, pile, rows)
             + "\n")
