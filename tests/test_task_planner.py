@@ -20,6 +20,7 @@ from kiip_drake.station.sim import camera_info_of, head_camera_config
 from kiip_drake.systems.joint_state import make_state
 from kiip_drake.task import decisions as dec
 from kiip_drake.task.actions import AwaitScan, MoveBase, Then
+from kiip_drake.task.clearance import PATH_RAISES_M
 from kiip_drake.task.memory import AttemptRecord, Item, PushRecord, Region
 from kiip_drake.task.planner import PLANNER, SEQUENCER, Measured, TaskPlanner
 
@@ -452,11 +453,13 @@ def test_an_unsure_answer_sets_the_object_down_on_a_free_spot_to_regrasp_it(plan
     steps = [type(a).__name__ for a in s.queue]
     assert steps[-4:] == ["OpenHand", "Wait", "PlayArm", "Then"], steps
     assert s.queue[-1].name == "set_down_done"
-    # Out of the scan straight up from where the arm is (here the measured perceive pose),
-    # the grip held, then over the spot.
-    up, q = s.queue[0].waypoints[0], planner.q_perceive_home
-    assert up[0] == pytest.approx(q[0] + 0.3) and np.allclose(up[1:7], q[1:7])
-    assert up[7] == g.hand_close_rad
+    # Out of the scan straight up from where the arm is (here the measured perceive pose) by
+    # one of the raises task.clearance tries, the grip held, then over the spot.
+    way, q = s.queue[0].waypoints, planner.q_perceive_home
+    assert len(way) in (2, 3) and all(w[7] == g.hand_close_rad for w in way)
+    if len(way) == 3:
+        assert np.allclose(way[0][1:7], q[1:7])
+        assert any(way[0][0] - q[0] == pytest.approx(r) for r in PATH_RAISES_M[1:])
     # Sure of its answer, but the grid spans more than one LEGO structure can (85 mm): two
     # objects in the hand; set down, and the first scan's answer is not to be used.
     big = np.zeros((30, 30, 30), np.uint8)

@@ -21,6 +21,8 @@ from kiip_drake.pile.push import push_candidates
 from kiip_drake.pile.perception import (bin_voxels, new_voxels, perceive, topmost_segment,
                                         vanished_objects)
 from kiip_drake.task import decisions as dec
+from kiip_drake.task.clearance import (PATH_RAISES_M, TableTops, gripper_points_G,
+                                       held_points_G, lowest_raise, raised)
 from kiip_drake.task.report import UNCONFIRMED
 from kiip_drake.task.actions import (AwaitScan, CloseHand, Look, MoveBase, OpenHand, PlayArm,
                                      Then, Wait)
@@ -439,12 +441,19 @@ class LoopHandlers:
             steps = [PlayArm((up, raised)), self._drive(s, goal),
                      Then("event", (f"base back {self._scan_place} with the object",)),
                      PlayArm((first,))]
-        elif np.allclose(goal, 0.0, atol=1e-6):
-            steps = [PlayArm(((up,) if first_scan else ()) + (raised, first))]
         else:
-            # Up and in over the robot first: the slide along the table moves the hand too.
-            steps = [PlayArm(((up,) if first_scan else ()) + (raised,)),
-                     self._drive(s, goal), PlayArm((first,))]
+            if first_scan:
+                # Only as high over the scan pose as keeps the hand, the object and the
+                # forearm clear of the table and the pile (task.clearance), not 0.3 m always.
+                slide = not np.allclose(goal, 0.0, atol=1e-6)
+                raised = with_hand(self._way_in_raised(s, g, up, first, goal if slide
+                                                       else None), hand)
+            if np.allclose(goal, 0.0, atol=1e-6):
+                steps = [PlayArm(((up,) if first_scan else ()) + (raised, first))]
+            else:
+                # Up and in over the robot first: the slide along the table moves the hand.
+                steps = [PlayArm(((up,) if first_scan else ()) + (raised,)),
+                         self._drive(s, goal), PlayArm((first,))]
         self._push(s, *steps, Then("scan"))
 
     @property
@@ -592,7 +601,7 @@ class LoopHandlers:
                 continue
             self._event(s, m, f"{why}: setting the object down at "
                         f"{np.round(spot[:2], 3).tolist()} to pick it up again another way")
-            self._push(s, PlayArm((self._raised_after_scan(m, g), over, release)),
+            self._push(s, PlayArm(self._raised_after_scan(s, m, g, over) + (release,)),
                        OpenHand(OPEN_HAND_RAD),
                        Wait(0.3), PlayArm((self._open_q(over), self._open_q(s.q_perceive))),
                        Then("set_down_done", (spot, why, self.ik.X_WG(release).rotation()
@@ -640,15 +649,53 @@ class LoopHandlers:
                         f"{np.round(np.multiply(placing.shift_m, 1e3)).astype(int).tolist()} mm"
                         + (", the wrist turned for room" if placing.turned else ""))
         carry, release = placing.carry, placing.release
-        self._push(s, PlayArm((self._raised_after_scan(m, g), carry, release)),
+        self._push(s, PlayArm(self._raised_after_scan(s, m, g, carry) + (release,)),
                    Then("release", (carry, release)))
 
-    def _raised_after_scan(self, m, g):
-        """The way out of a scan: straight up from where it ended (``m.q``, measured), the
-        grip held. Going back to the first pose's wrist roll instead (as before) turned the
-        wrist 5 rad from the last pose's, and back towards the bin's: 8.4 s of the carry,
-        against 3.8 s for the lift alone (``motion.segment_duration_s``)."""
-        return with_hand(scan_raised_q(self.ik, m.q), g.hand_close_rad)
+    def _raised_after_scan(self, s, m, g, to_q):
+        """The way out of a scan towards ``to_q`` (over a bin, over a set-down spot): straight
+        up from where it ended (``m.q``, measured), the grip held, then there. Going back to
+        the first pose's wrist roll instead (as before) turned the wrist 5 rad from the last
+        pose's, and back towards the bin's: 8.4 s of the carry, against 3.8 s for the lift
+        alone (``motion.segment_duration_s``). Up only as far as keeps the hand, the object
+        (its grid) and the forearm clear of the table (task.clearance): the waypoints."""
+        q = with_hand(m.q, g.hand_close_rad)
+        occupancy = s.cur.get("scan", {}).get("occupancy")
+        held = None if occupancy is None else occupied_points_G(self.protocol, occupancy)
+        if (held is None or not len(held)) and s.cur.get("seg") is not None:
+            held = held_points_G(self.ik, g.q_grasp, s.cur["seg"].p_W,
+                                 self.pile.table_height_m)
+        if held is None or not len(held):
+            r = PATH_RAISES_M[-1]            # nothing known of the object: the full raise
+        else:
+            r = lowest_raise(self.ik, lambda r: [(None, [q, raised(self.ik, q, r), to_q])],
+                             np.concatenate([gripper_points_G(self.ik, q), held]),
+                             self._table_tops(s))
+        return ((raised(self.ik, q, r),) if r > 0 else ()) + (to_q,)
+
+    def _way_in_raised(self, s, g, up, first, slide_to):
+        """The pose over the first scan pose on the way in from ``up`` (over the pick): the
+        first scan pose raised by ``clearance.lowest_raise`` (the base sliding to
+        ``slide_to`` on the way, unless None)."""
+        if s.cur.get("seg") is None:
+            return raised(self.ik, first, PATH_RAISES_M[-1])    # the object unknown
+        pts = np.concatenate([gripper_points_G(self.ik, up),
+                              held_points_G(self.ik, g.q_grasp, s.cur["seg"].p_W,
+                                            self.pile.table_height_m)])
+
+        def legs(r):
+            via = raised(self.ik, first, r)
+            if slide_to is None:
+                return [(None, [up, via, first])]
+            mid = 0.5 * (np.asarray(self.ik.base_pose, float) + slide_to)
+            return [(None, [up, via]), (mid, [via, via]), (slide_to, [via, first])]
+        return raised(self.ik, first, lowest_raise(self.ik, legs, pts, self._table_tops(s)))
+
+    def _table_tops(self, s):
+        """The table as the last look from home saw it, less the held object (task.clearance)."""
+        look = s.mem.home_look
+        return TableTops.of(self.pile, look.get("objects_W", np.zeros((0, 3))),
+                            exclude_W=s.cur["seg"].p_W if s.cur.get("seg") else None)
 
     def _h_release(self, s, m, carry, release):
         s.mode = "drop"
