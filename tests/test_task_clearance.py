@@ -38,14 +38,6 @@ def test_the_map_holds_the_table_the_walls_and_the_seen_points_and_nothing_off_t
     assert got[5] == -np.inf
 
 
-def test_the_held_objects_own_points_are_not_obstacles():
-    own = box_points(0.43, 0.06, 0.008, 0.008, 0.05)
-    other = box_points(0.50, 0.06, 0.008, 0.008, 0.02)
-    tops = TableTops.of(PILE, np.vstack([own, other]), exclude_W=own)
-    assert tops.top([[0.43, 0.06, 1.0]])[0] == pytest.approx(TZ)
-    assert tops.top([[0.50, 0.06, 1.0]])[0] == pytest.approx(TZ + 0.02)
-
-
 def test_a_held_object_hangs_down_to_the_table_as_it_was_seen(ik):
     """Seen from above as a 16 mm square top 50 mm over the table, the object held by a grasp
     at its top is its top and columns under it to the table: 5 cm below the top in W."""

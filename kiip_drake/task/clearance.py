@@ -43,9 +43,6 @@ CELL_M = 0.01
 TABLE_MARGIN_M = 0.03
 # Lattice step of the gripper's collision boxes for the check, m.
 GRIPPER_STEP_M = 0.01
-# Seen points within this of the held object's own points (where it was picked) are not
-# obstacles: the object is in the hand now, m.
-OWN_POINTS_M = 0.012
 
 
 @dc.dataclass(frozen=True)
@@ -57,9 +54,11 @@ class TableTops:
     z: np.ndarray          # (nx, ny)
 
     @staticmethod
-    def of(pile: PileConfig, objects_W, *, exclude_W=None) -> "TableTops":
-        """From the last look's object points ``objects_W`` (n, 3), without those within
-        OWN_POINTS_M of ``exclude_W`` (the held object as it was seen before the pick)."""
+    def of(pile: PileConfig, objects_W) -> "TableTops":
+        """From the last look's object points ``objects_W`` (n, 3). The held object's own
+        points, where it lay before the pick, stay in: the way out of the scan passes over
+        the pile, and its neighbours there are what they touch (a map without the points
+        near it would lose them too)."""
         c = np.asarray(pile.table_center_m, float)
         half = np.asarray(pile.table_size_m, float) / 2 + TABLE_MARGIN_M
         lo = c - half
@@ -74,8 +73,6 @@ class TableTops:
                 z[i0[0]:i1[0], i0[1]:i1[1]] = np.maximum(z[i0[0]:i1[0], i0[1]:i1[1]],
                                                          wc[2] + ws[2] / 2)
         p = np.asarray(objects_W, float).reshape(-1, 3)
-        if exclude_W is not None and len(p) and len(exclude_W):
-            p = p[~_near(p, np.asarray(exclude_W, float).reshape(-1, 3), OWN_POINTS_M)]
         if len(p):
             ij = np.floor((p[:, :2] - lo) / CELL_M).astype(int)
             for di in (-1, 0, 1):
@@ -93,17 +90,6 @@ class TableTops:
         out = np.full(len(p), -np.inf)
         out[ok] = self.z[ij[ok, 0], ij[ok, 1]]
         return out
-
-
-def _near(p, q, r) -> np.ndarray:
-    """Which points of ``p`` lie within ``r`` of a point of ``q`` (a voxel hash of ``q``:
-    exact for the cube of side ``r`` around each, a little more than the ball)."""
-    keys = {tuple(k) for k in np.floor(q / r).astype(int)}
-    kp = np.floor(p / r).astype(int)
-    near = np.zeros(len(p), bool)
-    for d in np.stack(np.meshgrid(*[(-1, 0, 1)] * 3, indexing="ij"), -1).reshape(-1, 3):
-        near |= np.array([tuple(k) in keys for k in kp + d])
-    return near
 
 
 def gripper_points_G(ik: HsrIk, q, step_m: float = GRIPPER_STEP_M) -> np.ndarray:

@@ -692,10 +692,8 @@ class LoopHandlers:
         return raised(self.ik, first, lowest_raise(self.ik, legs, pts, self._table_tops(s)))
 
     def _table_tops(self, s):
-        """The table as the last look from home saw it, less the held object (task.clearance)."""
-        look = s.mem.home_look
-        return TableTops.of(self.pile, look.get("objects_W", np.zeros((0, 3))),
-                            exclude_W=s.cur["seg"].p_W if s.cur.get("seg") else None)
+        """The table as the last look from home saw it (task.clearance)."""
+        return TableTops.of(self.pile, s.mem.home_look.get("objects_W", np.zeros((0, 3))))
 
     def _h_release(self, s, m, carry, release):
         s.mode = "drop"
