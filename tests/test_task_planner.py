@@ -473,10 +473,35 @@ def test_an_unsure_answer_sets_the_object_down_on_a_free_spot_to_regrasp_it(plan
     down = [e for e in s.mem.events if "setting the object down at" in e]
     xy = np.array(eval(down[-1].split("down at ")[1].split(" to pick")[0]))
     assert (X_CW @ np.array([xy[0], xy[1], P().table_height_m + 0.0733]))[2] >= 0.5
+    # ... and where the 114 mm footprint, as the release holds it, keeps room for the fingers
+    # from the bins, the table's edges and the pile.
+    from kiip_drake.task.motion_plan import (SET_DOWN_FOOTPRINT_CLEAR_M, footprint_clearance_m,
+                                             occupied_points_G)
+    release = s.queue[0].waypoints[-1]
+    fp = planner.ik.X_WG(release).multiply(occupied_points_G(planner.protocol, big).T).T
+    assert footprint_clearance_m(planner.pile, fp[:, :2], [[0.43, 0.06]]) \
+        >= SET_DOWN_FOOTPRINT_CLEAR_M
     s = classify(np.zeros((0, 2)))                                   # no bare table seen
     assert any("no free spot on the table" in e and "-> bin 'lego/ell'" in e
                for e in s.mem.events), s.mem.events
     assert s.mem.items[0].why == ""
+
+
+def test_a_footprints_clearance_is_its_least_distance_to_walls_edges_and_objects():
+    from kiip_drake.task.motion_plan import footprint_clearance_m
+
+    pile = PileConfig()
+    b = pile.bins[0]
+    outer_y = b.center_m[1] - b.inner_size_m[1] / 2 - b.wall_thickness_m
+    x = b.center_m[0]
+    # 2 cm in front of the first bin's -y wall (the bins stand side by side along x).
+    assert footprint_clearance_m(pile, [[x, outer_y - 0.02]]) == pytest.approx(0.02)
+    assert footprint_clearance_m(pile, [[x, b.center_m[1]]]) == 0.0          # over the bin
+    edge_x = pile.table_center_m[0] + pile.table_size_m[0] / 2
+    assert footprint_clearance_m(pile, [[edge_x - 0.01, 0.0]]) == pytest.approx(0.01)
+    assert footprint_clearance_m(pile, [[edge_x + 0.01, 0.0]]) == 0.0        # off the table
+    assert footprint_clearance_m(pile, [[0.45, 0.0]], [[0.45, 0.025]]) == pytest.approx(0.025)
+    assert footprint_clearance_m(pile, np.zeros((0, 2))) == np.inf
 
 
 def test_two_objects_still_together_after_the_regrasp_go_to_discard_and_are_both_reported(

@@ -28,7 +28,8 @@ from kiip_drake.task.actions import (AwaitScan, CloseHand, Look, MoveBase, OpenH
                                      Then, Wait)
 from kiip_drake.task.memory import (AttemptRecord, CarriedReport, FloorSighting, GiveUp, Item,
                                     PushRecord, SetDown)
-from kiip_drake.task.motion_plan import (SET_DOWN_CUT_M, floor_clusters, floor_views,
+from kiip_drake.task.motion_plan import (SET_DOWN_CUT_M, SET_DOWN_FOOTPRINT_CLEAR_M,
+                                         footprint_clearance_m, floor_clusters, floor_views,
                                          look_pose, occupied_points_G, occupied_points_W,
                                          place_poses, scan_raised_q, set_down_candidates,
                                          set_down_height_m, set_down_poses, with_hand)
@@ -41,8 +42,10 @@ MIN_BASE_SHIFT_M = 0.04
 MAX_BASE_SHIFT_M = 0.3
 # The object set down for a re-grasp is looked for within this of where it was let go, m.
 REGRASP_NEAR_M = 0.05
-# Free set-down spots tried with the IK, nearest the wrist plane first.
-MAX_SET_DOWN_SPOTS_TRIED = 12
+# Free set-down spots tried with the IK (and the footprint of the held grid there, kept
+# motion_plan.SET_DOWN_FOOTPRINT_CLEAR_M from walls, edges and objects), nearest the wrist
+# plane first.
+MAX_SET_DOWN_SPOTS_TRIED = 24
 # An object this near a push's start or end is the one that was pushed, m.
 PUSHED_NEAR_M = 0.03
 # Table points (m above the fitted table top, at most) that show a spot is bare and in view.
@@ -591,6 +594,7 @@ class LoopHandlers:
         top = self.pile.table_height_m + dec.grid_length_m(
             occupancy, self.protocol.voxel_size_m, cut_m=SET_DOWN_CUT_M)
         spots = dec.in_view_range(spots, top, self.ik.X_WC(self.q_perceive_home))
+        held_G = occupied_points_G(self.protocol, occupancy)
         for xy in spots[:MAX_SET_DOWN_SPOTS_TRIED]:
             spot = np.array([xy[0], xy[1], self.pile.table_height_m])
             a = expected_approach(spot + [0.0, 0.0, h], self.ik.X_WB())
@@ -598,6 +602,10 @@ class LoopHandlers:
                 over, release = set_down_poses(self.ik, spot, h, g.point_G, a,
                                                g.hand_close_rad, g.q_grasp)
             except MotionError:
+                continue
+            footprint = self.ik.X_WG(release).multiply(held_G.T).T[:, :2]
+            if footprint_clearance_m(self.pile, footprint, look["objects_W"][:, :2]) \
+                    < SET_DOWN_FOOTPRINT_CLEAR_M:
                 continue
             self._event(s, m, f"{why}: setting the object down at "
                         f"{np.round(spot[:2], 3).tolist()} to pick it up again another way")

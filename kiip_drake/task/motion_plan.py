@@ -400,6 +400,13 @@ def occupied_points_G(protocol, occupancy) -> np.ndarray:
 SET_DOWN_STEP_M = 0.02
 SET_DOWN_EDGE_M = 0.06
 SET_DOWN_BIN_M = 0.05
+# A set-down spot is kept only where the held object's footprint (its grid's voxels as the
+# release holds them, x y) stays this far from the bins' outer walls, the table's edges and
+# every object point of the last look, m: room for the open fingers to grasp or push it there
+# again. Pile seed 1 at 72b3a87: a pair 97 mm long ("more than one object in the hand?"), set
+# down with its pads 5.5 cm from the pyramid bin's wall (SET_DOWN_BIN_M counts from the pads),
+# lay within 1 cm of the wall and had no grasp and no push there: given up.
+SET_DOWN_FOOTPRINT_CLEAR_M = 0.035
 # The held object is let go this far above the table (its lowest point, as its grid shows
 # it), m, plus SET_DOWN_CUT_M when the grid runs to the crop's far end (it may reach lower).
 SET_DOWN_CLEAR_M = 0.012
@@ -424,6 +431,27 @@ def set_down_candidates(pile: PileConfig, wrist_plane_y_m: float) -> np.ndarray:
     d_plane = np.round(np.abs(pts[:, 1] - wrist_plane_y_m) / SET_DOWN_STEP_M)
     d_pile = np.linalg.norm(pts - np.asarray(pile.drop_center_m), axis=1)
     return pts[np.lexsort((d_pile, d_plane))]
+
+
+def footprint_clearance_m(pile: PileConfig, footprint_xy, objects_xy=()) -> float:
+    """The least distance, m, from the points ``footprint_xy`` (n, 2) to a bin's outer walls
+    (0 over a bin), to the table's edges (0 off the table) and to ``objects_xy``; inf for
+    no points."""
+    p = np.asarray(footprint_xy, float).reshape(-1, 2)
+    if not len(p):
+        return np.inf
+    c, half = np.asarray(pile.table_center_m, float), np.asarray(pile.table_size_m, float) / 2
+    least = float(np.clip(np.min(half - np.abs(p - c)), 0.0, None))
+    for b in pile.bins:
+        h = np.asarray(b.inner_size_m, float) / 2 + b.wall_thickness_m
+        out = np.maximum(np.abs(p - np.asarray(b.center_m, float)) - h, 0.0)
+        least = min(least, float(np.min(np.linalg.norm(out, axis=1))))
+    o = np.asarray(objects_xy, float).reshape(-1, 2)
+    if len(o):
+        o = np.unique(np.round(o / 0.005), axis=0) * 0.005     # 5 mm cells: fewer pairs
+        d = np.linalg.norm(p[:, None, :] - o[None, :, :], axis=2)
+        least = min(least, float(d.min()))
+    return least
 
 
 def set_down_height_m(protocol, occupancy, point_G) -> float:
