@@ -64,9 +64,10 @@ def sheet(z):
 
 
 def test_the_clearance_of_a_path_is_its_lowest_point_over_what_lies_under_it(ik):
-    """The lift moves the whole arm straight up: along a path up by 0.2 m the lowest point is
-    at the start, and a sheet of seen points (above the bins' walls) 1 cm higher takes exactly 1 cm off it."""
-    q0, q1 = OVER_TABLE_Q, raised(ik, OVER_TABLE_Q, 0.2)          # capped at 0.69
+    """The lift moves the whole arm straight up: along a path up the lowest point is at the
+    start, and a sheet of seen points (above the bins' walls) 1 cm higher takes exactly 1 cm
+    off it."""
+    q0, q1 = OVER_TABLE_Q, raised(ik, OVER_TABLE_Q, 0.2)       # capped at 0.69
     assert q1[0] == pytest.approx(0.69) and np.allclose(q1[1:], q0[1:])
     assert raised(ik, q0, 5.0)[0] == pytest.approx(ik.q_upper[0])
     pts = np.concatenate([gripper_points_G(ik, q0), [[0.0, 0.0, 0.10]]])

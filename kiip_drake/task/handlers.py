@@ -431,17 +431,17 @@ class LoopHandlers:
         q_up = g.q_lift.copy()
         q_up[0] = min(q_up[0] + 0.12, self.ik.q_upper[0])      # straight up, then over
         hand = g.hand_close_rad
-        up, raised = with_hand(q_up, hand), with_hand(scan_raised_q(self.ik, self.scan_q0), hand)
+        up, high = with_hand(q_up, hand), with_hand(scan_raised_q(self.ik, self.scan_q0), hand)
         first = with_hand(self.scan_q0, hand)
         goal = self.scan_base_pose
         first_scan = s.cur["scans_here"] == 0
         if not first_scan and np.allclose(self._base_goal, goal, atol=1e-6):
-            steps = [PlayArm((raised, first))]                   # a rescan: still there
+            steps = [PlayArm((high, first))]                   # a rescan: still there
         elif not self.base_home:
             # Picked away from home: up and in, clear of the table, then to the scan's place
             # with it.
             s.q_perceive = self.q_perceive_home
-            steps = [PlayArm((up, raised)), self._drive(s, goal),
+            steps = [PlayArm((up, high)), self._drive(s, goal),
                      Then("event", (f"base back {self._scan_place} with the object",)),
                      PlayArm((first,))]
         else:
@@ -449,13 +449,13 @@ class LoopHandlers:
                 # Only as high over the scan pose as keeps the hand, the object and the
                 # forearm clear of the table and the pile (task.clearance), not 0.3 m always.
                 slide = not np.allclose(goal, 0.0, atol=1e-6)
-                raised = with_hand(self._way_in_raised(s, g, up, first, goal if slide
+                high = with_hand(self._way_in_raised(s, g, up, first, goal if slide
                                                        else None), hand)
             if np.allclose(goal, 0.0, atol=1e-6):
-                steps = [PlayArm(((up,) if first_scan else ()) + (raised, first))]
+                steps = [PlayArm(((up,) if first_scan else ()) + (high, first))]
             else:
                 # Up and in over the robot first: the slide along the table moves the hand.
-                steps = [PlayArm(((up,) if first_scan else ()) + (raised,)),
+                steps = [PlayArm(((up,) if first_scan else ()) + (high,)),
                          self._drive(s, goal), PlayArm((first,))]
         self._push(s, *steps, Then("scan"))
 
