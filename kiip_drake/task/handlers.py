@@ -89,11 +89,7 @@ class LoopHandlers:
     def _h_segment(self, s, m):
         s.mode = "segment"
         home = self.base_home
-        look = s.last_look
-        cloud, X_WC = look["cloud"], look["X_WC"]
-        view = perceive(cloud, X_WC, self.pile, self.perception,
-                        ignore_boxes_W=s.mem.ignore_boxes, depth=look["depth"],
-                        camera_info=self.camera_info)
+        view = self._perceive_last_look(s)
         if home:
             if s.pending_account:
                 self._account_for_pile(s, m, view)
@@ -149,15 +145,20 @@ class LoopHandlers:
         self._push(s, *self._floor_check_from(s, self._open_q(s.q_perceive), "at the end"),
                    Then("finish"))
 
+    def _perceive_last_look(self, s):
+        """The SceneView of the last look (pile.perception.perceive), the places given up on
+        left out."""
+        look = s.last_look
+        return perceive(look["cloud"], look["X_WC"], self.pile, self.perception,
+                        ignore_boxes_W=s.mem.ignore_boxes, depth=look["depth"],
+                        camera_info=self.camera_info)
+
     def _h_table_checked(self, s, m):
         """The look at the whole table from the bins view (the torso raised) after the look
         from home saw nothing: an object it shows is picked as one seen from home (the arm
         back in the pile view first, where the grasp's motion starts)."""
         s.mode = "segment"
-        look = s.last_look
-        view = perceive(look["cloud"], look["X_WC"], self.pile, self.perception,
-                        ignore_boxes_W=s.mem.ignore_boxes, depth=look["depth"],
-                        camera_info=self.camera_info)
+        view = self._perceive_last_look(s)
         seg = topmost_segment(view, self.perception)
         if seg is None:
             self._nothing_left(s, m)
