@@ -8,8 +8,8 @@ from kiip_drake.motion import HsrIk
 from kiip_drake.pile.config import PileConfig
 from kiip_drake.task.clearance import (CELL_M, PATH_CLEARANCE_M, PATH_RAISES_M, TableTops,
                                        gripper_points_G, held_points_G, lowest_raise,
-                                       path_clearance_m, raised)
-from kiip_drake.task.motion_plan import perceive_pose, with_hand
+                                       path_clearance_m)
+from kiip_drake.task.motion_plan import perceive_pose, scan_raised_q as raised, with_hand
 from tests.test_pile_push import TZ, box_points
 
 PILE = PileConfig()

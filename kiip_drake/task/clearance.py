@@ -26,6 +26,7 @@ import numpy as np
 from kiip_drake.motion import HsrIk
 from kiip_drake.pile.config import PileConfig
 from kiip_drake.pile.scene import bin_boxes
+from kiip_drake.task.motion_plan import scan_raised_q
 
 # Raises tried on the arm lift (m), lowest first; the last is the old fixed raise, used when no
 # lower one is clear (or when the lift's upper limit caps them all).
@@ -151,17 +152,10 @@ def _forearm_W(ik: HsrIk) -> np.ndarray:
     return a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
 
 
-def raised(ik: HsrIk, q, r: float) -> np.ndarray:
-    """``q`` with the arm lift ``r`` higher (at most its upper limit)."""
-    q = np.array(q, float)
-    q[0] = min(q[0] + r, ik.q_upper[0])
-    return q
-
-
 def lowest_raise(ik: HsrIk, legs, points_G, tops: TableTops) -> float:
     """The lowest raise of PATH_RAISES_M whose way keeps PATH_CLEARANCE_M
-    (``path_clearance_m``), else the highest. ``legs(r)``: the way with raise ``r`` as
-    [(base pose (x, y, yaw) or None for where it is, joint path), ...]. The kinematics' base
+    (``path_clearance_m``), else the highest. ``legs(r)``: the way with raise ``r``
+    (``motion_plan.scan_raised_q``) as [(base pose (x, y, yaw) or None for where it is, joint path), ...]. The kinematics' base
     pose is put back as it was."""
     base0 = np.array(ik.base_pose, float)
     try:

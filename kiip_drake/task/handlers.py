@@ -22,7 +22,7 @@ from kiip_drake.pile.perception import (bin_voxels, new_voxels, perceive, topmos
                                         vanished_objects)
 from kiip_drake.task import decisions as dec
 from kiip_drake.task.clearance import (PATH_RAISES_M, TableTops, gripper_points_G,
-                                       held_points_G, lowest_raise, raised)
+                                       held_points_G, lowest_raise)
 from kiip_drake.task.report import UNCONFIRMED
 from kiip_drake.task.actions import (AwaitScan, CloseHand, Look, MoveBase, OpenHand, PlayArm,
                                      Then, Wait)
@@ -677,28 +677,28 @@ class LoopHandlers:
         if held is None or not len(held):
             r = PATH_RAISES_M[-1]            # nothing known of the object: the full raise
         else:
-            r = lowest_raise(self.ik, lambda r: [(None, [q, raised(self.ik, q, r), to_q])],
+            r = lowest_raise(self.ik, lambda r: [(None, [q, scan_raised_q(self.ik, q, r), to_q])],
                              np.concatenate([gripper_points_G(self.ik, q), held]),
                              self._table_tops(s))
-        return ((raised(self.ik, q, r),) if r > 0 else ()) + (to_q,)
+        return ((scan_raised_q(self.ik, q, r),) if r > 0 else ()) + (to_q,)
 
     def _way_in_raised(self, s, g, up, first, slide_to):
         """The pose over the first scan pose on the way in from ``up`` (over the pick): the
         first scan pose raised by ``clearance.lowest_raise`` (the base sliding to
         ``slide_to`` on the way, unless None)."""
         if s.cur.get("seg") is None:
-            return raised(self.ik, first, PATH_RAISES_M[-1])    # the object unknown
+            return scan_raised_q(self.ik, first, PATH_RAISES_M[-1])    # the object unknown
         pts = np.concatenate([gripper_points_G(self.ik, up),
                               held_points_G(self.ik, g.q_grasp, s.cur["seg"].p_W,
                                             self.pile.table_height_m)])
 
         def legs(r):
-            via = raised(self.ik, first, r)
+            via = scan_raised_q(self.ik, first, r)
             if slide_to is None:
                 return [(None, [up, via, first])]
             mid = 0.5 * (np.asarray(self.ik.base_pose, float) + slide_to)
             return [(None, [up, via]), (mid, [via, via]), (slide_to, [via, first])]
-        return raised(self.ik, first, lowest_raise(self.ik, legs, pts, self._table_tops(s)))
+        return scan_raised_q(self.ik, first, lowest_raise(self.ik, legs, pts, self._table_tops(s)))
 
     def _table_tops(self, s):
         """The table as the last look from home saw it (task.clearance)."""
