@@ -155,8 +155,8 @@ def _forearm_W(ik: HsrIk) -> np.ndarray:
 def lowest_raise(ik: HsrIk, legs, points_G, tops: TableTops) -> float:
     """The lowest raise of PATH_RAISES_M whose way keeps PATH_CLEARANCE_M
     (``path_clearance_m``), else the highest. ``legs(r)``: the way with raise ``r``
-    (``motion_plan.scan_raised_q``) as [(base pose (x, y, yaw) or None for where it is, joint path), ...]. The kinematics' base
-    pose is put back as it was."""
+    (``motion_plan.scan_raised_q``) as [(base pose (x, y, yaw) or None for where it is,
+    joint path), ...]. The kinematics' base pose is put back as it was."""
     base0 = np.array(ik.base_pose, float)
     try:
         for r in PATH_RAISES_M:
