@@ -1,10 +1,9 @@
 """The bins' walls in the grasp planner's way (session 23): ``perceive`` keeps the points over
 the bins apart (``SceneView.bins_W``: not objects, not table), and ``grasp_candidates`` keeps
-the open hand off them. Hand-made scenes: a tower lying on its side 14 mm (for the grasps,
-8 mm) in front of the ell bin's wall, where the pile's objects fall or are pushed (in the
-benchmark reports, 12 of the 15 grasps planned within 4 cm of a bin were blocked by a wall).
-And at the release over a bin (session 25): the held object's footprint, from its grid, is
-put inside the bin's walls."""
+the open hand off them. Hand-made scenes: a tower lying on its side 14 mm in front of the ell
+bin's wall, where the pile's objects fall or are pushed (in the benchmark reports, 12 of the
+15 grasps planned within 4 cm of a bin were blocked by a wall). And at the release over a bin
+(session 25): the held object's footprint, from its grid, is put inside the bin's walls."""
 
 import dataclasses as dc
 from pathlib import Path
@@ -37,17 +36,15 @@ def wall_points(b, step=0.004):
     return np.array(pts)
 
 
-def lying_tower(step=0.003, gap_m=0.008):
-    """A tower on its side along x (48 x 16 mm, 16 mm tall), its +y face ``gap_m`` from the ell
-    bin's -y wall (the bins stand in a row at the table's +y side). At 14 mm (until session
-    27) the blind planner's grasp there kept off the wall once its way round was chosen for
-    less tilt and travel (grasp._ways_round)."""
+def lying_tower(step=0.003):
+    """A tower on its side along x (48 x 16 mm, 16 mm tall), its +y face 14 mm from the ell
+    bin's -y wall (the bins stand in a row at the table's +y side)."""
     wall_y = ELL.center_m[1] - ELL.inner_size_m[1] / 2 - ELL.wall_thickness_m
-    return box_points(ELL.center_m[0], wall_y - gap_m - 0.008, 0.024, 0.008, 0.016, step)
+    return box_points(ELL.center_m[0], wall_y - 0.014 - 0.008, 0.024, 0.008, 0.016, step)
 
 
 def test_perceive_keeps_the_points_over_a_bin_apart_from_the_objects_and_the_table():
-    walls, tower = wall_points(ELL), lying_tower(step=0.001, gap_m=0.014)
+    walls, tower = wall_points(ELL), lying_tower(step=0.001)
     half = np.asarray(ELL.inner_size_m) / 2
     table = TABLE[~np.all(np.abs(TABLE[:, :2] - ELL.center_m) <= half + 0.02, axis=1)]
     floor = np.array([[ELL.center_m[0] + x, ELL.center_m[1] + y, TZ]     # the bin's floor

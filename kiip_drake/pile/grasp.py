@@ -16,7 +16,7 @@ import math
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
-from kiip_drake.motion import ARM, HAND, HsrIk, segment_duration_s
+from kiip_drake.motion import HAND, HsrIk
 from kiip_drake.objects.grasp import max_grasp_width_m
 from kiip_drake.pile.grasp_config import PAD_HALF, GraspConfig, pad_center_G
 from kiip_drake.pile.perception import SceneView, Segment
@@ -85,11 +85,6 @@ WRIST_PLANE_Y_M = 0.078
 UNLIKE_ANGLE_RAD = np.radians(30.0)
 UNLIKE_PENALTY = 1.0
 WRIST_TO_PADS_M = 0.215
-# Of a grasp's two ways round (the closing axis's two signs), the one with the least
-# 0.5 * tilt (rad, the score's tilt term) + this * the joints' travel (s at their velocity
-# limits, from where the arm is to the grasp and on to the scan's first pose) is tried first:
-# 4 s of travel saved is worth 9 deg more tilt.
-TRAVEL_WEIGHT_PER_S = 0.02
 
 
 def expected_approach(p_W, X_WB: RigidTransform | None = None) -> np.ndarray:
@@ -228,7 +223,7 @@ def _box_hits(boxes_G, X_WG, points_W, margin) -> int:
 
 def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
                      config: GraspConfig | None = None, skip=(), unlike=(),
-                     rejected: list | None = None, q_after=None) -> list[GraspCandidate]:
+                     rejected: list | None = None) -> list[GraspCandidate]:
     """Reachable, collision-free grasps of the segment, best first (an empty list when none).
 
     Closing axes come from ``closing_directions``; for each, the grasp centre is the middle of
@@ -245,9 +240,7 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
     held before a re-grasp, or attempts here whose fingers came down on something: candidates
     within UNLIKE_ANGLE_RAD of one lose UNLIKE_PENALTY of their score, so that another way of
     holding it comes first when there is one;
-    ``rejected``, when given, collects (description, reason) of the candidates turned down;
-    ``q_after``: where the arm goes with the object after the lift (the scan's first pose),
-    for the joints' travel that chooses between a grasp's two ways round (``_ways_round``)."""
+    ``rejected``, when given, collects (description, reason) of the candidates turned down."""
     rejected = [] if rejected is None else rejected
     cfg = config or GraspConfig()
     kin = ik.kin
@@ -312,9 +305,7 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
                     break
                 p = np.array([centre[0], centre[1], z])
                 # The hand is not symmetric under a half turn about its approach axis (the
-                # fingers sit 17 mm off the palm's centre along x_G): try both ways round, and
-                # keep each that is clear (``_reachable`` picks between them).
-                signs = []
+                # fingers sit 17 mm off the palm's centre along x_G): try both ways round.
                 for sign in (1.0, -1.0):
                     X_WG = _ideal_X_WG(p, sign * c, point_G, ik.X_WB())
                     n_hit = _box_hits(boxes, X_WG, near, cfg.collision_margin_m)
@@ -322,18 +313,17 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
                         continue
                     n_hidden = _hidden_hits(boxes, X_WG, view, seg_keys)
                     if n_hidden <= cfg.max_hidden_points:
-                        signs.append(sign)
-                    else:
-                        last_hidden = n_hidden
-                if signs:
-                    found = (p, k, signs)
+                        found = (p, k, sign)
+                        break
+                    last_hidden = n_hidden
+                if found:
                     break
             if found is None:
                 rejected.append((desc, "the open hand would hit the scene at every depth" + (
                     f" (or go where the camera cannot see: {last_hidden} points hidden "
                     "behind other objects)" if last_hidden else "")))
                 continue
-            p, k, signs = found
+            p, k, sign = found
             if any(np.linalg.norm(p - np.asarray(tp)) < 0.006 and abs(c @ tc) > 0.96
                    for tp, tc in skip):
                 continue
@@ -349,102 +339,66 @@ def grasp_candidates(seg: Segment, view: SceneView, ik: HsrIk, q_seed, *,
             if any(abs(c @ np.asarray(u, float)) > np.cos(UNLIKE_ANGLE_RAD) for u in unlike):
                 score -= UNLIKE_PENALTY
                 penalised.add(len(raw))
-            raw.append((score, p, tuple(sg * c for sg in signs), width, h_open, h_exp,
-                        point_G, desc))
+            raw.append((score, p, sign * c, width, h_open, h_exp, point_G, desc))
     # The same candidates without the ``unlike`` penalty.
     plain = [(sc + UNLIKE_PENALTY * (k in penalised), *rest)
              for k, (sc, *rest) in enumerate(raw)]
     raw.sort(key=lambda r: -r[0])
-    out = _reachable(raw, ik, kin, q_seed, near, cfg, rejected, q_after)
+    out = _reachable(raw, ik, kin, q_seed, near, cfg, rejected)
     if not out and penalised:
         # Only ``max_ik_tries`` candidates are tried: with the penalised ones pushed past them
         # and none of the others reachable, try them in their own order after all.
         plain.sort(key=lambda r: -r[0])
-        out = _reachable(plain, ik, kin, q_seed, near, cfg, rejected, q_after)
+        out = _reachable(plain, ik, kin, q_seed, near, cfg, rejected)
     out.sort(key=lambda g: -g.score)
     return out
 
 
-def travel_s(ik: HsrIk, q_from, q, q_after=None) -> float:
-    """Seconds the arm's five joints take, at their velocity limits, from ``q_from`` to ``q``
-    and (when given) on to ``q_after``, each a rest-to-rest move timed as ``motion.joint_path``
-    times it (the slowest joint sets the time)."""
-    v = ik.v_upper[ARM]
-    t = segment_duration_s(np.asarray(q_from)[ARM], np.asarray(q)[ARM], v, speed_fraction=1.0)
-    return t + (0.0 if q_after is None else segment_duration_s(
-        np.asarray(q)[ARM], np.asarray(q_after)[ARM], v, speed_fraction=1.0))
-
-
-def _ways_round(ik, p, closings, point_G, seed, q_seed, q_after):
-    """IK for the grasp at ``p`` along each of ``closings`` (one axis, one or both ways
-    round), best first by ``0.5 * tilt + TRAVEL_WEIGHT_PER_S * travel``: the two ways put the
-    pads on the same faces, but the IK reaches them with different tilts and joint travel
-    (from the pile view on to the scan's first pose, 3.5-10 s against 6-12 s the other way
-    round for some axes, hand-run over random grasps on the table)."""
+def _reachable(raw, ik, kin, q_seed, near, cfg, rejected) -> list:
+    """The scored candidates ``raw`` (best first) that the IK reaches, with a pre-grasp and
+    a lift, and whose approach does not sweep the open hand through the scene ``near``."""
     out = []
     approach = np.array([0.0, 0.0, -1.0])
-    for c in closings:
-        g = ik.solve_grasp(p, approach, c, q_seed=seed, point_G=point_G, closing_tol_rad=0.1,
-                           symmetric_closing=False)
-        if g is not None:
-            cost = 0.5 * g.angle_error_rad + TRAVEL_WEIGHT_PER_S * travel_s(ik, q_seed, g.q,
-                                                                           q_after)
-            out.append((cost, g, c))
-    out.sort(key=lambda r: r[0])
-    return [(g, c) for _, g, c in out]
-
-
-def _reachable(raw, ik, kin, q_seed, near, cfg, rejected, q_after=None) -> list:
-    """The scored candidates ``raw`` (best first) that the IK reaches, with a pre-grasp and
-    a lift, and whose approach does not sweep the open hand through the scene ``near``; of a
-    candidate's ways round (``_ways_round``), the first that does."""
-    out = []
     h_close = max(kin.coupling.q_lower[HAND], kin.hand_motor_for_width(0.0) - 0.1)
-    for tries, (score, p, closings, width, h_open, h_exp, point_G, desc) in enumerate(raw):
+    for tries, (score, p, c, width, h_open, h_exp, point_G, desc) in enumerate(raw):
         if len(out) >= cfg.max_feasible or tries >= cfg.max_ik_tries:
             break
         seed = np.array(q_seed, float)
         seed[HAND] = h_open
-        ways = _ways_round(ik, p, closings, point_G, seed, q_seed, q_after)
-        if not ways:
+        g = ik.solve_grasp(p, approach, c, q_seed=seed, point_G=point_G, closing_tol_rad=0.1,
+                           symmetric_closing=False)
+        if g is None:
             rejected.append((desc, "no IK solution"))
             continue
-        why = None
-        for g, c in ways:
-            cand, why = _checked(g, p, c, width, h_open, h_close, h_exp, score, point_G, ik,
-                                 near, cfg)
-            if cand is not None:
-                out.append(cand)
+        a_W = ik.X_WG(g.q).rotation().matrix()[:, 2]
+        c_G = ik.X_WG(g.q).rotation().matrix()[:, 1]
+        pre = ik.solve_grasp(p + [0, 0, cfg.pregrasp_m], a_W, c_G, q_seed=g.q,
+                             point_G=point_G, angle_tol_rad=0.4, closing_tol_rad=0.4,
+                             position_tol_m=0.004, symmetric_closing=False)
+        lift_seed = g.q.copy()
+        lift_seed[HAND] = h_close
+        lift = ik.solve_grasp(p + [0, 0, cfg.lift_m], a_W, c_G, q_seed=lift_seed,
+                              point_G=point_G, angle_tol_rad=0.4, closing_tol_rad=0.4,
+                              position_tol_m=0.004, symmetric_closing=False)
+        if pre is None or lift is None:
+            rejected.append((desc, "no IK for the pre-grasp or the lift"))
+            continue
+        q_grasp, q_pre = g.q.copy(), pre.q.copy()
+        q_grasp[HAND] = q_pre[HAND] = h_open
+        hit = None
+        for f in np.linspace(0.0, 1.0, 5):
+            n = _collisions(ik, q_grasp + f * (q_pre - q_grasp), near, cfg.collision_margin_m)
+            if n > cfg.max_collision_points:
+                hit = (f"the open hand (tilted {np.degrees(g.angle_error_rad):.0f} deg by the "
+                       f"IK) hits {n} scene points {f * cfg.pregrasp_m * 100:.0f} cm before "
+                       "the grasp")
                 break
-        else:
-            rejected.append((desc, why))
+        if hit:
+            rejected.append((desc, hit))
+            continue
+        q_lift = lift.q.copy()
+        q_lift[HAND] = h_close
+        out.append(GraspCandidate(p, c, width, h_open, h_close, h_exp,
+                                  score - 0.5 * g.angle_error_rad, point_G, q_pre, q_grasp,
+                                  q_lift, g.angle_error_rad))
     return out
-
-
-def _checked(g, p, c, width, h_open, h_close, h_exp, score, point_G, ik, near, cfg):
-    """(the GraspCandidate, None) for the grasp solution ``g``, with its pre-grasp and lift,
-    or (None, why not): no IK for those, or the open hand hits the scene on the way down."""
-    a_W = ik.X_WG(g.q).rotation().matrix()[:, 2]
-    c_G = ik.X_WG(g.q).rotation().matrix()[:, 1]
-    pre = ik.solve_grasp(p + [0, 0, cfg.pregrasp_m], a_W, c_G, q_seed=g.q,
-                         point_G=point_G, angle_tol_rad=0.4, closing_tol_rad=0.4,
-                         position_tol_m=0.004, symmetric_closing=False)
-    lift_seed = g.q.copy()
-    lift_seed[HAND] = h_close
-    lift = ik.solve_grasp(p + [0, 0, cfg.lift_m], a_W, c_G, q_seed=lift_seed,
-                          point_G=point_G, angle_tol_rad=0.4, closing_tol_rad=0.4,
-                          position_tol_m=0.004, symmetric_closing=False)
-    if pre is None or lift is None:
-        return None, "no IK for the pre-grasp or the lift"
-    q_grasp, q_pre = g.q.copy(), pre.q.copy()
-    q_grasp[HAND] = q_pre[HAND] = h_open
-    for f in np.linspace(0.0, 1.0, 5):
-        n = _collisions(ik, q_grasp + f * (q_pre - q_grasp), near, cfg.collision_margin_m)
-        if n > cfg.max_collision_points:
-            return None, (f"the open hand (tilted {np.degrees(g.angle_error_rad):.0f} deg by "
-                          f"the IK) hits {n} scene points {f * cfg.pregrasp_m * 100:.0f} cm "
-                          "before the grasp")
-    q_lift = lift.q.copy()
-    q_lift[HAND] = h_close
-    return GraspCandidate(p, c, width, h_open, h_close, h_exp, score - 0.5 * g.angle_error_rad,
-                          point_G, q_pre, q_grasp, q_lift, g.angle_error_rad), None

@@ -200,7 +200,7 @@ class LoopHandlers:
         forced = s.home_looks in self.forced_no_grasp and self.base_home
         cands = [] if forced else grasp_candidates(
             seg, view, self.ik, m.q, config=self.grasp_config, skip=list(region.tried),
-            rejected=rejected, unlike=unlike, q_after=self.scan_q0)
+            rejected=rejected, unlike=unlike)
         if forced:
             rejected.append(("every axis", "the open hand would hit the scene at every depth "
                                            "(forced for this look)"))
