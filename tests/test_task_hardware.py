@@ -323,6 +323,7 @@ def test_scan_grids_join_the_robots_classified_grids_with_what_each_attempt_held
     import types
 
     from kiip_drake.task.memory import Item
+    from kiip_drake.task.observer import TruthRecords
     from kiip_drake.task.report import scan_grids
 
     g = np.zeros((3, 3, 3), np.uint8)
@@ -331,7 +332,7 @@ def test_scan_grids_join_the_robots_classified_grids_with_what_each_attempt_held
         Item(attempt=1, predicted="a", confidence=0.75, unknown=False, grid=g),
         Item(attempt=2),                                     # dropped before classifying
         Item(attempt=4, predicted="b", confidence=0.25, unknown=True, grid=2 * g)])
-    truth = types.SimpleNamespace(attempt_held={1: 1, 2: 0})    # attempt 4: not known
+    truth = TruthRecords(attempt_held={1: 1, 2: 0})    # attempt 4: not known
     objects = [types.SimpleNamespace(label="lego/tower"), types.SimpleNamespace(label="lego/ell")]
     out = scan_grids(memory, truth, objects)
     assert [(s["attempt"], s["object"], s["true_label"], s["predicted"], s["confidence"],

@@ -4,11 +4,11 @@ the planner's status, and feeds nothing back).
 
 It records, from the planner's ``status``: the object each grasp attempt was aimed at (the
 true object origin nearest the grasp's pad centre when the attempt starts), the object in the
-hand when the attempt's outcome is known (the one squeezed by both fingers), the object
-positions and orientations at every look from home (to name what the robot saw vanish), the
-object held in each scan, the object each push moved and where it went; and, every period,
-physics checks: no object under the floor or sunk into the table top (tunnelling), no wild
-speeds.
+hand when the attempt's outcome is known (the one squeezed by both fingers) and as the fingers
+open over a bin, the object positions and orientations at every look from home (to name what
+the robot saw vanish), the object held in each scan, the object each push moved and where it
+went; and, every period, physics checks: no object under the floor or sunk into the table top
+(tunnelling), no wild speeds.
 """
 
 from __future__ import annotations
@@ -39,13 +39,24 @@ class TruthRecords:
         max_object_speed_m_s=0.0))
     # The objects' orientations (N, 3, 3) at every look from home, beside look_positions.
     look_rotations: dict = dc.field(default_factory=dict)
+    # Per attempt: the object in the hand as the fingers open over a bin (-1: none squeezed).
+    release_held: dict = dc.field(default_factory=dict)
 
     def __deepcopy__(self, memo):
         return TruthRecords(dict(self.attempt_target), dict(self.attempt_held),
                             dict(self.look_positions), dict(self.scan_held),
                             dict(self.push_target), dict(self.push_before),
                             dict(self.push_after), dict(self.stability),
-                            dict(self.look_rotations))
+                            dict(self.look_rotations), dict(self.release_held))
+
+    def placed_object(self, attempt: int) -> int:
+        """The object an attempt's item is joined to: the one in the hand when it opened over
+        a bin, else the one held when the attempt's outcome was known. Two objects lifted
+        together, the squeezed one slipping out on the way to the scan and the other held on
+        (pile seed 1 at ad61ff6: an ell lifted with a bridge, the bridge scanned and binned as
+        a bridge), are joined to what was binned, not to what was first held."""
+        i = self.release_held.get(attempt, -1)
+        return i if i >= 0 else self.attempt_held.get(attempt, -1)
 
 
 class TruthObserver(LeafSystem):
@@ -103,6 +114,8 @@ class TruthObserver(LeafSystem):
         for k, _ in status.attempts[:status.attempts_checked]:
             if k not in r.attempt_held:
                 r.attempt_held[k] = held
+        if status.released and status.released[0] not in r.release_held:
+            r.release_held[status.released[0]] = held
         if status.home_looks and status.home_looks not in r.look_positions:
             r.look_positions[status.home_looks] = p
             r.look_rotations[status.home_looks] = self.rotations(context)

@@ -238,7 +238,7 @@ def scan_grids(memory, truth, objects) -> list[dict]:
     for item in memory.items:
         if item.grid is None:
             continue
-        i = truth.attempt_held.get(item.attempt, -1)
+        i = truth.placed_object(item.attempt)
         out.append(dict(attempt=item.attempt, object=i,
                         true_label=objects[i].label if i >= 0 else "",
                         predicted=item.predicted, confidence=float(item.confidence),
@@ -268,7 +268,7 @@ def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[
         if i >= 0 and records[i].outcome == "left":
             records[i].outcome, records[i].why = "given_up", g.why
     for item in memory.items:
-        i = truth.attempt_held.get(item.attempt, -1)
+        i = truth.placed_object(item.attempt)
         if i < 0:
             continue
         r = records[i]
@@ -300,7 +300,7 @@ def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[
     # Nor one that a later attempt lifted from the table (seed 8 at ecb5569: a claim at pick 2
     # was joined to the ell picked at attempt 4 and dropped during its scan, as "carried").
     for c in memory.carried:
-        held = truth.attempt_held.get(c.attempt, -1)
+        held = truth.placed_object(c.attempt)
         done = tuple(k for k, r in enumerate(records) if r.outcome not in _OPEN)
         later = tuple(truth.attempt_held.get(a.index, -1) for a in memory.attempts
                       if a.index > c.attempt)

@@ -1,0 +1,84 @@
+"""The simulation's truth beside the robot's actions (task.observer.TruthObserver) and its join
+with the robot's memory (task.report.join_report), on hand-made inputs: the object in the hand
+when the fingers open over a bin is what a placement is joined to."""
+
+from types import SimpleNamespace
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.multibody.math import SpatialVelocity
+from pydrake.systems.analysis import Simulator
+
+from kiip_drake.pile.config import PileConfig
+from kiip_drake.task.memory import AttemptRecord, Item, TaskMemory
+from kiip_drake.task.observer import TruthObserver, TruthRecords
+from kiip_drake.task.planner import TaskStatus
+from kiip_drake.task.report import join_report, scan_grids
+
+POSES = [RigidTransform([0.40 + 0.05 * i, 0.0, 0.42]) for i in range(3)]
+VELS = [SpatialVelocity(np.zeros(3), np.zeros(3)) for _ in POSES]
+
+
+def test_the_observer_records_what_the_hand_holds_as_it_opens_over_a_bin():
+    obs = TruthObserver(status_model=TaskStatus(), body_poses_model=AbstractValue.Make(POSES),
+                        body_velocities_model=AbstractValue.Make(VELS),
+                        object_body_indices=[0, 1, 2], lowest_z_of=lambda i, R: -0.01,
+                        pile=PileConfig(), period_s=0.1)
+    ctx = obs.CreateDefaultContext()
+    obs.poses_input.FixValue(ctx, POSES)
+    obs.velocities_input.FixValue(ctx, VELS)
+    sim = Simulator(obs, ctx)
+    steps = [  # (status, held object): attempt 3 lifts object 2, then holds object 0
+        (TaskStatus(attempts=((3, np.array([0.5, 0.0, 0.42])),), attempts_checked=1), 2),
+        (TaskStatus(attempts=((3, np.array([0.5, 0.0, 0.42])),), attempts_checked=1), 0),
+        (TaskStatus(attempts=((3, np.array([0.5, 0.0, 0.42])),), attempts_checked=1,
+                    released=(3, "lego/bridge")), 0),
+        (TaskStatus(attempts=((3, np.array([0.5, 0.0, 0.42])),), attempts_checked=1,
+                    released=(3, "lego/bridge")), -1),                 # the fingers open
+    ]
+    for k, (status, held) in enumerate(steps):
+        obs.status_input.FixValue(ctx, status)
+        obs.held_input.FixValue(ctx, [float(held)])
+        sim.AdvanceTo(0.1 * (k + 1))
+    r = obs.records(ctx)
+    assert r.attempt_target == {3: 2} and r.attempt_held == {3: 2}
+    assert r.release_held == {3: 0}                     # the first reading after the release
+    assert r.placed_object(3) == 0 and r.placed_object(4) == -1
+
+
+def test_a_placement_is_joined_to_the_object_binned_not_the_one_first_held():
+    """Pile seed 1 at ad61ff6: attempt 3 lifted an ell (object 1) with a bridge (object 0);
+    the ell slipped out on the way to the scan, the bridge was scanned and binned as a
+    bridge; attempt 5 picked the ell from the table and binned it."""
+    m = TaskMemory()
+    m.attempts = [AttemptRecord(3, (0.41, 0.08, 0.42), "g3", success=True, checked=True),
+                  AttemptRecord(5, (0.49, -0.09, 0.42), "g5", success=True, checked=True)]
+    grid = np.zeros((30, 30, 30), np.uint8)
+    m.items = [Item(3, scans=1, predicted="lego/bridge", confidence=1.0, bin="lego/bridge",
+                    outcome="placed", grid=grid),
+               Item(5, scans=1, predicted="lego/ell", confidence=1.0, bin="lego/ell",
+                    outcome="placed", grid=grid)]
+    objects = [SimpleNamespace(name=f"obj{i}", label=lab)
+               for i, lab in enumerate(("lego/bridge", "lego/ell", "lego/tower"))]
+    final = dict(final_locations=["bin:lego/bridge", "bin:lego/ell", "table"],
+                 final_xyz=np.zeros((3, 3)))
+    truth = TruthRecords(attempt_target={3: 1, 5: 1}, attempt_held={3: 1, 5: 1},
+                         release_held={3: 0, 5: 1})
+    records, attempts = join_report(m, truth, objects, **final)
+    assert [(r.outcome, r.bin, r.predicted) for r in records] == [
+        ("placed", "lego/bridge", "lego/bridge"), ("placed", "lego/ell", "lego/ell"),
+        ("left", "", "")]
+    assert [a.held_truth for a in attempts] == [1, 1]   # the lift's own check is unchanged
+    assert [g["true_label"] for g in scan_grids(m, truth, objects)] == ["lego/bridge",
+                                                                        "lego/ell"]
+    # Joined by the first-held object (as before), the bridge's placement went to the ell
+    # and the bridge was "left" while in its bin.
+    truth = TruthRecords(attempt_target={3: 1, 5: 1}, attempt_held={3: 1, 5: 1})
+    records, _ = join_report(m, truth, objects, **final)
+    assert records[0].outcome == "left"
+    # Nothing squeezed as the fingers opened (-1): the held object at the lift decides.
+    truth = TruthRecords(attempt_target={3: 1, 5: 1}, attempt_held={3: 0, 5: 1},
+                         release_held={3: -1, 5: 1})
+    records, _ = join_report(m, truth, objects, **final)
+    assert records[0].outcome == "placed" and records[0].bin == "lego/bridge"
