@@ -11,7 +11,7 @@ from pydrake.multibody.math import SpatialVelocity
 from pydrake.systems.analysis import Simulator
 
 from kiip_drake.pile.config import PileConfig
-from kiip_drake.task.memory import AttemptRecord, Item, TaskMemory
+from kiip_drake.task.memory import AttemptRecord, CarriedReport, Item, TaskMemory
 from kiip_drake.task.observer import TruthObserver, TruthRecords
 from kiip_drake.task.planner import TaskStatus
 from kiip_drake.task.report import join_report, scan_grids
@@ -29,9 +29,9 @@ def test_the_observer_records_what_the_hand_holds_as_it_opens_over_a_bin():
     obs.poses_input.FixValue(ctx, POSES)
     obs.velocities_input.FixValue(ctx, VELS)
     sim = Simulator(obs, ctx)
-    steps = [  # (status, held object): attempt 3 lifts object 2, then holds object 0
+    steps = [  # (status, held object): attempt 3 lifts object 2, holds 1, then 0 at the bin
         (TaskStatus(attempts=((3, np.array([0.5, 0.0, 0.42])),), attempts_checked=1), 2),
-        (TaskStatus(attempts=((3, np.array([0.5, 0.0, 0.42])),), attempts_checked=1), 0),
+        (TaskStatus(attempts=((3, np.array([0.5, 0.0, 0.42])),), attempts_checked=1), 1),
         (TaskStatus(attempts=((3, np.array([0.5, 0.0, 0.42])),), attempts_checked=1,
                     released=(3, "lego/bridge")), 0),
         (TaskStatus(attempts=((3, np.array([0.5, 0.0, 0.42])),), attempts_checked=1,
@@ -43,7 +43,9 @@ def test_the_observer_records_what_the_hand_holds_as_it_opens_over_a_bin():
         sim.AdvanceTo(0.1 * (k + 1))
     r = obs.records(ctx)
     assert r.attempt_target == {3: 2} and r.attempt_held == {3: 2}
-    assert r.release_held == {3: 0}                     # the first reading after the release
+    # The reading as the release is named: not the one before it (1), nor after the fingers
+    # opened (-1).
+    assert r.release_held == {3: 0}
     assert r.placed_object(3) == 0 and r.placed_object(4) == -1
 
 
@@ -82,3 +84,37 @@ def test_a_placement_is_joined_to_the_object_binned_not_the_one_first_held():
                          release_held={3: -1, 5: 1})
     records, _ = join_report(m, truth, objects, **final)
     assert records[0].outcome == "placed" and records[0].bin == "lego/bridge"
+
+
+def test_a_carried_report_skips_the_object_binned_not_the_one_first_held():
+    """Attempt 3 closed on object 0 and lifted object 1 with it; object 1 became the squeezed
+    one and was binned, object 0 rode along into the bin. The carried report (at object 0's
+    place in the look before the pick) names object 0: the exclusion is of what was binned."""
+    m = TaskMemory()
+    m.attempts = [AttemptRecord(3, (0.40, 0.0, 0.42), "g3", success=True, checked=True)]
+    m.items = [Item(3, scans=1, predicted="lego/ell", confidence=1.0, bin="lego/ell",
+                    outcome="placed")]
+    look = np.array([[0.40, 0.0, 0.42], [0.43, 0.02, 0.42], [0.55, 0.10, 0.43]])
+    m.carried = [CarriedReport(np.array([0.40, 0.0, 0.42]), 40, 3, 7, "lego/ell")]
+    objects = [SimpleNamespace(name=f"obj{i}", label=lab)
+               for i, lab in enumerate(("lego/tower", "lego/ell", "lego/cross"))]
+    final = dict(final_locations=["bin:lego/ell", "bin:lego/ell", "table"],
+                 final_xyz=np.zeros((3, 3)))
+    truth = TruthRecords(attempt_target={3: 0}, attempt_held={3: 0}, release_held={3: 1},
+                         look_positions={7: look})
+    records, _ = join_report(m, truth, objects, **final)
+    assert [(r.outcome, r.bin) for r in records] == [
+        ("carried", "lego/ell"), ("placed", "lego/ell"), ("left", "")]
+    # An object a later attempt lifted (object 2 by attempt 4, squeezed only as it was
+    # released over the cross bin, and bounced out onto the floor: misplaced) was not carried
+    # along earlier: a claim near it is not joined to it.
+    m.attempts.append(AttemptRecord(4, (0.55, 0.10, 0.43), "g4", success=True, checked=True))
+    m.items.append(Item(4, scans=1, predicted="lego/cross", confidence=1.0, bin="lego/cross",
+                        outcome="misplaced"))
+    m.carried = [CarriedReport(np.array([0.55, 0.10, 0.43]), 40, 3, 7, "lego/ell")]
+    truth = TruthRecords(attempt_target={3: 0, 4: 2}, attempt_held={3: 0, 4: -1},
+                         release_held={3: 1, 4: 2}, look_positions={7: look})
+    records, _ = join_report(m, truth, objects, final_locations=[
+        "bin:lego/ell", "bin:lego/ell", "floor"], final_xyz=np.zeros((3, 3)))
+    assert [(r.outcome, r.bin) for r in records] == [
+        ("left", ""), ("placed", "lego/ell"), ("knocked_off", "lego/cross")]

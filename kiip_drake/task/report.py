@@ -302,8 +302,9 @@ def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[
     for c in memory.carried:
         held = truth.placed_object(c.attempt)
         done = tuple(k for k, r in enumerate(records) if r.outcome not in _OPEN)
-        later = tuple(truth.attempt_held.get(a.index, -1) for a in memory.attempts
-                      if a.index > c.attempt)
+        later = tuple(i for a in memory.attempts if a.index > c.attempt
+                      for i in (truth.attempt_held.get(a.index, -1),
+                                truth.release_held.get(a.index, -1)))
         i = nearest_object(truth, c.look, objects, c.p_W, exclude=(held,) + done + later)
         if i >= 0 and records[i].outcome in _OPEN:
             records[i].outcome = "carried" if c.bin else "misplaced"
