@@ -29,9 +29,10 @@ def test_the_observer_records_what_the_hand_holds_as_it_opens_over_a_bin():
     obs.poses_input.FixValue(ctx, POSES)
     obs.velocities_input.FixValue(ctx, VELS)
     sim = Simulator(obs, ctx)
-    steps = [  # (status, held object): attempt 3 lifts object 2, holds 1, then 0 at the bin
+    steps = [  # (status, held object): attempt 3 lifts object 2, scans 1, bins 0
         (TaskStatus(attempts=((3, np.array([0.5, 0.0, 0.42])),), attempts_checked=1), 2),
-        (TaskStatus(attempts=((3, np.array([0.5, 0.0, 0.42])),), attempts_checked=1), 1),
+        (TaskStatus(attempts=((3, np.array([0.5, 0.0, 0.42])),), attempts_checked=1,
+                    scanning=True, scan_index=1), 1),
         (TaskStatus(attempts=((3, np.array([0.5, 0.0, 0.42])),), attempts_checked=1,
                     released=(3, "lego/bridge")), 0),
         (TaskStatus(attempts=((3, np.array([0.5, 0.0, 0.42])),), attempts_checked=1,
@@ -47,6 +48,8 @@ def test_the_observer_records_what_the_hand_holds_as_it_opens_over_a_bin():
     # opened (-1).
     assert r.release_held == {3: 0}
     assert r.placed_object(3) == 0 and r.placed_object(4) == -1
+    assert r.scan_held == {1: 1} and r.scan_attempt == {1: 3}
+    assert r.scanned_object(3) == 1 and r.scanned_object(4) == -1
 
 
 def test_a_placement_is_joined_to_the_object_binned_not_the_one_first_held():
@@ -74,6 +77,13 @@ def test_a_placement_is_joined_to_the_object_binned_not_the_one_first_held():
     assert [a.held_truth for a in attempts] == [1, 1]   # the lift's own check is unchanged
     assert [g["true_label"] for g in scan_grids(m, truth, objects)] == ["lego/bridge",
                                                                         "lego/ell"]
+    # A grid's label is what the hand held as its scan began: here attempt 3 scanned the
+    # tower (object 2), whatever it lifted or binned.
+    scanned = TruthRecords(attempt_target={3: 1, 5: 1}, attempt_held={3: 1, 5: 1},
+                           release_held={3: 0, 5: 1}, scan_held={4: 2, 6: 1},
+                           scan_attempt={4: 3, 6: 5})
+    assert [g["true_label"] for g in scan_grids(m, scanned, objects)] == ["lego/tower",
+                                                                          "lego/ell"]
     # Joined by the first-held object (as before), the bridge's placement went to the ell
     # and the bridge was "left" while in its bin.
     truth = TruthRecords(attempt_target={3: 1, 5: 1}, attempt_held={3: 1, 5: 1})

@@ -41,13 +41,16 @@ class TruthRecords:
     look_rotations: dict = dc.field(default_factory=dict)
     # Per attempt: the object in the hand as the fingers open over a bin (-1: none squeezed).
     release_held: dict = dc.field(default_factory=dict)
+    # Per scan (its index, as scan_held): the attempt it scanned for.
+    scan_attempt: dict = dc.field(default_factory=dict)
 
     def __deepcopy__(self, memo):
         return TruthRecords(dict(self.attempt_target), dict(self.attempt_held),
                             dict(self.look_positions), dict(self.scan_held),
                             dict(self.push_target), dict(self.push_before),
                             dict(self.push_after), dict(self.stability),
-                            dict(self.look_rotations), dict(self.release_held))
+                            dict(self.look_rotations), dict(self.release_held),
+                            dict(self.scan_attempt))
 
     def placed_object(self, attempt: int) -> int:
         """The object an attempt's item is joined to: the one in the hand when it opened over
@@ -57,6 +60,12 @@ class TruthRecords:
         a bridge), are joined to what was binned, not to what was first held."""
         i = self.release_held.get(attempt, -1)
         return i if i >= 0 else self.attempt_held.get(attempt, -1)
+
+    def scanned_object(self, attempt: int) -> int:
+        """The object in the hand as the attempt's last scan began (-1: none squeezed, or no
+        scan): what its grid shows, for the grid's true label."""
+        scans = [k for k, a in self.scan_attempt.items() if a == attempt]
+        return self.scan_held.get(max(scans), -1) if scans else -1
 
 
 class TruthObserver(LeafSystem):
@@ -128,6 +137,7 @@ class TruthObserver(LeafSystem):
                 r.push_after[k] = p
         if status.scanning and status.scan_index not in r.scan_held:
             r.scan_held[status.scan_index] = held
+            r.scan_attempt[status.scan_index] = status.attempts[-1][0] if status.attempts else -1
         self._check_physics(context, r.stability)
         state.get_mutable_abstract_state(self._s).set_value(r)
 

@@ -231,14 +231,16 @@ _OPEN = ("left", "dropped", "given_up", "misplaced", UNCONFIRMED)
 def scan_grids(memory, truth, objects) -> list[dict]:
     """The grids the robot classified in a simulated episode, joined with the truth: one dict
     per lifted item that was classified, {attempt, object (index), true_label, predicted,
-    confidence, unknown, occupancy}; true_label "" when the truth does not know what the
+    confidence, unknown, occupancy}, the object the one in the hand as the item's last scan
+    began (else ``placed_object``'s); true_label "" when the truth does not know what the
     attempt held. The robot's pile scans, for evaluating classifiers offline
     (``benchmarks.pile --save-scans``)."""
     out = []
     for item in memory.items:
         if item.grid is None:
             continue
-        i = truth.placed_object(item.attempt)
+        i = truth.scanned_object(item.attempt)
+        i = i if i >= 0 else truth.placed_object(item.attempt)
         out.append(dict(attempt=item.attempt, object=i,
                         true_label=objects[i].label if i >= 0 else "",
                         predicted=item.predicted, confidence=float(item.confidence),
