@@ -171,6 +171,23 @@ def speed_line(rows, jobs: int) -> str:
                else f"; --jobs {jobs} shares the cores, not judged)"))
 
 
+def phase_line(rows) -> str:
+    """Robot time per object by phase (what the robot was doing, task.episode.PhaseClock),
+    summed over the seeds, largest first: where issue 14's robot time per object goes."""
+    objects = sum(r["doc"]["totals"]["objects"] for r in rows)
+    total: dict = {}
+    for r in rows:
+        for k, v in r["doc"].get("profile", {}).items():
+            if k.startswith("phase.") and k.endswith(".robot_s"):
+                phase = k[len("phase."):-len(".robot_s")]
+                total[phase] = total.get(phase, 0.0) + v
+    if not objects or not total:
+        return "robot time per object by phase: no phases"
+    parts = [f"{ph} {t / objects:.1f}" for ph, t in sorted(total.items(), key=lambda kv: -kv[1])
+             if t / objects >= 0.05]
+    return "robot time per object by phase (s): " + ", ".join(parts)
+
+
 def _run_seeds(args, spec: str, data_dir: str | None, finished) -> None:
     """Runs every seed, calling ``finished(row)`` as each one's episode ends: in this process
     (--jobs 1), in --jobs spawned processes, or (--backend ray) one Ray task per seed."""
@@ -382,6 +399,7 @@ def _main(p, args) -> int:
         out(f"objects in a bin {n_clear}/{n_obj} = {n_clear / n_obj:.0%} (issue 16's target >= "
             f"95%), in their own class bin {n_own}/{n_obj} = {n_own / n_obj:.0%} (>= 90%)")
     out(speed_line(rows, args.jobs))
+    out(phase_line(rows))
     out(f"benchmark wall time {total:.0f} s")
     write_report("\n".join(lines) + "\n", args.out)
     if args.json:

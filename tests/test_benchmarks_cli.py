@@ -122,6 +122,23 @@ def test_the_pile_benchmarks_speed_line_counts_by_hand():
     assert speed_line([], 1) == "robot time: no objects"
 
 
+def test_the_pile_benchmarks_phase_line_sums_robot_time_per_object_by_hand():
+    from benchmarks.pile import phase_line
+
+    def row(objects, **robot_s):
+        prof = {f"phase.{k}.robot_s": v for k, v in robot_s.items()}
+        prof.update({f"phase.{k}.wall_s": 99.0 for k in robot_s})     # wall time not summed
+        prof["planner.look_s"] = 5.0                                  # nor other entries
+        return dict(doc=dict(totals=dict(objects=objects), profile=prof))
+
+    rows = [row(5, scan=100.0, approach=30.0, look=0.2), row(5, scan=80.0, approach=10.0)]
+    # 10 objects: scan 180 / 10 = 18.0, approach 40 / 10 = 4.0; look 0.02 s is left out.
+    assert phase_line(rows) == "robot time per object by phase (s): scan 18.0, approach 4.0"
+    assert phase_line([]) == "robot time per object by phase: no phases"
+    assert phase_line([dict(doc=dict(totals=dict(objects=2)))]) == (
+        "robot time per object by phase: no phases")
+
+
 def test_pile_scans_folds_split_the_banks_seeds_in_two_and_refuse_one_seed(tmp_path, capsys):
     """--add-pile-scans judges each scan by a classifier trained without its pile seed: the
     folds are the sorted seeds' two halves; a bank of one seed is refused, naming it."""
