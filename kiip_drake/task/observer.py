@@ -45,12 +45,9 @@ class TruthRecords:
     scan_attempt: dict = dc.field(default_factory=dict)
 
     def __deepcopy__(self, memo):
-        return TruthRecords(dict(self.attempt_target), dict(self.attempt_held),
-                            dict(self.look_positions), dict(self.scan_held),
-                            dict(self.push_target), dict(self.push_before),
-                            dict(self.push_after), dict(self.stability),
-                            dict(self.look_rotations), dict(self.release_held),
-                            dict(self.scan_attempt))
+        # Every field is a dict whose values are replaced, never changed in place: a copy of
+        # each dict is enough (and a new field is copied without being listed here).
+        return TruthRecords(**{f.name: dict(getattr(self, f.name)) for f in dc.fields(self)})
 
     def placed_object(self, attempt: int) -> int:
         """The object an attempt's item is joined to: the one in the hand when it opened over
