@@ -55,6 +55,15 @@ PILE_OPENSET_MARGIN = 2.0
 # shipped bank takes 50-100 s on a core.
 PILE_TRAINING_STEPS = 1600
 
+# Torch CPU threads of the pile's training. The trained weights depend on the thread count, and
+# train.auto_threads picks it from the machine's load, so before session 28 kiip demo trained
+# another classifier than benchmarks.pile did on the same scans whenever the load differed (the
+# demo's cross at 0.86 as lego/ell in sessions 26-27; benchmark seed 0, the same pile, answered
+# 0.78 and re-grasped). One thread gives one classifier on every machine, as the benchmark
+# has since session 21 (on 2 cores it is not slower under load; idle, the training takes ~10 s
+# longer).
+PILE_TRAINING_THREADS = 1
+
 
 def usable_training_scans(scans):
     """The scans a classifier may learn from (see MIN_TRAINING_VOXELS)."""
@@ -62,12 +71,14 @@ def usable_training_scans(scans):
             or int((d["occupancy"] > 0).sum()) >= MIN_TRAINING_VOXELS]
 
 
-def fit_classifier(scans, *, steps: int = PILE_TRAINING_STEPS, threads: int | None = None):
+def fit_classifier(scans, *, steps: int = PILE_TRAINING_STEPS,
+                   threads: int | None = PILE_TRAINING_THREADS):
     """OL-E2E (kiip_drake.learning; input frame chosen from the scans) trained on labelled
     scan dicts for at least ``steps`` optimizer steps, its open-set margin the pile's
     (``PILE_OPENSET_MARGIN``), the scans' crop recorded. ``threads``: torch's CPU threads
-    (None: ``train.auto_threads``, which depends on the load; the trained weights depend on
-    the thread count). Returns (classify callable for the episode, TrainedModel)."""
+    (``PILE_TRAINING_THREADS``; None: ``train.auto_threads``, which depends on the load: the
+    trained weights depend on the thread count). Returns (classify callable for the episode,
+    TrainedModel)."""
     grids, labels, names = grids_and_labels(scans)
     model = train_classifier("ol-e2e", grids, labels, names,
                              config=TrainConfig(openset_margin=PILE_OPENSET_MARGIN,
@@ -118,7 +129,7 @@ def collect_training_scans(scenario, data_dir, *, workers=2, log=sys.stderr):
 
 def learn(learn_scenario_path, data_dir, *, scans_per_object=8, workers=2, log=sys.stderr,
           grasp_selection: str | None = PILE_GRASPS, seed: int | None = None, protocol=None,
-          pile_scans=None, threads: int | None = None):
+          pile_scans=None, threads: int | None = PILE_TRAINING_THREADS):
     """Collects ``scans_per_object`` scans of each object of the learning scenario into
     ``data_dir`` (resumable) and trains OL-E2E on them. Returns (classifier, info dict).
     ``grasp_selection``: how the training grasps are drawn (default ``PILE_GRASPS``, top-down
