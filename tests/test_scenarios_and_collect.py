@@ -312,9 +312,10 @@ def test_demo_learns_from_top_down_grasps_and_keeps_scans_hidden_behind_the_fing
     assert seen["scenario"].grasp_selection == "top-down" == info["grasp_selection"]
     assert seen["scenario"].grasps_per_object == 3
     assert [int(d["occupancy"].sum()) for d in seen["fit"]] == [200, 80]
+    assert seen["threads"] == 1                         # PILE_TRAINING_THREADS: as
+    assert demo.PILE_TRAINING_THREADS == 1              # benchmarks/pile.py trains
+    demo.learn(demo.LEARN, tmp_path, scans_per_object=3, log=None, threads=None)
     assert seen["threads"] is None                      # train.auto_threads
-    demo.learn(demo.LEARN, tmp_path, scans_per_object=3, log=None, threads=1)
-    assert seen["threads"] == 1                         # as benchmarks/pile.py trains
     _, info = demo.learn(demo.LEARN, tmp_path, log=None, grasp_selection=None)
     assert info["grasp_selection"] == "spread"          # the scenario's own
     assert seen["scenario"].protocol.crop_center_G_m == [0.0, 0.0, 0.05]   # lego_learn's own
