@@ -36,10 +36,13 @@ def in_bins(objects, key):
     return collections.Counter(key(o) for o in objects if key(o))
 
 
-def test_the_robot_clears_a_two_object_pile_over_lcm_and_reports_the_bins_the_truth_has(
+def test_the_robot_clears_a_pile_over_lcm_with_a_regrasp_and_reports_the_bins_the_truth_has(
         tmp_path):
-    # With re-grasps (PILE has none): the re-grasp over the robot's ports is tested here.
-    scenario = pile(tmp_path, 2, max_regrasps=1)
+    # With re-grasps (PILE has none): the re-grasp over the robot's ports is tested here. One
+    # object (two until session 28, for the test phase's time): its re-grasp already takes the
+    # loop round twice over the ports (look, grasp, lift, scan; set down, look again, grasp,
+    # scan, place), and the ROS pile test clears two objects.
+    scenario = pile(tmp_path, 1, max_regrasps=1)
     lcm = DrakeLcm("memq://")
     config = LcmStationConfig(lcm_url="memq://", use_sim_clock=True)
     server = PileServer(scenario, seed=SEED, link=lcm_robot_link(config, lcm=lcm),
@@ -70,15 +73,15 @@ def test_the_robot_clears_a_two_object_pile_over_lcm_and_reports_the_bins_the_tr
                                   and o["true_label"] == "" and o["final_location"] == ""
                                   for o in doc["objects"]), doc["objects"]
     truth = server.final_locations()
-    assert {o["name"] for o in truth} == {"obj0", "obj1"}
+    assert {o["name"] for o in truth} == {"obj0"}
     actual = in_bins(truth, lambda o: o["final_location"].removeprefix("bin:")
                      if o["final_location"].startswith("bin:") else "")
     reported = in_bins(doc["objects"], lambda o: o["bin"] if o["outcome"] in IN_BIN_OUTCOMES
                        else "")
     assert reported == actual, (reported, truth, doc["events"])
-    assert sum(actual.values()) == 2, truth           # the pile is cleared
+    assert sum(actual.values()) == 1, truth           # the pile is cleared
     assert server.robot.bridge.grasps_finished >= 2   # by the grasp goals on the channels
-    assert doc["totals"]["placed"] == 2
+    assert doc["totals"]["placed"] == 1
     # The grids it classified, kept unlabelled for a person to label (kiip run --save-scans).
     # (The first scan is unsure: the robot re-grasps that object, over LCM too, and the report
     # keeps one line per object.)
