@@ -45,5 +45,5 @@ pile:                             # kiip_drake/pile/config.py (PileConfig)
   # over seeds 0-9, 72, 78 (benchmarks/results/pile_stop_548a88c.txt and
   # pile_fullscan_548a88c.txt), it put 49/60 in their own bin against 55/60 with full
   # scans: ells stopped at view 10 as towers at 1.00. It saved 8 s of robot time per object.
-  stop_scan_min_views: 0
+  stop_scan_min_views: 10
   stop_scan_confidence: 0.95
