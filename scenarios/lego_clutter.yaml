@@ -38,12 +38,16 @@ pile:                             # kiip_drake/pile/config.py (PileConfig)
   min_confidence: 0.5
   max_attempts_per_object: 3
   max_rescans: 1
-  # Every scan takes all 20 views. Stopping once the classifier is sure (from the 10th view
-  # at confidence >= 0.95, the same class as after the view before: stop_scan_min_views: 10,
-  # task.decisions.scan_can_stop) was right as often as the full scan on 65 scans of seeds
-  # 70-81 (benchmarks/results/scan_views_pile.txt), but on the pile, paired at one commit
-  # over seeds 0-9, 72, 78 (benchmarks/results/pile_stop_548a88c.txt and
-  # pile_fullscan_548a88c.txt), it put 49/60 in their own bin against 55/60 with full
-  # scans: ells stopped at view 10 as towers at 1.00. It saved 8 s of robot time per object.
+  # A scan stops once the classifier is sure: from the 10th view (counted from the first that
+  # saw the object) at confidence >= 0.95, the same class as after the view before
+  # (task.decisions.scan_can_stop). Off from session 19 to 27: paired at 548a88c over seeds
+  # 0-9, 72, 78 it put 49/60 in their own bin against 55/60 with full scans (ells stopped at
+  # view 10 as towers at 1.00; benchmarks/results/pile_stop_548a88c.txt). With the classifier
+  # trained on the shipped bank of pile scans (session 24), session 28 measured it again, paired
+  # over 26 seeds (0-9 against 6f4d2b9, and new piles 240-255; benchmarks/results/
+  # pile_stop_bd29c97.txt, pile_unseen_stop_bd29c97.txt, pile_unseen250_stop_bd29c97.txt and
+  # their full-scan pairs): 127/130 in their own bin against 124/130, 130/130 in a bin against
+  # 125/130, grasps 140/161 against 143/159, 57.5 s of robot time per object against 68.6;
+  # 121 of 140 scans stopped, at 10.6 views on average. stop_scan_min_views: 0 takes all 20.
   stop_scan_min_views: 10
   stop_scan_confidence: 0.95
