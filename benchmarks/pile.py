@@ -221,20 +221,20 @@ def _learn_classifier(data_dir: Path, protocol, pile_scans) -> float:
     """Collects kiip demo's training scans into ``data_dir``, trains its classifier there
     (``MODEL``) and returns the seconds it took."""
     from kiip_drake.learning.checkpoint import save_checkpoint
-    from kiip_drake.learning.pile_learning import learn
+    from kiip_drake.learning.pile_learning import PILE_TRAINING_THREADS, learn
 
     print("[pile] collecting the training scans (kiip demo's learn())", file=sys.stderr,
           flush=True)
     w = time.perf_counter()
-    # One torch thread, whatever the load: the weights depend on the thread count, and the
-    # load-dependent choice (train.auto_threads) gave runs different classifiers (seed 127 at
-    # d3add1c and 8eac89f: the same events up to a 538-voxel scan, answered at 0.83 by one and
-    # 0.70 by the other). With it, runs at two commits are judged by the same classifier when
-    # their training scans are the same. (On 2 cores one thread is not slower: the training
-    # took 32 s in pile_ecb5569.txt, on one thread, and 59 s in
-    # pile_unseen_precheck_8eac89f.txt, thread count not recorded in its table.)
+    # One torch thread, whatever the load (pile_learning.PILE_TRAINING_THREADS, learn's default
+    # since session 28, and this benchmark's since session 23): the weights depend on the
+    # thread count, and the load-dependent choice (train.auto_threads) gave runs different
+    # classifiers (seed 127 at d3add1c and 8eac89f: the same events up to a 538-voxel scan,
+    # answered at 0.83 by one and 0.70 by the other). So runs at two commits are judged by the
+    # same classifier when their training scans are the same.
     _, info = learn(LEARN, data_dir, workers=max(1, min(2, os.cpu_count() or 1)),
-                    log=None, protocol=protocol, pile_scans=pile_scans, threads=1)
+                    log=None, protocol=protocol, pile_scans=pile_scans,
+                    threads=PILE_TRAINING_THREADS)
     bank = (f" + {info['pile_scans']} labelled pile scans of {pile_scans}"
             if pile_scans is not None else "")
     model = info["model"]

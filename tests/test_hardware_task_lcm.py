@@ -85,7 +85,7 @@ def test_the_robot_clears_a_pile_over_lcm_with_a_regrasp_and_reports_the_bins_th
     # The grids it classified, kept unlabelled for a person to label (kiip run --save-scans).
     # (The first scan is unsure: the robot re-grasps that object, over LCM too, and the report
     # keeps one line per object.)
-    assert len(run.result.scans) >= 2
+    assert len(run.result.scans) == 2                # the first pick and the re-grasp
     assert len({sc["attempt"] for sc in run.result.scans}) == len(run.result.scans)
     assert all(sc["true_label"] == "" and sc["occupancy"].any() for sc in run.result.scans)
     regrasps = sum(a.purpose.startswith("re-grasp") for a in run.result.attempts)

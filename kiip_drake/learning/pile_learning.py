@@ -57,12 +57,13 @@ PILE_TRAINING_STEPS = 1600
 
 # Torch CPU threads of the pile's training. The trained weights depend on the thread count, and
 # train.auto_threads picks it from the machine's load: before session 28 kiip demo trained on
-# two threads on an idle machine and benchmarks.pile on one, so their classifiers differed on
-# the same scans (the demo's cross at 0.86 as lego/ell in sessions 26-27; benchmark seed 0, the
-# same pile, answered 0.78 and re-grasped). One thread gives one classifier on every machine, as the benchmark
-# has since session 21. It costs time on an idle machine: kiip demo's training (40 kinematic
-# scans and the bank) took 34-38 s on one thread against 25-27 s on two (session 28, hand-run,
-# two runs each); with the other core busy two threads gain nothing (train.auto_threads).
+# two threads on an idle machine and benchmarks.pile on one (since session 23), so their
+# classifiers differed on the same scans (the demo's cross at 0.86 as lego/ell in session 26;
+# benchmark seed 0, the same pile, answered 0.78 and re-grasped). One thread gives one
+# classifier on every machine. It costs time on an idle machine: kiip demo's training (40
+# kinematic scans and the bank) took 33-38 s on one thread against 25-27 s on two (session 28:
+# the demo's own run and two hand-run fits each way); with the other core busy two threads
+# gain nothing (train.auto_threads).
 PILE_TRAINING_THREADS = 1
 
 
