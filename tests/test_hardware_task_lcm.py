@@ -41,7 +41,7 @@ def test_the_robot_clears_a_pile_over_lcm_with_a_regrasp_and_reports_the_bins_th
     # With re-grasps (PILE has none): the re-grasp over the robot's ports is tested here. One
     # object (two until session 28, for the test phase's time): its re-grasp already takes the
     # loop round twice over the ports (look, grasp, lift, scan; set down, look again, grasp,
-    # scan, place), and the ROS pile test clears two objects.
+    # scan, place), and notebook 03 clears two objects.
     scenario = pile(tmp_path, 1, max_regrasps=1)
     lcm = DrakeLcm("memq://")
     config = LcmStationConfig(lcm_url="memq://", use_sim_clock=True)

@@ -98,9 +98,13 @@ def wait(proc, timeout_s):
         raise AssertionError(f"{proc.name} hung for {timeout_s} s:\n{proc.output()}") from None
 
 
-def test_the_robot_clears_a_two_object_pile_and_reports_the_bins_the_truth_has(
-        ros, tmp_path, model):
-    scen, truth, report = scenario(tmp_path, 2), tmp_path / "truth.json", tmp_path / "run.json"
+def test_the_robot_clears_a_pile_and_reports_the_bins_the_truth_has(ros, tmp_path, model):
+    # One object (two until session 29, for the test phase's time, issue 14): the sim-robot
+    # runs the contact simulation of the whole pile at most at real time, so every object
+    # costs its robot time (about 55 s) in wall time. The loop round twice over the robot's
+    # ports is the LCM test's re-grasp (tests/test_hardware_task_lcm.py); notebook 03 clears
+    # two objects.
+    scen, truth, report = scenario(tmp_path, 1), tmp_path / "truth.json", tmp_path / "run.json"
     robot = start_robot(ros, scen, truth=truth)
     t0 = time.monotonic()
     run = run_task(ros, scen, report, "--model", model)
@@ -122,11 +126,11 @@ def test_the_robot_clears_a_two_object_pile_and_reports_the_bins_the_truth_has(
     actual = collections.Counter(o["final_location"].removeprefix("bin:")
                                  for o in true["objects"]
                                  if o["final_location"].startswith("bin:"))
-    assert {o["name"] for o in true["objects"]} == {"obj0", "obj1"}
+    assert {o["name"] for o in true["objects"]} == {"obj0"}
     assert reported == actual, (reported, true, log)
-    # The pile is cleared: both objects are in bins.
-    assert sum(actual.values()) == 2, (true, log)
-    print(f"\ntwo-object pile over ROS: {doc['totals']['sim_time_s']:.1f} s robot time in "
+    # The pile is cleared: the object is in a bin.
+    assert sum(actual.values()) == 1, (true, log)
+    print(f"\none-object pile over ROS: {doc['totals']['sim_time_s']:.1f} s robot time in "
           f"{took:.0f} s wall; bins {dict(actual)}")
 
 
