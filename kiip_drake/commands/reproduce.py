@@ -6,6 +6,9 @@ structure (scenarios/lego_learn.yaml), test on the rebuilt structures at 20 rand
 (scenarios/lego_test.yaml). Scans are collected once into --data (resumable) and reused;
 ``--backend ray`` collects them on Ray (a local instance, or ``--ray-address``'s cluster) as
 ``kiip collect --backend ray`` does, with the same files, so the same results.
+``--train-scenario`` / ``--test-scenario`` replace the experiment's scenario files (its grip
+counts and table stay): e.g. the LEGO protocol on structures of one's own, built from YAML
+object files (``kiip_drake/objects/yaml_object.py``; ``benchmarks/lego_new/`` has five).
 """
 
 import contextlib
@@ -55,10 +58,44 @@ def register(subparsers):
                    "~/.kiip/fg.pt, pretrained on the procedural corpus if missing)")
     p.add_argument("--no-open-set", action="store_true",
                    help="skip the open-set run (each class held out of OL-E2E's training)")
+    p.add_argument("--train-scenario", type=Path, default=None,
+                   help="a scenario file to train on instead of the experiment's own "
+                        "(household_learn.yaml, lego_learn.yaml)")
+    p.add_argument("--test-scenario", type=Path, default=None,
+                   help="a scenario file to test on instead of the experiment's own "
+                        "(household_test.yaml, lego_test.yaml)")
     p.add_argument("--json", type=output_file_arg(".json"), help="write the results as JSON")
     p.add_argument("--plots", type=output_dir_arg(), help="folder for table.md, accuracy_vs_grips.png, "
                    "confusion.png")
     p.set_defaults(func=run)
+
+
+def scenario_files(experiment: str, train=None, test=None) -> dict:
+    """{"train": path, "test": path}: the experiment's scenario files, or ``train`` / ``test``
+    instead. Each is loaded here (a malformed file is a ValueError naming it before anything
+    is collected), and the two must hold the same labels: a test label the training never
+    saw could only be wrong."""
+    from kiip_drake.scenario import load_scenario
+    exp = EXPERIMENTS[experiment]
+    files = {"train": Path(train) if train else ROOT / "scenarios" / exp["train"],
+             "test": Path(test) if test else ROOT / "scenarios" / exp["test"]}
+    labels = {}
+    for part, path in files.items():
+        if not path.is_file():
+            raise ValueError(f"--{part}-scenario {path}: no such file")
+        try:
+            sc = load_scenario(path)
+        except Exception as e:      # ConfigError, yaml errors, unknown objects: all name it
+            raise ValueError(f"--{part}-scenario {path}: {e}") from e
+        if sc.pile is not None or not sc.objects:
+            raise ValueError(f"--{part}-scenario {path}: expected a scan scenario with "
+                             "objects (no 'pile:' section)")
+        labels[part] = {sc.label_of(o) for o in sc.objects}
+    if labels["test"] - labels["train"]:
+        raise ValueError(f"the test scenario {files['test']} has labels the training "
+                         f"scenario {files['train']} does not: "
+                         f"{sorted(labels['test'] - labels['train'])}")
+    return files
 
 
 def _dataset(path, seed, data, workers, log, *, backend="local", ray_address=None):
@@ -118,10 +155,15 @@ def run(args) -> int:
         print(f"kiip reproduce: error: unknown networks {bad}; expected {NETWORK_KINDS}",
               file=sys.stderr)
         return 2
+    try:
+        files = scenario_files(args.experiment, args.train_scenario, args.test_scenario)
+    except ValueError as e:
+        print(f"kiip reproduce: error: {e}", file=sys.stderr)
+        return 2
     with _ray_for_the_run(args, log):
-        train, test = [_dataset(ROOT / "scenarios" / exp[part], args.seed, args.data,
-                                args.workers, log, backend=args.backend,
-                                ray_address=args.ray_address) for part in ("train", "test")]
+        train, test = [_dataset(files[part], args.seed, args.data, args.workers, log,
+                                backend=args.backend, ray_address=args.ray_address)
+                       for part in ("train", "test")]
     fg = _fg(args.fg, log).module if any(n != "ol-e2e" for n in networks) else None
     from kiip_drake.learning.train import TrainConfig
     result = reproduce(train, test, exp["grips"], networks=networks, fg=fg,
