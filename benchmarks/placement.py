@@ -65,9 +65,9 @@ def beyond_walls_m(ik, q, held_G, b) -> float:
 
 
 def table(ik, pile, rows) -> str:
-    from kiip_drake.task.motion_plan import _gripper_wall_depth, _wall_boxes
+    from kiip_drake.task.motion_plan import gripper_wall_depth, wall_boxes
 
-    walls = _wall_boxes(pile)
+    walls = wall_boxes(pile)
     hands = (HAND_RAD, 0.5 * (HAND_RAD + 1.0), 1.0)
     labels = sorted({r[0] for r in rows})
     stats = {}
@@ -75,7 +75,7 @@ def table(ik, pile, rows) -> str:
         s = stats.setdefault(lab, [])
         s.append([beyond_walls_m(ik, old.release, held, b),
                   beyond_walls_m(ik, new.release, held, b)]
-                 + [_gripper_wall_depth(ik, pl.release, (h,), walls)
+                 + [gripper_wall_depth(ik, pl.release, (h,), walls)
                     for pl in (old, new) for h in hands]
                  + [new.turned, np.hypot(*new.shift_m) > 0, new.raised_m])
     lines = ["| label | grids | beyond the walls, before | with the grid | max beyond before / "

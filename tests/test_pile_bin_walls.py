@@ -112,8 +112,8 @@ def test_the_release_centres_the_held_objects_footprint_in_the_bin_and_turns_it_
     the grid. Without a grid the poses are the old ones, and so they are for a small object."""
     from kiip_drake.pile.grasp_config import pad_center_G
     from kiip_drake.task.motion_plan import (PLACE_MAX_RAISE_M, PLACE_MIN_ROOM_M,
-                                             PLACE_WALL_TOL_M, _gripper_wall_depth,
-                                             _wall_boxes, place_poses)
+                                             PLACE_WALL_TOL_M, gripper_wall_depth,
+                                             wall_boxes, place_poses)
     from kiip_drake.scan_pose import scan_start_q
     from kiip_drake.protocol import KiipProtocol
 
@@ -138,10 +138,10 @@ def test_the_release_centres_the_held_objects_footprint_in_the_bin_and_turns_it_
     top = PILE.table_height_m + ELL.wall_height_m
     assert 0.0 <= new.raised_m <= PLACE_MAX_RAISE_M
     assert abs(X_r.multiply(point_G)[2] - top - 0.025 - new.raised_m) < 0.003
-    walls = _wall_boxes(PILE)
+    walls = wall_boxes(PILE)
     hands = (0.12, 0.56, 1.0)
-    assert _gripper_wall_depth(ik, new.release, hands, walls) <= max(
-        _gripper_wall_depth(ik, old.release, hands, walls), PLACE_WALL_TOL_M) + 1e-9
+    assert gripper_wall_depth(ik, new.release, hands, walls) <= max(
+        gripper_wall_depth(ik, old.release, hands, walls), PLACE_WALL_TOL_M) + 1e-9
     assert abs(X_c.multiply(point_G)[2] - top - 0.20) < 0.003
     assert X_r.rotation().matrix()[:, 1] @ X_c.rotation().matrix()[:, 1] > np.cos(0.4)
     # An object already clear of the walls by PLACE_MIN_ROOM_M is held as without the grid.

@@ -276,7 +276,7 @@ class _Fit:
     tol: float = np.inf
 
     def __post_init__(self):
-        self.walls = _wall_boxes(self.pile)
+        self.walls = wall_boxes(self.pile)
 
     def room(self, q) -> tuple:
         return _footprint_room(self.ik.X_WG(q), self.held_G, self.b)
@@ -285,7 +285,7 @@ class _Fit:
         return _footprint_margin(self.ik.X_WG(q), self.held_G, self.b)
 
     def wall_depth(self, q) -> float:
-        return _gripper_wall_depth(self.ik, q, self.hands, self.walls)
+        return gripper_wall_depth(self.ik, q, self.hands, self.walls)
 
     def poses(self, shift, closing_W, closing_tol_rad, q_seed):
         """(carry, release, raised) with the pads moved by ``shift`` (x, y), y_G within
@@ -309,13 +309,13 @@ class _Fit:
         return None
 
 
-def _wall_boxes(pile: PileConfig) -> list:
+def wall_boxes(pile: PileConfig) -> list:
     """(centre, half extents) of every bin wall (pile.scene.bin_boxes: what the scene has)."""
     return [(np.asarray(w.center_W, float), np.asarray(w.size, float) / 2)
             for b in pile.bins for w in bin_boxes(b, pile.table_height_m)]
 
 
-def _gripper_wall_depth(ik: HsrIk, q, hand_rads, walls, step_m: float = 0.003) -> float:
+def gripper_wall_depth(ik: HsrIk, q, hand_rads, walls, step_m: float = 0.003) -> float:
     """How far below a bin wall's top the gripper's collision boxes reach into the wall, m,
     with the arm at ``q`` and the hand at each of ``hand_rads`` (the boxes sampled on a
     ``step_m`` lattice; 0 when none is in a wall)."""
