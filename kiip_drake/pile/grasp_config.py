@@ -20,7 +20,12 @@ class GraspConfig:
 
     slab_half_width_m: float = 0.012      # points within this of the closing line count
     open_clearance_m: float = 0.009       # each pad starts this far outside the object
-    max_width_m: float = 0.07             # wider grasps would scoop several objects
+    # Wider grasps would scoop several objects. 65 mm since session 29 (70 before): in the
+    # kept pile reports of sessions 20-28, each pile's grasp counted once, grasps of 65-71 mm
+    # lifted 6 of 11, and 2 of the 6 held two objects, binned as one (seeds 238 and 242), against
+    # 15 of 17 at 60-65 mm (an ell lying flat is gripped across at up to 61 mm). No single
+    # LEGO structure is wider than about 50 mm across the pads' slab but that ell.
+    max_width_m: float = 0.065
     depth_below_top_m: float = 0.014      # pad centre below the segment's top
     tip_above_table_m: float = 0.008
     min_pad_overlap_m: float = 0.004
