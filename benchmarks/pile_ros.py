@@ -33,10 +33,10 @@ from pathlib import Path
 
 from benchmarks._report import write_report
 from benchmarks.ros_soak import free_port, stop
+from kiip_drake.task.report import IN_BIN_OUTCOMES
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results" / "pile_ros.txt"
-IN_BIN = ("placed", "unscanned", "carried")
 
 
 def log(msg):
@@ -91,7 +91,8 @@ def over_ros(args, tmp: Path, classifier: list) -> dict:
         for p, name in reversed(procs):
             stop(p, signal.SIGINT if name == "roscore" else signal.SIGTERM)
     doc, true = json.loads(report.read_text()), json.loads(truth.read_text())
-    reported = collections.Counter(o["bin"] for o in doc["objects"] if o["outcome"] in IN_BIN)
+    reported = collections.Counter(o["bin"] for o in doc["objects"]
+                                   if o["outcome"] in IN_BIN_OUTCOMES)
     actual = collections.Counter(o["final_location"][4:] for o in true["objects"]
                                  if o["final_location"].startswith("bin:"))
     return dict(rc=rc, fault=doc["fault"], robot_s=doc["totals"]["sim_time_s"],

@@ -374,7 +374,7 @@ def plot_training_curve(losses, path, *, val_losses=None, accuracy=None, val_acc
 
 OUTCOME_COLOURS = {"placed": "tab:green", "unscanned": "tab:olive", "unconfirmed": "tab:cyan",
                    "dropped": "tab:orange", "knocked_off": "tab:red", "given_up": "tab:purple",
-                   "left": "tab:grey"}
+                   "left": "tab:grey", "carried": "tab:brown", "fell_into_bin": "tab:pink"}
 
 
 def plot_episode(report, path, *, title: str | None = None) -> Path:

@@ -130,6 +130,20 @@ def test_a_placement_is_seen_in_the_aimed_bin_unless_another_clearly_wins():
     assert dec.placement_seen({"a": 0, "b": 9}, "a") == "b"
 
 
+def test_a_lost_object_is_taken_to_be_in_a_bin_that_shows_new_voxels_where_nothing_was_placed():
+    f = dec.bins_with_a_dropped_object
+    # Seed 258: the tower's placement seen in its bin; the discard bin, where nothing went,
+    # shows the bridge that slipped out of the hand at its scan.
+    assert f({"tower": 80, "discard": 95, "ell": 3}, "tower", "tower", 1) == ["discard"]
+    assert f({"tower": 80, "discard": 95, "ell": 40}, "tower", "tower", 1) == ["discard"]
+    assert f({"tower": 80, "discard": 95, "ell": 40}, "tower", "tower", 2) == ["discard", "ell"]
+    assert f({"tower": 80, "discard": 19}, "tower", "tower", 1) == []      # too little there
+    assert f({"tower": 80, "discard": 95}, "tower", "tower", 0) == []      # nothing was lost
+    # The placement itself went elsewhere or was not seen: what is new elsewhere may be it.
+    assert f({"tower": 5, "discard": 95}, "tower", "discard", 1) == []
+    assert f({"tower": 0, "discard": 0, "ell": 50}, "tower", None, 1) == []
+
+
 def test_the_base_has_arrived_only_within_its_tolerances():
     assert dec.base_arrived([0.5, -0.3, 3.14], [0.51, -0.3, -3.14])     # yaw wraps
     assert not dec.base_arrived([0.5, -0.3, 0.0], [0.55, -0.3, 0.0])

@@ -128,3 +128,37 @@ def test_a_carried_report_skips_the_object_binned_not_the_one_first_held():
         "bin:lego/ell", "bin:lego/ell", "floor"], final_xyz=np.zeros((3, 3)))
     assert [(r.outcome, r.bin) for r in records] == [
         ("left", ""), ("placed", "lego/ell"), ("knocked_off", "lego/cross")]
+
+
+def test_an_object_dropped_at_its_scan_and_seen_in_a_bin_is_reported_there():
+    """Pile seed 258 at 270d193: attempt 2's bridge slipped out at the scan's first pose and
+    fell into the discard bin; the look at the bins after the next placement saw it there
+    (decisions.bins_with_a_dropped_object) and the planner marked the item fell_into_bin.
+    The report has it in that bin, which the truth check accepts; as dropped it did not."""
+    from kiip_drake.task.report import FELL_INTO_BIN, IN_BIN_OUTCOMES, truth_disagreements
+    m = TaskMemory()
+    m.attempts = [AttemptRecord(2, (0.30, 0.08, 0.42), "g2", success=True, checked=True),
+                  AttemptRecord(3, (0.40, 0.04, 0.42), "g3", success=True, checked=True)]
+    m.items = [Item(2, scans=1, bin="discard", outcome=FELL_INTO_BIN),
+               Item(3, scans=1, predicted="lego/cross", confidence=1.0, bin="lego/cross",
+                    outcome="placed")]
+    objects = [SimpleNamespace(name=f"obj{i}", label=lab)
+               for i, lab in enumerate(("lego/bridge", "lego/cross"))]
+    truth = TruthRecords(attempt_target={2: 0, 3: 1}, attempt_held={2: 0, 3: 1},
+                         release_held={3: 1})
+    final = dict(final_locations=["bin:discard", "bin:lego/cross"], final_xyz=np.zeros((2, 3)))
+    records, attempts = join_report(m, truth, objects, **final)
+    assert [(r.outcome, r.bin) for r in records] == [(FELL_INTO_BIN, "discard"),
+                                                     ("placed", "lego/cross")]
+    assert FELL_INTO_BIN in IN_BIN_OUTCOMES
+
+    def doc(recs):
+        return {"objects": [dict(name=r.name, outcome=r.outcome, bin=r.bin,
+                                 final_location=r.final_location) for r in recs],
+                "attempts": [dict(index=a.index, success=a.success, held_truth=a.held_truth)
+                             for a in attempts]}
+
+    assert truth_disagreements(doc(records)) == []
+    m.items[0] = Item(2, scans=1, outcome="dropped")            # before: reported dropped
+    records, _ = join_report(m, truth, objects, **final)
+    assert truth_disagreements(doc(records)) == ["obj0: reported dropped, truth bin:discard"]

@@ -562,6 +562,46 @@ def test_two_objects_still_together_after_the_regrasp_go_to_discard_and_are_both
                                     for e in mem.events)
 
 
+def test_an_object_lost_at_its_scan_is_found_in_a_bin_by_the_next_look_at_the_bins(
+        planner, monkeypatch):
+    """Attempt 2's object slipped out during its scan and was not seen on the table or the
+    floor (item "dropped"). After attempt 3's placement, seen in its own bin, the look at the
+    bins also finds 95 new voxels in the discard bin, where nothing went: the lost object is
+    taken to lie there (pile seed 258 at 270d193, reported dropped while in that bin)."""
+    import kiip_drake.task.handlers as handlers
+    from kiip_drake.pile.config import DISCARD
+    from kiip_drake.task.report import FELL_INTO_BIN
+
+    new = {"lego/tower": 80, DISCARD: 95}
+    monkeypatch.setattr(handlers.LoopHandlers, "_see_bins",
+                        lambda self, s, cloud: {b.label: new.get(b.label, 0)
+                                                for b in self.pile.bins})
+    ctx = fixed_context(planner)
+    s = set_state(planner, ctx, queue=(Then("verified"),), q_perceive=planner.q_perceive_home)
+    s.mem.items += [Item(attempt=2, outcome="dropped"),
+                    Item(attempt=3, predicted="lego/tower", confidence=0.99)]
+    s.cur = dict(attempt=3, bin="lego/tower", placed=True, answer=("lego/tower", 0.99, False))
+    s.last_look = dict(cloud=np.zeros((0, 3)))
+    ctx.get_mutable_abstract_state(0).set_value(s)
+    Simulator(planner, ctx).AdvanceTo(0.02)
+    mem = planner.memory(ctx)
+    assert [(i.attempt, i.outcome, i.bin) for i in mem.items] == [
+        (2, FELL_INTO_BIN, DISCARD), (3, "placed", "lego/tower")], mem.events
+    assert any("95 new voxels in bin 'discard', where nothing was placed: the object dropped "
+               "at attempt 2 is taken to have fallen in there" in e for e in mem.events)
+    # Nothing lost: the same look changes nothing else.
+    ctx = fixed_context(planner)
+    s = set_state(planner, ctx, queue=(Then("verified"),), q_perceive=planner.q_perceive_home)
+    s.mem.items += [Item(attempt=3, predicted="lego/tower", confidence=0.99)]
+    s.cur = dict(attempt=3, bin="lego/tower", placed=True, answer=("lego/tower", 0.99, False))
+    s.last_look = dict(cloud=np.zeros((0, 3)))
+    ctx.get_mutable_abstract_state(0).set_value(s)
+    Simulator(planner, ctx).AdvanceTo(0.04)
+    mem = planner.memory(ctx)
+    assert [(i.attempt, i.outcome) for i in mem.items] == [(3, "placed")]
+    assert not any("where nothing was placed" in e for e in mem.events)
+
+
 def test_a_set_down_object_is_remembered_for_the_next_pick(planner):
     ctx = fixed_context(planner)
     s = set_state(planner, ctx, queue=(Then("set_down_done", (

@@ -22,7 +22,7 @@ class GraspConfig:
     open_clearance_m: float = 0.009       # each pad starts this far outside the object
     # Wider grasps would scoop several objects. 65 mm since session 29 (70 before): in the
     # kept pile reports of sessions 20-28, each pile's grasp counted once, grasps of 65-71 mm
-    # lifted 6 of 11, and 2 of the 6 held two objects, binned as one (seeds 238 and 242), against
+    # lifted 6 of 12, and 2 of the 6 held two objects, binned as one (seeds 238 and 242), against
     # 15 of 17 at 60-65 mm (an ell lying flat is gripped across at up to 61 mm). No single
     # LEGO structure is wider than about 50 mm across the pads' slab but that ell.
     max_width_m: float = 0.065

@@ -348,6 +348,22 @@ def placement_seen(new_voxels_by_bin: dict, aimed: str) -> str | None:
     return aimed if aimed_n > 0 else best
 
 
+def bins_with_a_dropped_object(new_voxels_by_bin: dict, aimed: str, seen: str | None,
+                               dropped: int) -> list[str]:
+    """The bins where one of ``dropped`` objects the robot lost (dropped during a scan and seen
+    nowhere since) is taken to lie, from the look at the bins after a placement: bins other
+    than the aimed one that show at least CONFIDENT_BIN_VOXELS new voxels, the most first, at
+    most ``dropped`` of them. Only after a placement seen in its own bin (``seen == aimed``):
+    a placement that failed or went elsewhere may be what shows up in another bin. (Pile seed
+    258 at 270d193: a bridge slipped out at the scan's first pose, fell into the discard bin
+    and was reported dropped; the next look at the bins saw it there.)"""
+    if dropped <= 0 or seen is None or seen != aimed:
+        return []
+    others = {b: n for b, n in new_voxels_by_bin.items()
+              if b != aimed and n >= CONFIDENT_BIN_VOXELS}
+    return sorted(others, key=lambda b: (-others[b], b))[:dropped]
+
+
 def placement_uncertain(new_voxels_by_bin: dict, aimed: str, seen: str | None) -> bool:
     """Whether a placement that ``placement_seen`` put in a bin (the aimed one or another)
     rests on too little evidence to be sure: fewer than CONFIDENT_BIN_VOXELS new voxels there.

@@ -23,7 +23,7 @@ from kiip_drake.pile.perception import (bin_voxels, new_voxels, perceive, topmos
 from kiip_drake.task import decisions as dec
 from kiip_drake.task.clearance import (PATH_RAISES_M, TableTops, gripper_points_G,
                                        held_points_G, lowest_raise)
-from kiip_drake.task.report import UNCONFIRMED
+from kiip_drake.task.report import FELL_INTO_BIN, UNCONFIRMED
 from kiip_drake.task.actions import (AwaitScan, CloseHand, Look, MoveBase, OpenHand, PlayArm,
                                      Then, Wait)
 from kiip_drake.task.memory import (AttemptRecord, CarriedReport, FloorSighting, GiveUp, Item,
@@ -731,6 +731,12 @@ class LoopHandlers:
             self._event(s, m, f"PLACEMENT FAILED: nothing new seen in bin {aimed!r} "
                         f"({new[aimed]} new voxels; others: {new}); looking for it on the "
                         "table and floor")
+        lost = [it.attempt for it in s.mem.items if it.outcome == "dropped"]
+        for b in dec.bins_with_a_dropped_object(new, aimed, where, len(lost)):
+            a = lost.pop()                                 # the latest drop first
+            s.mem.update_item(a, bin=b, outcome=FELL_INTO_BIN)
+            self._event(s, m, f"{new[b]} new voxels in bin {b!r}, where nothing was placed: "
+                        f"the object dropped at attempt {a} is taken to have fallen in there")
         if s.cur.get("before_pick"):
             s.pending_account = dict(before=s.cur["before_pick"], attempt=k, where=where,
                                      picked_W=np.concatenate(s.cur["picked_W"]))

@@ -56,8 +56,8 @@ class Item:
     bin: str = ""
     # Why it went to the discard bin (decisions.discard_reason), "" otherwise.
     why: str = ""
-    # placed | unscanned | misplaced | dropped | set_down (on the table, to be re-grasped) |
-    # carrying (still in hand)
+    # placed | unscanned | misplaced | dropped | fell_into_bin (dropped, then seen in a bin) |
+    # set_down (on the table, to be re-grasped) | carrying (still in hand)
     outcome: str = "carrying"
     # The grid the classifier judged ((n, n, n) uint8), None before: the robot's own scan of
     # the item, kept for learning and evaluation (``task.report.scan_grids``).

@@ -16,8 +16,11 @@ import sys
 
 import numpy as np
 
+# Dropped during a scan, then seen in a bin where nothing was being placed
+# (``decisions.bins_with_a_dropped_object``): in that bin, by no intent of the robot's.
+FELL_INTO_BIN = "fell_into_bin"
 # Outcomes that put the object in the bin the report names.
-IN_BIN_OUTCOMES = ("placed", "unscanned", "carried")
+IN_BIN_OUTCOMES = ("placed", "unscanned", "carried", FELL_INTO_BIN)
 # Let go over the bin the report names, but the look at the bins saw too little new there
 # and the look at the floor nothing new: in that bin, or somewhere the robot cannot see
 # (pile seed 8 at 9afc7ce: an ell that bounced out behind the table, hidden from the head by
