@@ -72,13 +72,17 @@ def test_reproduce_takes_scenario_files_of_ones_own_and_names_a_bad_one(tmp_path
     files = scenario_files("lego", new / "learn.yaml", new / "test.yaml")
     assert files == {"train": new / "learn.yaml", "test": new / "test.yaml"}
     (tmp_path / "broken.yaml").write_text("objects: [name: lego/tower\n")
-    (tmp_path / "two.yaml").write_text("seed: 0\nobjects: [{name: lego/tower}, "
-                                       "{name: lego/ell}]\n")
+    (tmp_path / "few.yaml").write_text("seed: 0\ngrasps_per_object: 4\nobjects: "
+                                       "[{name: lego/tower}]\n")
+    (tmp_path / "two.yaml").write_text("seed: 0\ngrasps_per_object: 16\nobjects: "
+                                       "[{name: lego/tower}, {name: lego/ell}]\n")
     cases = {(new / "learn.yaml", tmp_path / "nothere.yaml"): "nothere.yaml: no such file",
              (tmp_path / "broken.yaml", None): "--train-scenario " + str(tmp_path),
              (None, root / "scenarios/lego_clutter.yaml"): "(no 'pile:' section)",
              (tmp_path / "two.yaml", None): "does not: ['lego/bridge', 'lego/cross', "
-                                            "'lego/pyramid']"}
+                                            "'lego/pyramid']",
+             (tmp_path / "few.yaml", None): "trains on up to 16 grasps per object; "
+                                            "['lego/tower'] have fewer"}
     for (train, test), message in cases.items():
         with pytest.raises(ValueError, match=re.escape(message)):
             scenario_files("lego", train, test)

@@ -132,15 +132,16 @@ def test_a_placement_is_seen_in_the_aimed_bin_unless_another_clearly_wins():
 
 def test_a_lost_object_is_taken_to_be_in_a_bin_that_shows_new_voxels_where_nothing_was_placed():
     f = dec.bins_with_a_dropped_object
-    # Seed 258: the tower's placement seen in its bin; the discard bin, where nothing went,
-    # shows the bridge that slipped out of the hand at its scan.
-    assert f({"tower": 80, "discard": 95, "ell": 3}, "tower", "tower", 1) == ["discard"]
+    # Seed 258: the cross's placement seen in its bin (130 new voxels); the discard bin,
+    # where nothing went, shows the bridge that slipped out of the hand at its scan (150).
+    assert f({"cross": 130, "discard": 150, "ell": 3}, "cross", "cross", 1) == ["discard"]
     assert f({"tower": 80, "discard": 95, "ell": 40}, "tower", "tower", 1) == ["discard"]
     assert f({"tower": 80, "discard": 95, "ell": 40}, "tower", "tower", 2) == ["discard", "ell"]
     assert f({"tower": 80, "discard": 19}, "tower", "tower", 1) == []      # too little there
     assert f({"tower": 80, "discard": 95}, "tower", "tower", 0) == []      # nothing was lost
     # The placement itself went elsewhere or was not seen: what is new elsewhere may be it.
     assert f({"tower": 5, "discard": 95}, "tower", "discard", 1) == []
+    assert f({"tower": 12, "discard": 23}, "tower", "tower", 1) == []      # unsure in its bin
     assert f({"tower": 0, "discard": 0, "ell": 50}, "tower", None, 1) == []
 
 

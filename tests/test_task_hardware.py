@@ -435,6 +435,15 @@ def test_an_object_set_down_and_picked_again_is_one_line_of_the_robot_report():
         "item1", 2, 1, 2, "lego/ell", "placed", 0.9)
     assert r.scan_sim_s == 18.5
     assert attempts[1].purpose == "re-grasp of attempt 1 (unsure: x)"
+    # The second pick lost at its scan and then seen in the discard bin (fell_into_bin): in
+    # that bin, with the first scan's answer (the lost scan was never classified).
+    from kiip_drake.task.report import FELL_INTO_BIN, IN_BIN_OUTCOMES
+    lost = TaskMemory(attempts=m.attempts, items=[
+        m.items[0], Item(2, scans=0, bin="discard", outcome=FELL_INTO_BIN, regrasp_of=1)])
+    (r,), _ = robot_records(lost)
+    assert (r.bin, r.outcome, r.predicted, r.confidence) == ("discard", FELL_INTO_BIN,
+                                                              "lego/ell", 0.6)
+    assert r.outcome in IN_BIN_OUTCOMES
     # The simulation's report joins both to the one object the truth says both attempts held;
     # set down and never picked again, it is left on the table.
     from types import SimpleNamespace

@@ -162,3 +162,17 @@ def test_an_object_dropped_at_its_scan_and_seen_in_a_bin_is_reported_there():
     m.items[0] = Item(2, scans=1, outcome="dropped")            # before: reported dropped
     records, _ = join_report(m, truth, objects, **final)
     assert truth_disagreements(doc(records)) == ["obj0: reported dropped, truth bin:discard"]
+    # It was the re-grasp of a set-down object (attempt 1, unsure at 0.68): that answer is
+    # what the report keeps, as the lost pick's scan was never classified.
+    m.attempts.insert(0, AttemptRecord(1, (0.30, 0.08, 0.42), "g1", success=True,
+                                       checked=True))
+    m.items = [Item(1, scans=1, predicted="lego/ell", confidence=0.68, outcome="set_down"),
+               Item(2, scans=1, bin="discard", outcome=FELL_INTO_BIN, regrasp_of=1),
+               m.items[1]]
+    truth = TruthRecords(attempt_target={1: 0, 2: 0, 3: 1}, attempt_held={1: 0, 2: 0, 3: 1},
+                         release_held={3: 1})
+    records, attempts = join_report(m, truth, objects, **final)
+    r = records[0]
+    assert (r.outcome, r.bin, r.predicted, r.confidence) == (FELL_INTO_BIN, "discard",
+                                                              "lego/ell", 0.68)
+    assert truth_disagreements(doc(records)) == []

@@ -565,40 +565,46 @@ def test_two_objects_still_together_after_the_regrasp_go_to_discard_and_are_both
 def test_an_object_lost_at_its_scan_is_found_in_a_bin_by_the_next_look_at_the_bins(
         planner, monkeypatch):
     """Attempt 2's object slipped out during its scan and was not seen on the table or the
-    floor (item "dropped"). After attempt 3's placement, seen in its own bin, the look at the
-    bins also finds 95 new voxels in the discard bin, where nothing went: the lost object is
-    taken to lie there (pile seed 258 at 270d193, reported dropped while in that bin)."""
+    floor (item "dropped", in drops_unseen). After attempt 3's placement, seen in its own bin
+    (130 new voxels), the look at the bins also finds 150 new voxels in the discard bin, where
+    nothing went: the lost object is taken to lie there (pile seed 258 at 270d193, reported
+    dropped while in that bin). A drop from before the last look at the bins is not."""
     import kiip_drake.task.handlers as handlers
     from kiip_drake.pile.config import DISCARD
     from kiip_drake.task.report import FELL_INTO_BIN
 
-    new = {"lego/tower": 80, DISCARD: 95}
+    new = {"lego/cross": 130, DISCARD: 150}
     monkeypatch.setattr(handlers.LoopHandlers, "_see_bins",
                         lambda self, s, cloud: {b.label: new.get(b.label, 0)
                                                 for b in self.pile.bins})
-    ctx = fixed_context(planner)
-    s = set_state(planner, ctx, queue=(Then("verified"),), q_perceive=planner.q_perceive_home)
-    s.mem.items += [Item(attempt=2, outcome="dropped"),
-                    Item(attempt=3, predicted="lego/tower", confidence=0.99)]
-    s.cur = dict(attempt=3, bin="lego/tower", placed=True, answer=("lego/tower", 0.99, False))
-    s.last_look = dict(cloud=np.zeros((0, 3)))
-    ctx.get_mutable_abstract_state(0).set_value(s)
-    Simulator(planner, ctx).AdvanceTo(0.02)
-    mem = planner.memory(ctx)
+
+    def verify(drops_unseen):
+        ctx = fixed_context(planner)
+        s = set_state(planner, ctx, queue=(Then("verified"),),
+                      q_perceive=planner.q_perceive_home)
+        s.mem.items += [Item(attempt=1, outcome="dropped"), Item(attempt=2, outcome="dropped"),
+                        Item(attempt=3, predicted="lego/cross", confidence=0.99)]
+        s.mem.drops_unseen = list(drops_unseen)
+        s.cur = dict(attempt=3, bin="lego/cross", placed=True,
+                     answer=("lego/cross", 0.99, False))
+        s.last_look = dict(cloud=np.zeros((0, 3)))
+        ctx.get_mutable_abstract_state(0).set_value(s)
+        Simulator(planner, ctx).AdvanceTo(0.02)
+        return planner.memory(ctx)
+
+    mem = verify([2])
     assert [(i.attempt, i.outcome, i.bin) for i in mem.items] == [
-        (2, FELL_INTO_BIN, DISCARD), (3, "placed", "lego/tower")], mem.events
-    assert any("95 new voxels in bin 'discard', where nothing was placed: the object dropped "
+        (1, "dropped", ""), (2, FELL_INTO_BIN, DISCARD), (3, "placed", "lego/cross")]
+    assert any("150 new voxels in bin 'discard', where nothing was placed: the object dropped "
                "at attempt 2 is taken to have fallen in there" in e for e in mem.events)
-    # Nothing lost: the same look changes nothing else.
-    ctx = fixed_context(planner)
-    s = set_state(planner, ctx, queue=(Then("verified"),), q_perceive=planner.q_perceive_home)
-    s.mem.items += [Item(attempt=3, predicted="lego/tower", confidence=0.99)]
-    s.cur = dict(attempt=3, bin="lego/tower", placed=True, answer=("lego/tower", 0.99, False))
-    s.last_look = dict(cloud=np.zeros((0, 3)))
-    ctx.get_mutable_abstract_state(0).set_value(s)
-    Simulator(planner, ctx).AdvanceTo(0.04)
-    mem = planner.memory(ctx)
-    assert [(i.attempt, i.outcome) for i in mem.items] == [(3, "placed")]
+    assert mem.drops_unseen == []                  # the bins are seen as they are now
+    # Two lost since the last look, one bin with something new: the latest drop.
+    mem = verify([1, 2])
+    assert [i.outcome for i in mem.items] == ["dropped", FELL_INTO_BIN, "placed"]
+    # Both drops were before the last look at the bins (seen then, as they were): what is new
+    # in the discard bin now is not one of them.
+    mem = verify([])
+    assert [i.outcome for i in mem.items] == ["dropped", "dropped", "placed"]
     assert not any("where nothing was placed" in e for e in mem.events)
 
 

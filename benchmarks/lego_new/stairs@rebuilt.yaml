@@ -1,4 +1,5 @@
-# stairs.yaml's shape built again from other bricks (the test side, as the paper's rebuilt structures).
+# stairs.yaml's shape built again from other bricks (the test side, as the paper's
+# rebuilt structures).
 name: lego_new/stairs@rebuilt
 color: [0.85, 0.45, 0.1, 1]
 lego:

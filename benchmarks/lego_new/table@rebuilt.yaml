@@ -1,4 +1,5 @@
-# table.yaml's shape built again from other bricks (the test side, as the paper's rebuilt structures).
+# table.yaml's shape built again from other bricks (the test side, as the paper's
+# rebuilt structures).
 name: lego_new/table@rebuilt
 color: [0.55, 0.35, 0.2, 1]
 lego:

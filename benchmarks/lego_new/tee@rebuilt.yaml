@@ -1,4 +1,5 @@
-# tee.yaml's shape built again from other bricks (the test side, as the paper's rebuilt structures).
+# tee.yaml's shape built again from other bricks (the test side, as the paper's
+# rebuilt structures).
 name: lego_new/tee@rebuilt
 color: [0.6, 0.2, 0.7, 1]
 lego:

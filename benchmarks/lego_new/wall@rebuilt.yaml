@@ -1,4 +1,5 @@
-# wall.yaml's shape built again from other bricks (the test side, as the paper's rebuilt structures).
+# wall.yaml's shape built again from other bricks (the test side, as the paper's
+# rebuilt structures).
 name: lego_new/wall@rebuilt
 color: [0.5, 0.5, 0.5, 1]
 lego:

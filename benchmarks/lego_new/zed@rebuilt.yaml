@@ -1,4 +1,5 @@
-# zed.yaml's shape built again from other bricks (the test side, as the paper's rebuilt structures).
+# zed.yaml's shape built again from other bricks (the test side, as the paper's
+# rebuilt structures).
 name: lego_new/zed@rebuilt
 color: [0.1, 0.7, 0.7, 1]
 lego:

@@ -73,8 +73,9 @@ def register(subparsers):
 def scenario_files(experiment: str, train=None, test=None) -> dict:
     """{"train": path, "test": path}: the experiment's scenario files, or ``train`` / ``test``
     instead. Each is loaded here (a malformed file is a ValueError naming it before anything
-    is collected), and the two must hold the same labels: a test label the training never
-    saw could only be wrong."""
+    is collected), the training file must have as many grasps per object as the experiment's
+    largest grip count, and the test labels must be among the training's: a test label the
+    training never saw could only be wrong."""
     from kiip_drake.scenario import load_scenario
     exp = EXPERIMENTS[experiment]
     files = {"train": Path(train) if train else ROOT / "scenarios" / exp["train"],
@@ -91,6 +92,10 @@ def scenario_files(experiment: str, train=None, test=None) -> dict:
             raise ValueError(f"--{part}-scenario {path}: expected a scan scenario with "
                              "objects (no 'pile:' section)")
         labels[part] = {sc.label_of(o) for o in sc.objects}
+        few = [o.name for o in sc.objects if sc.grasps_of(o) < max(exp["grips"])]
+        if part == "train" and few:
+            raise ValueError(f"--train-scenario {path}: the {experiment} experiment trains on "
+                             f"up to {max(exp['grips'])} grasps per object; {few} have fewer")
     if labels["test"] - labels["train"]:
         raise ValueError(f"the test scenario {files['test']} has labels the training "
                          f"scenario {files['train']} does not: "
@@ -166,14 +171,19 @@ def run(args) -> int:
                        for part in ("train", "test")]
     fg = _fg(args.fg, log).module if any(n != "ol-e2e" for n in networks) else None
     from kiip_drake.learning.train import TrainConfig
+    own = args.train_scenario is not None or args.test_scenario is not None
+    title = (f"{args.experiment}'s protocol on {files['train'].name} / {files['test'].name} "
+             "(not the paper's objects)") if own else exp["title"]
     result = reproduce(train, test, exp["grips"], networks=networks, fg=fg,
-                       config=TrainConfig(seed=args.seed), title=exp["title"])
+                       config=TrainConfig(seed=args.seed), title=title)
     print(result.table())
     print(f"\n{'network':>8}{'grips':>6}{'ours':>8}{'paper':>8}{'ours s':>8}{'paper s':>9}"
           f"{'train':>7}{'test':>6}")
     for r in result.rows:
-        paper = PAPER[args.experiment].get(r.network, {}).get(r.grips)
-        psec = PAPER_SECONDS.get(args.experiment, {}).get(r.network, {}).get(r.grips)
+        # The paper's figures are for its own objects only.
+        paper = None if own else PAPER[args.experiment].get(r.network, {}).get(r.grips)
+        psec = None if own else PAPER_SECONDS.get(args.experiment, {}).get(r.network, {}).get(
+            r.grips)
         secs = "NA" if r.train_seconds is None else f"{r.train_seconds:.2f}"
         print(f"{r.network:>8}{r.grips:>6}{r.accuracy:>8.1%}"
               f"{(f'{paper:.0%}' if paper is not None else '-'):>8}{secs:>8}"

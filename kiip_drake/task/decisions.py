@@ -353,11 +353,13 @@ def bins_with_a_dropped_object(new_voxels_by_bin: dict, aimed: str, seen: str | 
     """The bins where one of ``dropped`` objects the robot lost (dropped during a scan and seen
     nowhere since) is taken to lie, from the look at the bins after a placement: bins other
     than the aimed one that show at least CONFIDENT_BIN_VOXELS new voxels, the most first, at
-    most ``dropped`` of them. Only after a placement seen in its own bin (``seen == aimed``):
-    a placement that failed or went elsewhere may be what shows up in another bin. (Pile seed
-    258 at 270d193: a bridge slipped out at the scan's first pose, fell into the discard bin
-    and was reported dropped; the next look at the bins saw it there.)"""
-    if dropped <= 0 or seen is None or seen != aimed:
+    most ``dropped`` of them. Only after a placement seen for sure in its own bin (``seen ==
+    aimed`` with CONFIDENT_BIN_VOXELS there): one that failed, went elsewhere or left little
+    in its bin may be what shows up in another. (Pile seed 258 at 270d193: a bridge slipped
+    out at the scan's first pose, fell into the discard bin and was reported dropped; the
+    look at the bins after the next placement saw 150 new voxels there.)"""
+    if (dropped <= 0 or seen is None or seen != aimed
+            or new_voxels_by_bin.get(aimed, 0) < CONFIDENT_BIN_VOXELS):
         return []
     others = {b: n for b, n in new_voxels_by_bin.items()
               if b != aimed and n >= CONFIDENT_BIN_VOXELS}

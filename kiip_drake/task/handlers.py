@@ -507,6 +507,7 @@ class LoopHandlers:
             self._event(s, m, f"object dropped during the scan (hand at {m.hand[0]:.3f} rad, "
                         f"{r['views']} views)")
             s.mem.update_item(k, outcome="dropped")
+            s.mem.drops_unseen.append(k)
             q = self._open_q(s.q_perceive)
             self._push(s, OpenHand(OPEN_HAND_RAD), PlayArm((q,)), Wait(0.5),
                        *self._floor_check_from(s, q, "after the drop"), Then("look"))
@@ -731,12 +732,13 @@ class LoopHandlers:
             self._event(s, m, f"PLACEMENT FAILED: nothing new seen in bin {aimed!r} "
                         f"({new[aimed]} new voxels; others: {new}); looking for it on the "
                         "table and floor")
-        lost = [it.attempt for it in s.mem.items if it.outcome == "dropped"]
+        lost = list(s.mem.drops_unseen)
         for b in dec.bins_with_a_dropped_object(new, aimed, where, len(lost)):
             a = lost.pop()                                 # the latest drop first
             s.mem.update_item(a, bin=b, outcome=FELL_INTO_BIN)
             self._event(s, m, f"{new[b]} new voxels in bin {b!r}, where nothing was placed: "
                         f"the object dropped at attempt {a} is taken to have fallen in there")
+        s.mem.drops_unseen = []          # the bins are seen as they are now (_see_bins)
         if s.cur.get("before_pick"):
             s.pending_account = dict(before=s.cur["before_pick"], attempt=k, where=where,
                                      picked_W=np.concatenate(s.cur["picked_W"]))
@@ -822,6 +824,8 @@ class LoopHandlers:
             s.mem.floor_sightings.append(FloorSighting(p, why))
             self._event(s, m, f"object knocked off the table (seen on the floor at "
                         f"{np.round(p, 3).tolist()} m, checked {why}); it is left there")
+            if s.mem.drops_unseen:       # the latest object lost at its scan is seen: here
+                s.mem.drops_unseen.pop()
             k = s.mem.item_index(attempt) if attempt >= 0 else None
             if k is not None and s.mem.items[k].outcome == "placed":
                 s.mem.update_item(attempt, outcome="misplaced")

@@ -157,6 +157,10 @@ class TaskMemory:
     set_downs: list = dc.field(default_factory=list)         # SetDown
     pushes: list = dc.field(default_factory=list)            # PushRecord
     regrasp_pending: SetDown | None = None                   # set down, not yet picked again
+    # Attempts whose object was dropped during its scan since the last look at the bins and
+    # not seen since (decisions.bins_with_a_dropped_object): a later look at the bins saw
+    # the bins as they were then, so older drops cannot be what it finds new.
+    drops_unseen: list = dc.field(default_factory=list)
     scan_sim_total_s: float = 0.0
 
     def __deepcopy__(self, memo):

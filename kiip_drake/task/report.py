@@ -73,7 +73,7 @@ class ObjectRecord:
     # placed | unscanned | carried (all three: seen in ``bin``; carried: it left the pile
     # with another object's pick, unscanned) | unconfirmed (UNCONFIRMED: perhaps in ``bin``)
     # | misplaced (dropped over a bin but not seen in one) | knocked_off | given_up | dropped
-    # | left
+    # | fell_into_bin (FELL_INTO_BIN: dropped at its scan, then seen in ``bin``) | left
     outcome: str = "left"
     final_location: str = ""   # ground truth at the end: bin:<label> | table | floor | hand
     final_xyz_m: list = dc.field(default_factory=list)   # ground truth: its origin in W at the end
@@ -280,8 +280,12 @@ def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[
         r.scans += item.scans
         r.scan_sim_s += item.scan_sim_s
         r.scan_wall_s += item.scan_wall_s
-        if item.outcome == "dropped":
-            r.outcome = "dropped"
+        if item.outcome in ("dropped", FELL_INTO_BIN):
+            # Lost at its scan: what the object was taken for before (a set-down's answer)
+            # stays, as no scan of this attempt was classified.
+            r.outcome = item.outcome
+            if item.outcome == FELL_INTO_BIN:
+                r.bin = item.bin
             continue
         if item.outcome == "set_down":
             # On the table to be picked again: what the later pick finds decides the rest.
