@@ -92,8 +92,9 @@ def scenario_files(experiment: str, train=None, test=None) -> dict:
             raise ValueError(f"--{part}-scenario {path}: expected a scan scenario with "
                              "objects (no 'pile:' section)")
         labels[part] = {sc.label_of(o) for o in sc.objects}
-        few = [o.name for o in sc.objects if sc.grasps_of(o) < max(exp["grips"])]
-        if part == "train" and few:
+        few = part == "train" and [o.name for o in sc.objects
+                                   if sc.grasps_of(o) < max(exp["grips"])]
+        if few:
             raise ValueError(f"--train-scenario {path}: the {experiment} experiment trains on "
                              f"up to {max(exp['grips'])} grasps per object; {few} have fewer")
     if labels["test"] - labels["train"]:

@@ -44,7 +44,7 @@ from pydrake.systems.framework import EventStatus
 
 from kiip_drake.station.stamp_matching import STATION_FAULT
 from kiip_drake.task.diagram import build_task_diagram
-from kiip_drake.task.report import (FELL_INTO_BIN, IN_BIN_OUTCOMES, Attempt, EpisodeResult,
+from kiip_drake.task.report import (IN_BIN_OUTCOMES, LOST_AT_SCAN, Attempt, EpisodeResult,
                                     ObjectRecord, hand_samples, push_reports, view_answers)
 
 # The runner looks at the planner's status and the station's fault this often, s (Diagram).
@@ -243,8 +243,7 @@ def robot_records(memory) -> tuple[list, list]:
         if first is not None:
             # The same object, picked again after it was set down to re-grasp it.
             r = records[first]
-            # A pick lost at its scan was never classified: the set-down's answer stays.
-            kept = r if item.outcome in ("dropped", FELL_INTO_BIN) else item
+            kept = r if item.outcome in LOST_AT_SCAN else item
             records[first] = dc.replace(
                 r, predicted=kept.predicted, confidence=kept.confidence, unknown=kept.unknown,
                 attempts=r.attempts + 1, regrasps=r.regrasps + 1, scans=r.scans + item.scans,

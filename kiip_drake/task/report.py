@@ -21,6 +21,9 @@ import numpy as np
 FELL_INTO_BIN = "fell_into_bin"
 # Outcomes that put the object in the bin the report names.
 IN_BIN_OUTCOMES = ("placed", "unscanned", "carried", FELL_INTO_BIN)
+# A pick's outcomes when the object left the hand during its scan: that scan was never
+# classified, so what the object was taken for before (a set-down's answer) stands.
+LOST_AT_SCAN = ("dropped", FELL_INTO_BIN)
 # Let go over the bin the report names, but the look at the bins saw too little new there
 # and the look at the floor nothing new: in that bin, or somewhere the robot cannot see
 # (pile seed 8 at 9afc7ce: an ell that bounced out behind the table, hidden from the head by
@@ -280,9 +283,7 @@ def join_report(memory, truth, objects, *, final_locations, final_xyz) -> tuple[
         r.scans += item.scans
         r.scan_sim_s += item.scan_sim_s
         r.scan_wall_s += item.scan_wall_s
-        if item.outcome in ("dropped", FELL_INTO_BIN):
-            # Lost at its scan: what the object was taken for before (a set-down's answer)
-            # stays, as no scan of this attempt was classified.
+        if item.outcome in LOST_AT_SCAN:
             r.outcome = item.outcome
             if item.outcome == FELL_INTO_BIN:
                 r.bin = item.bin
